@@ -1,0 +1,1 @@
+"""exorehab application layer: the command line, and the server wiring plant and control."""

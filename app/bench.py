@@ -1,0 +1,90 @@
+"""``exorehab bench``: performance figures, measured on the machine it runs on.
+
+Each section returns a dict of medians; ``--json`` prints them for scripts. Timing:
+``repeats`` batches of ``number`` calls each; the figure is the median batch mean in
+microseconds (robust to the scheduler's occasional long pause on a shared VM).
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+__all__ = ["SECTIONS", "median_us", "run"]
+
+
+def median_us(fn: Callable[[], object], number: int = 200, repeats: int = 50) -> float:
+    """Median over ``repeats`` batches of the mean µs per call of ``fn``."""
+    for _ in range(number):  # warm-up (JIT, caches)
+        fn()
+    batches = []
+    for _ in range(repeats):
+        t0 = time.perf_counter_ns()
+        for _ in range(number):
+            fn()
+        batches.append((time.perf_counter_ns() - t0) / number / 1e3)
+    return round(statistics.median(batches), 3)
+
+
+def bench_plant() -> dict[str, float]:
+    """The 7-DoF simulated plant (robot + default patient) and the robot API."""
+    from plant import JointCommand, PatientProfile, SimConfig, SimulatedPlant, load_robot
+
+    robot = load_robot("ets-marse")
+    q = np.radians([10.0, 60.0, -10.0, 80.0, 20.0, -5.0, 10.0])
+    qd = np.full(7, 0.3)
+    out: dict[str, float] = {}
+    for integrator in ("ode3", "rk4"):
+        sim = SimulatedPlant(robot, SimConfig(integrator=integrator), PatientProfile(), q0=q)
+        sim.configure()
+        sim.activate()
+        hold = JointCommand(sim.true_robot.gravity(q))
+        sim.write(hold)
+
+        def step(sim: SimulatedPlant = sim) -> None:
+            sim.reset(q, qd)
+            sim._step()
+
+        def write(sim: SimulatedPlant = sim, hold: JointCommand = hold) -> None:
+            sim.write(hold)
+
+        # the integration step alone: 1 ms of physics (reset only rewrites 14 numbers)
+        reset_us = median_us(lambda sim=sim: sim.reset(q, qd))  # type: ignore[misc]
+        out[f"{integrator}_step_us"] = round(median_us(step) - reset_us, 3)
+        out[f"{integrator}_write_us"] = median_us(write)  # + actuators, sensors, τp
+    import pinocchio as pin
+
+    m = robot.model
+    d = m.createData()
+    tau = np.zeros(7)
+    out["aba_us"] = median_us(lambda: pin.aba(m, d, q, qd, tau))
+    out["mass_matrix_us"] = median_us(lambda: robot.mass_matrix(q))
+    out["nonlinear_us"] = median_us(lambda: robot.nonlinear(q, qd))
+    out["fk_us"] = median_us(lambda: robot.fk(q, "handle"))
+    out["jacobian_us"] = median_us(lambda: robot.jacobian(q, "handle"))
+    return out
+
+
+SECTIONS: dict[str, Callable[[], dict[str, object]]] = {
+    "plant": bench_plant,  # type: ignore[dict-item]
+}
+
+
+def run(only: list[str] | None = None, progress: bool = True) -> dict[str, dict[str, object]]:
+    names = only or list(SECTIONS)
+    unknown = [n for n in names if n not in SECTIONS]
+    if unknown:
+        raise SystemExit(
+            f"exorehab bench: unknown section(s) {', '.join(unknown)}; "
+            f"choose from {', '.join(SECTIONS)}"
+        )
+    results: dict[str, dict[str, object]] = {}
+    for i, name in enumerate(names, 1):
+        if progress:
+            print(f"[{i}/{len(names)}] bench {name} …", file=sys.stderr, flush=True)
+        results[name] = SECTIONS[name]()
+    return results
