@@ -1,0 +1,275 @@
+"""The safety layer: between controller and plant, independent of both.
+
+Every control period the runtime calls, in this order::
+
+    state = plant.read()
+    safety.check(t, state, q_ref, phi)        # may raise a latched fault
+    tau = controller.update(...)              # untrusted
+    tau = safety.filter(state, tau)           # clamp, or the protective stop's torque
+    plant.write(JointCommand(tau))
+
+Faults (each latches, with a reason in plain words): e-stop; NaN/Inf or stale sensor
+data; position beyond the patient's range of motion (plus a margin); velocity over
+the limit; a band violation (``|q − q_ref| ≥ φ``) lasting longer than ``band_fault_s``;
+repeated deadline misses; a non-finite controller output.
+
+The **protective stop** (every fault but the e-stop) first holds the arm where the
+fault found it (PD + the robot's gravity model, within the torque limits) for
+``hold_s``, then turns torque off (``torque_off`` → the runtime deactivates the
+plant: brakes on). The e-stop turns torque off within the same period. If the sensors
+themselves are bad the hold is skipped: torque goes off at once. The latch clears
+only with :meth:`rearm`, which never restarts motion: the runtime must be told to
+start again.
+
+This module imports only numpy and ``plant`` (types and the robot's gravity model):
+a bug in a controller or in the web layer cannot reach around it.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from plant import JointState, Robot
+
+__all__ = ["Fault", "FaultCode", "Safety", "SafetyConfig", "SafetyState"]
+
+Vec = npt.NDArray[np.float64]
+
+
+class FaultCode(enum.Enum):
+    ESTOP = "estop"
+    SENSOR_NAN = "sensor_nan"
+    SENSOR_STALE = "sensor_stale"
+    POSITION_LIMIT = "position_limit"
+    VELOCITY_LIMIT = "velocity_limit"
+    BAND_VIOLATION = "band_violation"
+    DEADLINE = "deadline"
+    CONTROLLER_OUTPUT = "controller_output"
+    LINK = "link"
+    SUPERVISOR = "supervisor"
+
+
+class SafetyState(enum.Enum):
+    NORMAL = "normal"
+    HOLDING = "holding"  # protective stop, phase 1: controlled hold
+    TORQUE_OFF = "torque_off"  # protective stop, phase 2: torque off, latched
+
+
+@dataclass(frozen=True)
+class Fault:
+    code: FaultCode
+    message: str  # plain words, for the therapist
+    t: float  # [s] when it was raised
+    joint: int | None = None  # 0-based
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Limits and policies. Arrays are (n,) in SI units."""
+
+    lower: Vec
+    upper: Vec
+    velocity_limit: Vec
+    torque_limit: Vec
+    position_margin: float = math.radians(3.0)  # [rad] beyond the ROM before a fault
+    stale_periods: int = 5  # fresh samples missing in a row before a fault
+    band_fault_s: float = 0.2  # [s] sustained band violation before a fault
+    max_consecutive_misses: int = 5  # deadline misses in a row
+    hold_s: float = 0.3  # [s] controlled hold before torque off
+    hold_kp: Vec | None = None  # [N·m/rad]; default: full torque at 0.2 rad
+    hold_kd: Vec | None = None  # [N·m·s/rad]; default: kp / 20
+    joint_names: tuple[str, ...] = field(default=())
+
+    @classmethod
+    def for_robot(
+        cls,
+        robot: Robot,
+        lower: Vec | None = None,
+        upper: Vec | None = None,
+        band_fault_s: float = 0.2,
+        hold_s: float = 0.3,
+    ) -> SafetyConfig:
+        """Device limits, tightened to a patient's range of motion when given."""
+        lo = robot.lower if lower is None else np.maximum(np.asarray(lower, float), robot.lower)
+        hi = robot.upper if upper is None else np.minimum(np.asarray(upper, float), robot.upper)
+        return cls(
+            lo,
+            hi,
+            robot.velocity_limit.copy(),
+            robot.effort.copy(),
+            band_fault_s=band_fault_s,
+            hold_s=hold_s,
+            joint_names=tuple(f"J{i + 1}" for i in range(robot.n)),
+        )
+
+
+class Safety:
+    """Stateful monitor + torque filter for one session (see the module docstring)."""
+
+    def __init__(self, config: SafetyConfig, robot: Robot, dt: float) -> None:
+        self.config = c = config
+        self.robot = robot
+        self.n = robot.n
+        self.dt = dt
+        self._names = c.joint_names or tuple(f"J{i + 1}" for i in range(self.n))
+        self._kp = c.hold_kp if c.hold_kp is not None else c.torque_limit / 0.2
+        self._kd = c.hold_kd if c.hold_kd is not None else self._kp / 20.0
+        self._lo = c.lower - c.position_margin
+        self._hi = c.upper + c.position_margin
+        self._zero = np.zeros(self.n)
+        self.reset()
+
+    # ---------------------------------------------------------------- state
+    def reset(self) -> None:
+        """Forget everything but the configuration (a new session)."""
+        self.state = SafetyState.NORMAL
+        self.fault: Fault | None = None
+        self.faults: list[Fault] = []
+        self._last_seq: int | None = None
+        self._stale_count = 0
+        self._band_run = np.zeros(self.n)
+        self._misses = 0
+        self._hold_q: Vec | None = None
+        self._hold_until = 0.0
+        self.band_violation_samples = 0
+
+    @property
+    def ok(self) -> bool:
+        return self.state is SafetyState.NORMAL
+
+    @property
+    def torque_off(self) -> bool:
+        return self.state is SafetyState.TORQUE_OFF
+
+    def trip(
+        self, code: FaultCode, message: str, t: float, joint: int | None = None, hold: bool = True
+    ) -> None:
+        """Raise a fault: start the protective stop (latched). Idempotent once latched."""
+        f = Fault(code, message, t, joint)
+        self.faults.append(f)
+        if self.state is not SafetyState.NORMAL:
+            return
+        self.fault = f
+        if hold and self._hold_q is not None:
+            self.state = SafetyState.HOLDING
+            self._hold_until = t + self.config.hold_s
+        else:
+            self.state = SafetyState.TORQUE_OFF
+
+    def estop(self, t: float, who: str = "operator") -> None:
+        """The STOP button: torque off at once (brakes hold the arm); latched.
+
+        Unlike the other protective stops there is no powered hold: an e-stop must
+        take effect within one control period, whatever the controller does.
+        """
+        self.trip(FaultCode.ESTOP, f"emergency stop pressed by {who}", t, hold=False)
+
+    def rearm(self) -> None:
+        """Clear the latch. Motion does not restart: the runtime waits for a start."""
+        self.state = SafetyState.NORMAL
+        self.fault = None
+        self._stale_count = 0
+        self._band_run[:] = 0.0
+        self._misses = 0
+        self._hold_q = None
+
+    def deadline(self, missed: bool, t: float) -> None:
+        """Report one period's deadline outcome; repeated misses trip."""
+        self._misses = self._misses + 1 if missed else 0
+        if self._misses >= self.config.max_consecutive_misses and self.ok:
+            self.trip(
+                FaultCode.DEADLINE,
+                f"the control loop missed {self._misses} deadlines in a row",
+                t,
+            )
+
+    # ---------------------------------------------------------------- checks
+    def check(
+        self, t: float, s: JointState, q_ref: Vec | None = None, phi: Vec | None = None
+    ) -> None:
+        """Check one sensor sample (and the tracking band, if given)."""
+        if self._last_seq is not None and s.seq == self._last_seq:
+            self._stale_count += 1
+            if self._stale_count >= self.config.stale_periods:
+                self.trip(
+                    FaultCode.SENSOR_STALE,
+                    f"no fresh sensor data for {self._stale_count} control periods",
+                    t,
+                    hold=False,
+                )
+            return
+        self._last_seq, self._stale_count = s.seq, 0
+        q, qd = s.q, s.qd
+        if not (np.isfinite(q).all() and np.isfinite(qd).all()):
+            j = int(np.flatnonzero(~(np.isfinite(q) & np.isfinite(qd)))[0])
+            self.trip(
+                FaultCode.SENSOR_NAN,
+                f"{self._names[j]} sensor reports an invalid value",
+                t,
+                j,
+                hold=False,
+            )
+            return
+        if self.ok:
+            self._hold_q = q.copy()
+        out = (q < self._lo) | (q > self._hi)
+        if out.any():
+            j = int(np.flatnonzero(out)[0])
+            deg = math.degrees(q[j])
+            rng = (math.degrees(self.config.lower[j]), math.degrees(self.config.upper[j]))
+            self.trip(
+                FaultCode.POSITION_LIMIT,
+                f"{self._names[j]} at {deg:.1f}° is outside its range of motion "
+                f"[{rng[0]:.0f}°, {rng[1]:.0f}°]",
+                t,
+                j,
+            )
+        fast = np.abs(qd) > self.config.velocity_limit
+        if fast.any():
+            j = int(np.flatnonzero(fast)[0])
+            self.trip(
+                FaultCode.VELOCITY_LIMIT,
+                f"{self._names[j]} moving at {math.degrees(abs(qd[j])):.0f}°/s exceeds the "
+                f"limit {math.degrees(self.config.velocity_limit[j]):.0f}°/s",
+                t,
+                j,
+            )
+        if q_ref is not None and phi is not None:
+            outside = np.abs(q - q_ref) >= phi
+            if outside.any():
+                self.band_violation_samples += 1
+            self._band_run = np.where(outside, self._band_run + self.dt, 0.0)
+            long = self._band_run > self.config.band_fault_s
+            if long.any():
+                j = int(np.flatnonzero(long)[0])
+                self.trip(
+                    FaultCode.BAND_VIOLATION,
+                    f"{self._names[j]} tracking error stayed outside its performance band "
+                    f"for {self._band_run[j] * 1e3:.0f} ms",
+                    t,
+                    j,
+                )
+
+    # ---------------------------------------------------------------- torque
+    def filter(self, t: float, s: JointState, tau: Vec) -> Vec:
+        """The torque allowed to reach the plant this period (n,) [N·m]."""
+        lim = self.config.torque_limit
+        if self.state is SafetyState.NORMAL:
+            if not np.isfinite(tau).all():
+                self.trip(
+                    FaultCode.CONTROLLER_OUTPUT, "the controller produced an invalid torque", t
+                )
+            else:
+                return np.clip(tau, -lim, lim)
+        if self.state is SafetyState.HOLDING:
+            if t >= self._hold_until or self._hold_q is None or not np.isfinite(s.q).all():
+                self.state = SafetyState.TORQUE_OFF
+            else:
+                hold = self.robot.gravity(s.q) + self._kp * (self._hold_q - s.q) - self._kd * s.qd
+                return np.clip(hold, -lim, lim)
+        return self._zero.copy()

@@ -1,0 +1,149 @@
+"""The safety layer inside the real loop, on the simulated plant."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from app.runner import ControlLoop, Recorder
+from app.safety import FaultCode, Safety, SafetyConfig, SafetyState
+from control.base import RefSample
+from plant import Lifecycle, NaNSensor, PatientProfile, Push, SimConfig, SimulatedPlant, StaleSensor
+
+from .conftest import PDGravity
+
+Q0 = np.radians([0.0, 40.0, 0.0, 60.0, 0.0, 0.0, 0.0])
+
+
+def _loop(robot, disturbances=(), band=None, target=Q0, **safety_kw):
+    plant = SimulatedPlant(robot, SimConfig(), PatientProfile(), disturbances, q0=Q0)
+    ctrl = PDGravity(robot)
+    safety = Safety(SafetyConfig.for_robot(robot, **safety_kw), robot, plant.dt)
+    if callable(target):
+        ref_fn = target
+    else:
+        fixed = RefSample(np.asarray(target, float), np.zeros(7), np.zeros(7))
+        ref_fn = lambda t, s: fixed  # noqa: E731
+    phi = (lambda t: np.full(7, band)) if band is not None else None
+    rec = Recorder(7, 5000)
+    loop = ControlLoop(plant, ctrl, ref_fn, safety=safety, phi=phi, recorder=rec)
+    loop.start()
+    return loop, plant, ctrl, safety
+
+
+def test_estop_cuts_torque_within_one_period_and_latches(ets) -> None:
+    loop, plant, _, safety = _loop(ets)
+    loop.run(0.2)
+    assert np.abs(plant.tau_applied).max() > 1.0  # holding the arm up
+    safety.estop(loop.t, "therapist")
+    loop.cycle()  # the very next period
+    assert safety.state is SafetyState.TORQUE_OFF
+    assert plant.lifecycle is Lifecycle.CONFIGURED  # torque disabled, brakes on
+    assert np.all(plant.tau_applied == 0.0)
+    assert np.all(loop.last_tau == 0.0)
+    assert safety.fault is not None and safety.fault.code is FaultCode.ESTOP
+    for _ in range(50):  # latched: stays off, the arm does not move
+        loop.cycle()
+    assert safety.torque_off and plant.lifecycle is Lifecycle.CONFIGURED
+
+
+def test_rearm_never_restarts_motion(ets) -> None:
+    loop, plant, _, safety = _loop(ets)
+    loop.run(0.1)
+    safety.estop(loop.t)
+    loop.cycle()
+    q_stop = plant.q.copy()
+    safety.rearm()
+    assert safety.ok
+    assert plant.lifecycle is Lifecycle.CONFIGURED  # still off until a start
+    assert np.allclose(plant.q, q_stop)
+
+
+def test_nan_sensor_turns_torque_off_at_once(ets) -> None:
+    loop, plant, _, safety = _loop(ets, [NaNSensor(0.1, 0.05, (3,))])
+    loop.run(1.0)
+    assert safety.fault is not None and safety.fault.code is FaultCode.SENSOR_NAN
+    assert "J4" in safety.fault.message
+    assert safety.fault.t == pytest.approx(0.1, abs=2e-3)
+    assert safety.torque_off and np.all(plant.tau_applied == 0.0)
+    assert np.isfinite(loop.last_tau).all()
+
+
+def test_stale_sensor_faults_after_n_periods(ets) -> None:
+    loop, _, _, safety = _loop(ets, [StaleSensor(0.1, 0.5)])
+    loop.run(1.0)
+    assert safety.fault is not None and safety.fault.code is FaultCode.SENSOR_STALE
+    assert safety.fault.t == pytest.approx(0.1 + 5e-3, abs=2e-3)
+
+
+def test_leaving_the_range_of_motion_holds_then_turns_torque_off(ets) -> None:
+    hi = ets.upper.copy()
+    hi[3] = math.radians(70.0)  # the patient's elbow ROM ends at 70°
+    speed = math.radians(20.0)  # a (buggy) reference ramping past it at 20°/s
+
+    def ramp(t, s):
+        q, qd = Q0.copy(), np.zeros(7)
+        q[3], qd[3] = Q0[3] + speed * t, speed
+        return RefSample(q, qd, np.zeros(7))
+
+    loop, plant, _, safety = _loop(ets, target=ramp, upper=hi, hold_s=0.3)
+    states = []
+    for _ in range(2500):
+        loop.cycle()
+        states.append(safety.state)
+    assert safety.fault is not None and safety.fault.code is FaultCode.POSITION_LIMIT
+    assert "J4" in safety.fault.message and "70°" in safety.fault.message
+    assert SafetyState.HOLDING in states and states[-1] is SafetyState.TORQUE_OFF
+    hold_samples = states.count(SafetyState.HOLDING)
+    assert hold_samples == pytest.approx(300, abs=2)  # hold_s at 1 kHz
+    assert math.degrees(plant.q[3]) < 70.0 + 3.0 + 1.0  # caught within the margin
+
+
+def test_controlled_hold_keeps_the_arm_still(ets) -> None:
+    loop, plant, ctrl, safety = _loop(ets, hold_s=0.5)
+    loop.run(0.3)
+    q_fault = plant.q.copy()
+    safety.trip(FaultCode.SUPERVISOR, "test", loop.t)
+    ctrl.override = np.zeros(7)  # the controller gives up; the hold must not
+    for _ in range(400):
+        loop.cycle()
+    assert safety.state is SafetyState.HOLDING
+    assert np.abs(plant.q - q_fault).max() < math.radians(3.0)
+
+
+def test_sustained_band_violation_faults_but_a_brief_one_does_not(ets) -> None:
+    # PD + robot-only gravity leaves < 1° of steady error with the patient's arm
+    band = math.radians(2.5)
+    brief = Push(0.2, 0.1, [0, -30.0, 0, 0, 0, 0, 0], ramp=0.04)  # ~0.1 s outside
+    loop, _, _, safety = _loop(ets, [brief], band=band)
+    loop.run(1.0)
+    assert safety.band_violation_samples > 0 and safety.ok
+    long = Push(0.2, 0.8, [0, -15.0, 0, 0, 0, 0, 0], ramp=0.04)
+    loop, _, _, safety = _loop(ets, [long], band=band)
+    loop.run(1.5)
+    assert safety.fault is not None and safety.fault.code is FaultCode.BAND_VIOLATION
+    assert "J2" in safety.fault.message and "200 ms" in safety.fault.message
+
+
+def test_torque_is_clamped_and_nonfinite_output_trips(ets) -> None:
+    loop, plant, ctrl, safety = _loop(ets)
+    ctrl.override = np.full(7, 1e6)
+    loop.cycle()
+    assert np.allclose(loop.last_tau, ets.effort)
+    ctrl.override = np.full(7, np.nan)
+    loop.cycle()
+    assert safety.fault is not None and safety.fault.code is FaultCode.CONTROLLER_OUTPUT
+    assert np.isfinite(plant.tau_applied).all()
+
+
+def test_repeated_deadline_misses_trip(ets) -> None:
+    _, _, _, safety = _loop(ets)
+    for k in range(4):
+        safety.deadline(True, k * 1e-3)
+    safety.deadline(False, 0.004)
+    assert safety.ok  # not consecutive
+    for k in range(5):
+        safety.deadline(True, k * 1e-3)
+    assert safety.fault is not None and safety.fault.code is FaultCode.DEADLINE
