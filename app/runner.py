@@ -25,11 +25,20 @@ from plant import JointCommand, JointState, Lifecycle, Plant
 
 from .safety import Safety, SafetyState
 
-__all__ = ["ControlLoop", "FastClock", "LoopStats", "RealtimeClock", "Recorder", "RefFn"]
+__all__ = ["ControlLoop", "FastClock", "LoopStats", "RealtimeClock", "Recorder", "RefSource"]
 
 Vec = npt.NDArray[np.float64]
-RefFn = Callable[[float, JointState], RefSample]
-"""``ref(t, state) -> RefSample``: a trajectory, or a therapy mode reading the state."""
+
+
+class RefSource(Protocol):
+    """A therapy mode (``control.modes``): ``reset(state)``, then ``update`` per period."""
+
+    def reset(self, state: JointState) -> None: ...
+    def update(self, t: float, dt: float, state: JointState) -> RefSample: ...
+    @property
+    def done(self) -> bool: ...
+
+
 PhiFn = Callable[[float], Vec]
 """``phi(t) -> (n,)``: the prescribed-performance envelope (eq 4), for the safety band."""
 
@@ -150,7 +159,7 @@ class ControlLoop:
         self,
         plant: Plant,
         controller: Controller,
-        ref: RefFn,
+        ref: RefSource,
         *,
         safety: Safety | None = None,
         phi: PhiFn | None = None,
@@ -176,6 +185,7 @@ class ControlLoop:
         if self.plant.lifecycle is not Lifecycle.ACTIVE:
             self.plant.activate()
         s = self.plant.read()
+        self.ref.reset(s)
         self.controller.reset(s)
         self._t0 = self.clock.now()
         self.t = 0.0
@@ -186,7 +196,7 @@ class ControlLoop:
         """One period: read → check → control → filter → write, then wait for the next."""
         t = self.t
         s = self.plant.read()
-        ref = self.ref(t, s)
+        ref = self.ref.update(t, self.dt, s)
         sf = self.safety
         phi = self.phi(t) if self.phi is not None else None
         if sf is not None:
@@ -237,10 +247,12 @@ class ControlLoop:
         progress: Callable[[float], None] | None = None,
         every_s: float = 0.1,
         stop_on_torque_off: bool = True,
+        stop_when_done: bool = False,
     ) -> LoopStats:
         """Run ``duration`` seconds (after :meth:`start`); ``progress(t)`` every ``every_s``.
 
-        A study ends early when the protective stop has turned torque off.
+        Ends early when the protective stop has turned torque off, or (if asked) when
+        the reference says the exercise is done.
         """
         if self.last_state is None:
             self.start()
@@ -250,5 +262,7 @@ class ControlLoop:
             if progress is not None and (k + 1) % every == 0:
                 progress(self.t)
             if stop_on_torque_off and self.safety is not None and self.safety.torque_off:
+                break
+            if stop_when_done and self.ref.done:
                 break
         return self.stats

@@ -37,6 +37,21 @@ class PDGravity:
         return JointCommand(tau)
 
 
+class FnRef:
+    """A reference source from a function ``(t, state) -> RefSample`` (tests only)."""
+
+    done = False
+
+    def __init__(self, fn) -> None:  # type: ignore[no-untyped-def]
+        self.fn = fn
+
+    def reset(self, state: JointState) -> None:
+        pass
+
+    def update(self, t: float, dt: float, state: JointState) -> RefSample:
+        return self.fn(t, state)
+
+
 @pytest.fixture(scope="session")
 def ets() -> Robot:
     return load_robot("ets-marse")

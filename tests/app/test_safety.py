@@ -12,7 +12,7 @@ from app.safety import FaultCode, Safety, SafetyConfig, SafetyState
 from control.base import RefSample
 from plant import Lifecycle, NaNSensor, PatientProfile, Push, SimConfig, SimulatedPlant, StaleSensor
 
-from .conftest import PDGravity
+from .conftest import FnRef, PDGravity
 
 Q0 = np.radians([0.0, 40.0, 0.0, 60.0, 0.0, 0.0, 0.0])
 
@@ -22,10 +22,10 @@ def _loop(robot, disturbances=(), band=None, target=Q0, **safety_kw):
     ctrl = PDGravity(robot)
     safety = Safety(SafetyConfig.for_robot(robot, **safety_kw), robot, plant.dt)
     if callable(target):
-        ref_fn = target
+        ref_fn = FnRef(target)
     else:
         fixed = RefSample(np.asarray(target, float), np.zeros(7), np.zeros(7))
-        ref_fn = lambda t, s: fixed  # noqa: E731
+        ref_fn = FnRef(lambda t, s: fixed)
     phi = (lambda t: np.full(7, band)) if band is not None else None
     rec = Recorder(7, 5000)
     loop = ControlLoop(plant, ctrl, ref_fn, safety=safety, phi=phi, recorder=rec)
