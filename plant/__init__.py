@@ -11,7 +11,7 @@ Imports nothing from the rest of the project. Public API::
 
 from __future__ import annotations
 
-from .disturbances import NaNSensor, Pulse, Push, StaleSensor, Step
+from .disturbances import NaNSensor, Pulse, Push, Sinusoid, StaleSensor, Step
 from .errors import IKError, InvalidParameter, LifecycleError, PlantError, UnknownRobot
 from .human import HumanArm, PatientProfile, human_loads, winter_segments
 from .params import DEFAULT_ETS_MARSE, DEFAULT_TWO_LINK, EtsMarseParams, TwoLinkParams, param_tags
@@ -44,6 +44,7 @@ __all__ = [
     "Robot",
     "SimConfig",
     "SimulatedPlant",
+    "Sinusoid",
     "StaleSensor",
     "Step",
     "TwoLinkClosedForm",

@@ -5,7 +5,9 @@ Torque events add to τp (eq 1) and are held for one step (zero-order hold):
 - ``Step(t0, tau)``: from ``t0`` on;
 - ``Pulse(t0, duration, tau)``: a rectangular pulse;
 - ``Push(t0, duration, tau, ramp)``: a sustained push with smooth ramps, like a
-  patient leaning out of the band.
+  patient leaning out of the band;
+- ``Sinusoid(amplitude, hz, phase)``: a bounded periodic τp, ``|τp_i| ≤ amplitude_i``
+  (the studies' "stated bounded disturbance").
 
 Sensor faults change what ``read()`` returns, never the true state:
 
@@ -22,7 +24,16 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["NaNSensor", "Pulse", "Push", "SensorFault", "StaleSensor", "Step", "TorqueEvent"]
+__all__ = [
+    "NaNSensor",
+    "Pulse",
+    "Push",
+    "SensorFault",
+    "Sinusoid",
+    "StaleSensor",
+    "Step",
+    "TorqueEvent",
+]
 
 Vec = npt.NDArray[np.float64]
 
@@ -62,7 +73,18 @@ class Push:
         return np.asarray(self.tau, float) * (0.5 - 0.5 * math.cos(math.pi * w))
 
 
-TorqueEvent = Step | Pulse | Push
+@dataclass(frozen=True)
+class Sinusoid:
+    amplitude: Sequence[float]  # (n,) [N·m]
+    hz: float  # [Hz]
+    phase: Sequence[float] | None = None  # (n,) [rad]; default 0
+
+    def torque(self, t: float) -> Vec:
+        ph = np.zeros(len(self.amplitude)) if self.phase is None else np.asarray(self.phase)
+        return np.asarray(self.amplitude, float) * np.sin(2.0 * math.pi * self.hz * t + ph)
+
+
+TorqueEvent = Step | Pulse | Push | Sinusoid
 
 
 @dataclass(frozen=True)

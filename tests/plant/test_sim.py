@@ -19,6 +19,7 @@ from plant import (
     Push,
     SimConfig,
     SimulatedPlant,
+    Sinusoid,
     StaleSensor,
     Step,
     load_robot,
@@ -175,6 +176,10 @@ def test_scripted_torque_events() -> None:
     vals = [push.torque(t)[0] for t in np.arange(0.0, 1.0, 0.01)]  # type: ignore[index]
     assert vals[0] == pytest.approx(0.0) and max(vals) == pytest.approx(10.0)
     assert np.all(np.abs(np.diff(vals)) < 2.6)  # smooth ramps, no jump
+    sin = Sinusoid([2.0, 1.0], 1.0, [0.0, math.pi / 2])
+    samples = np.array([sin.torque(t) for t in np.arange(0.0, 1.0, 1e-3)])
+    assert np.allclose(np.abs(samples).max(axis=0), [2.0, 1.0], atol=1e-4)
+    assert sin.torque(0.0)[1] == pytest.approx(1.0)
 
 
 def test_disturbance_enters_the_dynamics(consistent) -> None:
