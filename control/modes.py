@@ -1,0 +1,398 @@
+"""Therapy modes as reference generators (``architecture.md``, "Interfaces").
+
+Each mode turns the measured :class:`plant.JointState` into the next
+:class:`~control.base.RefSample` once per control period, so every mode reuses the
+same tracking controller and the same safety layer::
+
+    mode.reset(state)                  # at the start of the session
+    ref = mode.update(t, dt, state)    # every period → RefSample(q, qd, qdd), (n,) each
+
+Modes (all stay inside a :class:`~control.references.Limits` range of motion):
+
+- :class:`PassiveMode` — follow an exercise trajectory (with its approach segment);
+- :class:`ActiveMode` — admittance: the patient's handle force drives a virtual
+  mass-damper *in the workspace*, mapped to the joints by damped least squares;
+- :class:`AssistiveMode` — progress ``s`` along an exercise advances with the
+  patient's effort along the handle's path, with assistance as needed.
+
+Per update the modes do O(n) numpy work (small temporaries only) plus one Jacobian
+(active) or two forward kinematics (assistive); their state lives in arrays
+allocated once, and each update returns a fresh ``RefSample`` of three (n,) arrays
+(safe to keep). Measured on the 7-DoF arm: passive ≈ 30-40 µs, active ≈ 50 µs,
+assistive ≈ 75 µs per update. A non-positive ``dt`` (no time passed) returns the
+current reference unchanged.
+
+May import: ``numpy``, ``plant``'s public API, and ``control``'s own modules.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from plant import JointState, Robot
+
+from .base import InvalidGain, RefSample
+from .references import Limits
+from .trajectories import Trajectory
+
+__all__ = ["ActiveMode", "AssistiveMode", "PassiveMode", "ReferenceGenerator"]
+
+Vec = npt.NDArray[np.float64]
+Mat = npt.NDArray[np.float64]
+
+
+def _check(name: str, value: float, lo: float, hi: float = math.inf) -> float:
+    v = float(value)
+    if not (math.isfinite(v) and lo <= v <= hi):
+        raise InvalidGain(f"{name} = {value!r} is outside [{lo}, {hi}]")
+    return v
+
+
+def _force(state: JointState) -> Vec:
+    """The handle force (3,) [N]; a non-finite reading counts as no force (hold)."""
+    f = state.handle_force
+    if f.shape != (3,) or not np.all(np.isfinite(f)):
+        return np.zeros(3)
+    return f
+
+
+class ReferenceGenerator(ABC):
+    """A therapy mode: ``reset(state)`` once, then ``update(t, dt, state)`` per period."""
+
+    n: int
+
+    @abstractmethod
+    def reset(self, state: JointState) -> None: ...
+
+    @abstractmethod
+    def update(self, t: float, dt: float, state: JointState) -> RefSample: ...
+
+    @property
+    def done(self) -> bool:
+        """Whether the mode has nothing more to do (the exercise is complete)."""
+        return False
+
+
+# ---------------------------------------------------------------------- passive
+
+
+class PassiveMode(ReferenceGenerator):
+    """Follow ``trajectory`` on the session clock: ``θd(t − t_reset)``.
+
+    Build the trajectory with :func:`control.references.approach` so it starts at the
+    measured pose, and validate it first.
+
+    With ``dt`` given, the trajectory is tabulated once on the control grid
+    (``q, q̇, q̈`` exact at every grid time, one vectorised evaluation) and ``update``
+    is a row lookup (~1 µs instead of ~35 µs for a scalar evaluation): the 1 kHz path
+    then does no trajectory arithmetic. Times off the grid fall back to evaluation.
+    """
+
+    def __init__(self, trajectory: Trajectory, dt: float | None = None) -> None:
+        self.trajectory = trajectory
+        self.n = trajectory.n
+        self.t0 = 0.0  # [s] session time at reset
+        self._t = 0.0
+        self._dt = dt
+        self._table: tuple[Mat, Mat, Mat] | None = None
+        if dt is not None:
+            grid = np.arange(round(trajectory.duration / dt) + 1) * dt
+            q, qd, qdd = trajectory.evaluate(grid)
+            self._table = (
+                np.ascontiguousarray(q),
+                np.ascontiguousarray(qd),
+                np.ascontiguousarray(qdd),
+            )
+
+    def reset(self, state: JointState) -> None:
+        self.t0 = float(state.t)
+        self._t = 0.0
+
+    def update(self, t: float, dt: float, state: JointState) -> RefSample:
+        self._t = tr = float(t) - self.t0
+        table = self._table
+        if table is not None and self._dt is not None:
+            k = round(tr / self._dt)
+            if 0 <= k < table[0].shape[0] and abs(k * self._dt - tr) < 1e-9:
+                return RefSample(table[0][k], table[1][k], table[2][k])
+        return self.trajectory.sample(tr)
+
+    @property
+    def done(self) -> bool:
+        return self._t >= self.trajectory.duration
+
+
+# ---------------------------------------------------------------------- active
+
+
+class ActiveMode(ReferenceGenerator):
+    """Admittance: the handle force drives a virtual mass-damper in the workspace.
+
+    Virtual dynamics of the handle velocity ``v`` (3,) [m/s], world frame::
+
+        m v̇ + b v = F_db            (F_db: F with a radial dead band, saturated)
+
+    integrated semi-implicitly, ``v ← (v + dt F_db / m) / (1 + dt b / m)`` (stable for
+    any dt), and capped at ``max_speed``. ``v`` maps to the joints through damped
+    least squares on the *free* joints (default J1–J4, shoulder and elbow; forearm
+    and wrist hold their posture), at the reference pose ``q_d``::
+
+        q̇_f = J_fᵀ (J_f J_fᵀ + λ² I)⁻¹ v
+
+    Why the workspace rather than joint space (``Jᵀ F``): the handle then moves *in
+    the direction it is pushed*, at a speed ``|F| / b`` that does not depend on the
+    posture — what a patient and a therapist expect from a "light" robot.
+
+    Then, per joint, in this order:
+
+    1. leash: the reference stays within ``max_lead`` [rad] of the measured arm, per
+       joint (it never runs off from an arm that cannot follow);
+    2. braking: toward a ROM bound or the leash, ``|q̇| ≤ √(2 a_b d)`` with ``d`` the
+       distance left and ``a_b = ½ a_max``, so the reference decelerates to rest
+       *at* the bound;
+    3. velocity limit: ``q̇`` scaled uniformly so every ``|q̇_i| ≤ v_max,i``;
+    4. acceleration limit: the change ``Δq̇`` scaled so every ``|Δq̇_i| ≤ a_max,i dt``;
+    5. ``q_d ← clip(q_d + dt q̇, lower, upper)``, ``q̈_d = Δq̇ / dt``.
+
+    If any of 1–5 changed the motion, ``v ← J_f q̇_f`` (anti-windup: the virtual mass
+    keeps only the motion the reference actually made, so it does not push on into a
+    bound). With no force the
+    virtual velocity decays (time constant ``m / b``) and the reference holds still.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        limits: Limits,
+        mass: float = 2.0,  # [kg] virtual mass [E]
+        damping: float = 60.0,  # [N·s/m] virtual damping: 10 N → 0.17 m/s [E]
+        deadband: float = 1.0,  # [N] radial dead band on |F| [E]
+        force_limit: float = 40.0,  # [N] |F| used at most [E]
+        max_speed: float = 0.25,  # [m/s] virtual handle speed cap [E]
+        free_joints: Sequence[int] | None = None,  # 0-based; default J1-J4 (or all)
+        max_lead: float = 0.15,  # [rad] leash to the measured arm [E]
+        default_acceleration: float = math.radians(180.0),  # [rad/s²] if the ROM has none
+        frame: str = "handle",
+        lam: float = 0.01,  # [m] damped-least-squares damping
+    ) -> None:
+        if limits.n != robot.n:
+            raise InvalidGain(f"limits have {limits.n} joints, robot {robot.n}")
+        self.robot, self.limits, self.n, self.frame = robot, limits, robot.n, frame
+        self.mass = _check("mass", mass, 1e-3)
+        self.damping = _check("damping", damping, 0.0)
+        self.deadband = _check("deadband", deadband, 0.0)
+        self.force_limit = _check("force_limit", force_limit, 0.0)
+        self.max_speed = _check("max_speed", max_speed, 0.0)
+        self.max_lead = _check("max_lead", max_lead, 0.0)
+        self.lam2 = _check("lam", lam, 0.0) ** 2
+        if free_joints is None:
+            free_joints = range(4) if robot.n == 7 else range(robot.n)
+        self.free = np.array(sorted(set(free_joints)), dtype=int)
+        if self.free.size == 0 or self.free.min() < 0 or self.free.max() >= robot.n:
+            raise InvalidGain(f"free_joints must be 0-based indices in 0..{robot.n - 1}")
+        acc = np.where(np.isfinite(limits.acceleration), limits.acceleration, default_acceleration)
+        self.a_max: Vec = acc
+        self.a_brake: Vec = 0.5 * acc
+        self.q: Vec = np.zeros(self.n)  # reference pose [rad]
+        self.qd: Vec = np.zeros(self.n)  # reference velocity [rad/s]
+        self.qdd: Vec = np.zeros(self.n)  # reference acceleration [rad/s²]
+        self.v: Vec = np.zeros(3)  # virtual handle velocity [m/s]
+        self.force_used: Vec = np.zeros(3)  # [N] after dead band and saturation
+        self._w: Vec = np.zeros(self.n)  # scratch: the new joint velocity
+        self._w0: Vec = np.zeros(self.n)  # scratch: the same before the limits
+        self._eye = np.eye(3)
+
+    def reset(self, state: JointState) -> None:
+        """Start at the measured pose (clipped into the ROM), at rest."""
+        q = np.where(np.isfinite(state.q), state.q, 0.5 * (self.limits.lower + self.limits.upper))
+        np.clip(q, self.limits.lower, self.limits.upper, out=self.q)
+        self.qd[:] = 0.0
+        self.qdd[:] = 0.0
+        self.v[:] = 0.0
+        self.force_used[:] = 0.0
+
+    def _shape_force(self, f: Vec) -> Vec:
+        mag = float(np.linalg.norm(f))
+        out = self.force_used
+        if mag <= self.deadband:
+            out[:] = 0.0
+        else:
+            out[:] = f * (min(mag - self.deadband, self.force_limit) / mag)
+        return out
+
+    def update(self, t: float, dt: float, state: JointState) -> RefSample:
+        if not dt > 0.0:
+            return RefSample(self.q.copy(), self.qd.copy(), self.qdd.copy())
+        lim = self.limits
+        f = self._shape_force(_force(state))
+        # virtual mass-damper, semi-implicit Euler
+        self.v += (dt / self.mass) * f
+        self.v /= 1.0 + dt * self.damping / self.mass
+        sp = float(np.linalg.norm(self.v))
+        if sp > self.max_speed:
+            self.v *= self.max_speed / sp
+        # damped least squares onto the free joints, at the reference pose
+        jf = self.robot.jacobian(self.q, self.frame)[:, self.free]  # (3, k)
+        w = self._w
+        w[:] = 0.0
+        w[self.free] = jf.T @ np.linalg.solve(jf @ jf.T + self.lam2 * self._eye, self.v)
+        w_free = self._w0
+        w_free[:] = w
+        # 1-2. braking toward the ROM bounds and the leash to the measured arm
+        hi, lo = lim.upper, lim.lower
+        meas = state.q
+        if np.all(np.isfinite(meas)):
+            hi = np.minimum(hi, meas + self.max_lead)
+            lo = np.maximum(lo, meas - self.max_lead)
+        up = np.sqrt(2.0 * self.a_brake * np.maximum(hi - self.q, 0.0))
+        down = np.sqrt(2.0 * self.a_brake * np.maximum(self.q - lo, 0.0))
+        np.clip(w, -down, up, out=w)
+        # 3. velocity limit (uniform scaling keeps the direction)
+        ratio = float(np.max(np.abs(w) / lim.velocity))
+        if ratio > 1.0:
+            w /= ratio
+        # 4. acceleration limit on the change
+        dv = w - self.qd
+        ratio = float(np.max(np.abs(dv) / (self.a_max * dt)))
+        if ratio > 1.0:
+            dv /= ratio
+        w[:] = self.qd + dv
+        # 5. integrate and keep inside the ROM
+        q_new = self.q + dt * w
+        hit = (q_new < lim.lower) | (q_new > lim.upper)
+        if hit.any():
+            np.clip(q_new, lim.lower, lim.upper, out=q_new)
+            w[hit] = (q_new[hit] - self.q[hit]) / dt
+        self.qdd[:] = (w - self.qd) / dt
+        self.qd[:] = w
+        self.q[:] = q_new
+        # anti-windup: when a limit changed the motion, keep only what the reference did
+        if not np.array_equal(w, w_free):
+            self.v[:] = jf @ w[self.free]
+        return RefSample(self.q.copy(), self.qd.copy(), self.qdd.copy())
+
+
+# ---------------------------------------------------------------------- assistive
+
+
+class AssistiveMode(ReferenceGenerator):
+    """Progress along an exercise driven by the patient's effort, assisted as needed.
+
+    The exercise ``θd(·)`` is played at a *progress* ``s`` [s of trajectory time]
+    instead of the clock. The patient's effort is the handle force projected on the
+    path's direction, ``f_t = F · t̂``, with ``t̂`` the unit chord from the handle at
+    ``θd(s)`` to the handle at ``θd(s + lookahead)`` (a chord, not the velocity: it is
+    defined where the exercise is momentarily at rest, e.g. at ``s = 0`` and at the
+    turning points). Progress law, with assistance ``a ∈ [0, 1]``::
+
+        r_p = clip((f_t − f_db) / f_nom, 0, r_max)     # the patient's own rate
+        r   = r_p + a (1 − r_p)                          # robot adds a × what's missing
+        s̈  = clip((r − ṡ) / τ_s, ±s̈_max),  ṡ ← ṡ + dt s̈,  s ← s + dt ṡ
+
+    so ``a = 1`` follows the nominal timing (``ṡ ≡ 1``) whatever the patient does,
+    ``a = 0`` moves only with effort (none below the dead band ``f_db``), and in
+    between the robot supplies the fraction ``a`` of the missing rate. ``f_nom`` [N] is
+    the tangential force that earns the nominal pace; ``r_max ≤ 1`` by default, so the
+    reference is never faster than the validated exercise. Progress never goes back
+    (pushing against the path holds it). The reference is::
+
+        θd(s),   θ̇d = θd'(s) ṡ,   θ̈d = θd''(s) ṡ² + θd'(s) s̈
+
+    Start it with the arm at the exercise's start (play the approach segment of
+    ``control.references.approach`` passively first): ``θd(0)`` is where it begins.
+
+    Degenerate paths: a joint motion that does not move the handle (pronation about
+    the forearm axis, with the handle on it) has no tangent (chord < 0.1 mm), so the
+    3-axis force sensor sees no effort there and only the assistance advances it.
+    """
+
+    def __init__(
+        self,
+        trajectory: Trajectory,
+        robot: Robot,
+        assistance: float = 0.5,
+        nominal_force: float = 10.0,  # [N] tangential force for the nominal pace [E]
+        deadband: float = 1.0,  # [N] [E]
+        lookahead: float = 0.5,  # [s] of trajectory time, for the path direction
+        tau_s: float = 0.25,  # [s] progress-rate filter time constant [E]
+        max_rate: float = 1.0,  # ṡ ceiling (1 = nominal speed)
+        max_rate_change: float = 2.0,  # s̈ ceiling [1/s] [E]
+        frame: str = "handle",
+    ) -> None:
+        if trajectory.n != robot.n:
+            raise InvalidGain(f"trajectory has {trajectory.n} joints, robot {robot.n}")
+        self.trajectory, self.robot, self.n, self.frame = trajectory, robot, robot.n, frame
+        self.assistance = assistance
+        self.nominal_force = _check("nominal_force", nominal_force, 1e-6)
+        self.deadband = _check("deadband", deadband, 0.0)
+        self.lookahead = _check("lookahead", lookahead, 1e-6)
+        self.tau_s = _check("tau_s", tau_s, 1e-6)
+        self.max_rate = _check("max_rate", max_rate, 0.0, 4.0)
+        self.max_rate_change = _check("max_rate_change", max_rate_change, 1e-6)
+        self.s = 0.0  # progress [s of trajectory time]
+        self.sd = 0.0  # ṡ
+        self.sdd = 0.0  # s̈ [1/s]
+        self.effort = 0.0  # [N] last tangential force f_t
+        self.tangent: Vec = np.zeros(3)  # last unit path direction (0 if undefined)
+
+    @property
+    def assistance(self) -> float:
+        return self._a
+
+    @assistance.setter
+    def assistance(self, value: float) -> None:
+        self._a = _check("assistance", value, 0.0, 1.0)
+
+    def reset(self, state: JointState) -> None:
+        """Start at the exercise's beginning, moving at the no-effort rate ``a``."""
+        self.s = 0.0
+        self.sd = min(self._a, self.max_rate)
+        self.sdd = 0.0
+        self.effort = 0.0
+
+    @property
+    def progress(self) -> float:
+        """``s / duration`` in [0, 1]."""
+        return self.s / self.trajectory.duration
+
+    @property
+    def done(self) -> bool:
+        return self.s >= self.trajectory.duration
+
+    def update(self, t: float, dt: float, state: JointState) -> RefSample:
+        traj = self.trajectory
+        T = traj.duration
+        if not dt > 0.0:
+            q, dq, ddq = traj.evaluate(self.s)
+            return RefSample(q, dq * self.sd, ddq * (self.sd * self.sd) + dq * self.sdd)
+        q_here = traj.evaluate(self.s)[0]
+        q_ahead = traj.evaluate(min(self.s + self.lookahead, T))[0]
+        chord = self.robot.fk(q_ahead, self.frame) - self.robot.fk(q_here, self.frame)
+        length = float(np.linalg.norm(chord))
+        if length > 1e-4:
+            self.tangent[:] = chord / length
+            self.effort = float(_force(state) @ self.tangent)
+        else:
+            self.tangent[:] = 0.0
+            self.effort = 0.0
+        r_p = min(max((self.effort - self.deadband) / self.nominal_force, 0.0), self.max_rate)
+        rate = min(r_p + self._a * (1.0 - r_p), self.max_rate)
+        if self.s >= T:
+            rate = 0.0
+        sdd = (rate - self.sd) / self.tau_s
+        sdd = min(max(sdd, -self.max_rate_change), self.max_rate_change)
+        sd = self.sd + dt * sdd
+        if (rate - self.sd) * (rate - sd) < 0.0:  # do not overshoot the target rate
+            sd = rate
+            sdd = (sd - self.sd) / dt
+        s = self.s + dt * sd
+        if s >= T:
+            s, sd, sdd = T, 0.0, 0.0
+        self.s, self.sd, self.sdd = s, sd, sdd
+        q, dq, ddq = traj.evaluate(s)
+        return RefSample(q, dq * sd, ddq * (sd * sd) + dq * sdd)
