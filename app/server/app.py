@@ -1,0 +1,149 @@
+"""The FastAPI app factory: ``create_app(settings) -> FastAPI``.
+
+The lifespan, in order:
+
+1. applies the Alembic migrations (``migrate.upgrade``, idempotent at head);
+2. opens the engine and the session factory (``app.state.engine``/``.sessionmaker``);
+3. starts the control runtime, if one was given (``_start_runtime``, see below);
+
+and undoes them in reverse at shutdown. Routers, one per domain, are mounted under
+``/api/v1``; ``/healthz`` and ``/readyz`` sit at the root for probes; OpenAPI docs are
+at ``/docs``. Run it with one worker only: each worker would start its own robot loop.
+"""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from importlib.metadata import PackageNotFoundError, version
+from typing import Protocol
+
+import anyio.to_thread
+from fastapi import APIRouter, FastAPI, Request
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import JSONResponse
+from sqlalchemy import text
+from sqlalchemy.exc import SQLAlchemyError
+
+from . import errors, migrate
+from .db import make_engine, make_sessionmaker
+from .logs import REQUEST_ID_HEADER, RequestIdMiddleware
+from .routers import api_router
+from .schemas import Readiness
+from .settings import Settings
+
+__all__ = ["API_PREFIX", "Runtime", "create_app"]
+
+API_PREFIX = "/api/v1"
+
+
+class Runtime(Protocol):
+    """What the server's lifespan needs from the control runtime (and its viser bridge).
+
+    Nothing implements it yet: the runtime is the next part of issue 4. Until then
+    ``app.state.runtime`` is ``None`` and ``/readyz`` says ``"not configured"``.
+    """
+
+    def start(self) -> None: ...
+
+    def stop(self) -> None: ...
+
+    def ready(self) -> bool: ...
+
+
+def _start_runtime(app: FastAPI) -> None:
+    """HOOK for the control runtime and viser: start them here (after the database)."""
+    runtime: Runtime | None = app.state.runtime
+    if runtime is not None:
+        runtime.start()
+
+
+def _stop_runtime(app: FastAPI) -> None:
+    """HOOK: stop the runtime first at shutdown (protective stop before the DB closes)."""
+    runtime: Runtime | None = app.state.runtime
+    if runtime is not None:
+        runtime.stop()
+
+
+@asynccontextmanager
+async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
+    settings: Settings = app.state.settings
+    await anyio.to_thread.run_sync(migrate.upgrade, settings.database_url)
+    engine = make_engine(settings.database_url)
+    app.state.engine = engine
+    app.state.sessionmaker = make_sessionmaker(engine)
+    app.state.schema_head = migrate.head()
+    try:
+        _start_runtime(app)
+        try:
+            yield
+        finally:
+            _stop_runtime(app)
+    finally:
+        engine.dispose()
+
+
+def create_app(settings: Settings | None = None, *, runtime: Runtime | None = None) -> FastAPI:
+    """Build the app; nothing touches the database until the lifespan starts."""
+    settings = settings if settings is not None else Settings()
+    app = FastAPI(
+        title="exorehab",
+        summary="Robot-assisted upper-limb rehabilitation: patients, exercises, sessions.",
+        version=_version(),
+        lifespan=_lifespan,
+    )
+    app.state.settings = settings
+    app.state.runtime = runtime
+    app.add_middleware(RequestIdMiddleware)
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.cors_origins,
+            allow_methods=["GET", "POST", "PATCH", "DELETE"],
+            allow_headers=["Authorization", "Content-Type", REQUEST_ID_HEADER],
+            expose_headers=[REQUEST_ID_HEADER],
+        )
+    errors.install(app)
+    app.include_router(api_router, prefix=API_PREFIX)
+    app.include_router(_probes)
+    return app
+
+
+_probes = APIRouter(tags=["health"])
+
+
+@_probes.get("/healthz")
+def healthz() -> dict[str, str]:
+    """Liveness: the process answers."""
+    return {"status": "ok"}
+
+
+@_probes.get("/readyz", response_model=Readiness, responses={503: {"model": Readiness}})
+def readyz(request: Request) -> JSONResponse:
+    """Readiness: the database answers and is migrated, and the runtime (if any) is ready."""
+    state = request.app.state
+    try:
+        with state.engine.connect() as conn:
+            conn.execute(text("SELECT 1"))
+            revision = migrate.current(conn)
+        database = "ok"
+    except SQLAlchemyError as e:
+        database, revision = f"unreachable ({type(e).__name__})", None
+    migrated = revision is not None and revision == state.schema_head
+    runtime: Runtime | None = state.runtime
+    runtime_text = "not configured" if runtime is None else "ready" if runtime.ready() else "down"
+    ready = database == "ok" and migrated and runtime_text != "down"
+    body = Readiness(
+        ready=ready,
+        database=database,
+        migrations=f"{revision} (head {state.schema_head})",
+        runtime=runtime_text,
+    )
+    return JSONResponse(body.model_dump(), status_code=200 if ready else 503)
+
+
+def _version() -> str:
+    try:
+        return version("exorehab")
+    except PackageNotFoundError:  # pragma: no cover - running from a bare checkout
+        return "0+unknown"

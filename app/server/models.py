@@ -1,0 +1,267 @@
+"""Database tables (SQLAlchemy 2 typed declarative). The API's schemas live in ``schemas``.
+
+Tables: ``users``, ``patients``, ``exercises``, ``sessions`` (therapy sessions; the class
+is ``TherapySession`` so it never reads as an ORM session) and ``audit``.
+
+- Times are timezone-aware UTC on both SQLite and PostgreSQL (``UTCDateTime``).
+- Enumerated text columns carry a CHECK constraint with the valid values.
+- Constraint names follow ``NAMING`` so that migrations can refer to them.
+- ``audit`` is append-only: the ORM refuses to update or delete an ``AuditEntry``
+  (flush and bulk statements alike, see the listeners at the end), and the migration
+  adds database triggers that refuse it too.
+
+Imports nothing from the project.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any, ClassVar
+
+from sqlalchemy import (
+    JSON,
+    CheckConstraint,
+    DateTime,
+    Dialect,
+    Float,
+    ForeignKey,
+    Integer,
+    MetaData,
+    String,
+    Text,
+    event,
+    false,
+    true,
+)
+from sqlalchemy.orm import (
+    DeclarativeBase,
+    Mapped,
+    Mapper,
+    ORMExecuteState,
+    Session,
+    mapped_column,
+)
+from sqlalchemy.types import TypeDecorator
+
+__all__ = [
+    "ARM_SIDES",
+    "CLOCKS",
+    "EXERCISE_KINDS",
+    "MODES",
+    "NAMING",
+    "ROLES",
+    "SESSION_STATES",
+    "AuditAppendOnly",
+    "AuditEntry",
+    "Base",
+    "Exercise",
+    "Patient",
+    "TherapySession",
+    "UTCDateTime",
+    "User",
+    "utcnow",
+]
+
+ROLES = ("admin", "therapist")
+ARM_SIDES = ("right", "left")
+EXERCISE_KINDS = ("joint", "cartesian")
+"""Joint-space waypoints, or handle positions reached by inverse kinematics."""
+MODES = ("passive", "active", "assistive")
+CLOCKS = ("realtime", "fast")
+SESSION_STATES = (
+    "idle",
+    "armed",
+    "running",
+    "paused",
+    "completed",
+    "stopped",
+    "faulted",
+    "aborted",
+)
+"""``idle → armed → running ⇄ paused → completed | stopped | faulted | aborted``."""
+
+NAMING = {
+    "ix": "ix_%(column_0_label)s",
+    "uq": "uq_%(table_name)s_%(column_0_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+
+def utcnow() -> datetime:
+    return datetime.now(UTC)
+
+
+class UTCDateTime(TypeDecorator[datetime]):
+    """An aware UTC ``datetime`` in and out, whatever the backend stores."""
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            raise ValueError("naive datetime: give timezone-aware UTC times")
+        value = value.astimezone(UTC)
+        return value.replace(tzinfo=None) if dialect.name == "sqlite" else value
+
+    def process_result_value(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        if value is None:
+            return None
+        return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
+
+
+def one_of(column: str, values: tuple[str, ...]) -> CheckConstraint:
+    listed = ", ".join(f"'{v}'" for v in values)
+    return CheckConstraint(f"{column} IN ({listed})", name=column)
+
+
+class Base(DeclarativeBase):
+    metadata = MetaData(naming_convention=NAMING)
+    type_annotation_map: ClassVar[dict[Any, Any]] = {
+        datetime: UTCDateTime(),
+        dict[str, Any]: JSON(),
+        list[Any]: JSON(),
+    }
+
+
+class User(Base):
+    __tablename__ = "users"
+    __table_args__ = (one_of("role", ROLES),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    username: Mapped[str] = mapped_column(String(64), unique=True)
+    password_hash: Mapped[str] = mapped_column(String(255))
+    role: Mapped[str] = mapped_column(String(16))
+    active: Mapped[bool] = mapped_column(default=True, server_default=true())
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class Patient(Base):
+    """A pseudonymous patient: a clinic's ``code``, never a name.
+
+    One deployment serves one clinic, so ``code`` is unique in the database. The range
+    of motion is per joint (7 values, degrees), inside the device limits.
+    """
+
+    __tablename__ = "patients"
+    __table_args__ = (
+        one_of("arm_side", ARM_SIDES),
+        CheckConstraint("mas_level BETWEEN 0 AND 4", name="mas_level"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    code: Mapped[str] = mapped_column(String(32), unique=True)
+    height_m: Mapped[float] = mapped_column(Float)  # [m]
+    mass_kg: Mapped[float] = mapped_column(Float)  # [kg]
+    arm_side: Mapped[str] = mapped_column(String(8))
+    upper_arm_m: Mapped[float | None] = mapped_column(Float)  # [m]
+    forearm_m: Mapped[float | None] = mapped_column(Float)  # [m]
+    rom_lower_deg: Mapped[list[Any]] = mapped_column()  # (7,) [deg]
+    rom_upper_deg: Mapped[list[Any]] = mapped_column()  # (7,) [deg]
+    mas_level: Mapped[int] = mapped_column(Integer)  # Modified Ashworth Scale 0..4
+    notes: Mapped[str] = mapped_column(Text, default="", server_default="")
+    therapist_id: Mapped[int] = mapped_column(ForeignKey("users.id"), index=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+
+
+class Exercise(Base):
+    """A built-in exercise of the library (no owner) or a therapist's custom one.
+
+    ``definition`` holds the waypoints, e.g. ``{"t": [s...], "q_deg": [[7 values]...]}``
+    for ``kind="joint"``; its exact format belongs to the exercises API.
+    """
+
+    __tablename__ = "exercises"
+    __table_args__ = (one_of("kind", EXERCISE_KINDS),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    slug: Mapped[str] = mapped_column(String(64), unique=True)
+    name: Mapped[str] = mapped_column(String(128))
+    kind: Mapped[str] = mapped_column(String(16))
+    builtin: Mapped[bool] = mapped_column(default=False, server_default=false())
+    description: Mapped[str] = mapped_column(Text, default="", server_default="")
+    definition: Mapped[dict[str, Any]] = mapped_column()
+    owner_id: Mapped[int | None] = mapped_column(ForeignKey("users.id"), index=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+class TherapySession(Base):
+    """One therapy session: its plan, its configuration, and where it got to.
+
+    - ``exercises``: the plan, ``[{"exercise_id", "repetitions", "speed"}...]``;
+    - ``gains``: overrides of the controller's defaults; ``plant``: ``{"kind": "sim"}``
+      or ``{"kind": "hardware", "host", "port"}``;
+    - progress: ``exercise_index`` and ``repetition`` (0-based) and ``progress``
+      (0..1 of the whole plan); ``loop_health``: the runtime's last snapshot
+      (lateness, deadline misses), kept for after a crash;
+    - results: ``metrics`` (control metrics, when ended) and ``telemetry_path``, a file
+      relative to the data directory (telemetry is never stored row per sample).
+    """
+
+    __tablename__ = "sessions"
+    __table_args__ = (
+        one_of("mode", MODES),
+        one_of("clock", CLOCKS),
+        one_of("state", SESSION_STATES),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    patient_id: Mapped[int] = mapped_column(ForeignKey("patients.id"), index=True)
+    therapist_id: Mapped[int] = mapped_column(ForeignKey("users.id"), index=True)
+    mode: Mapped[str] = mapped_column(String(16))
+    exercises: Mapped[list[Any]] = mapped_column()
+    controller: Mapped[str] = mapped_column(String(64))
+    gains: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    plant: Mapped[dict[str, Any]] = mapped_column()
+    clock: Mapped[str] = mapped_column(String(16))
+    state: Mapped[str] = mapped_column(String(16), default="idle", index=True)
+    fault: Mapped[str | None] = mapped_column(Text)
+    exercise_index: Mapped[int] = mapped_column(default=0, server_default="0")
+    repetition: Mapped[int] = mapped_column(default=0, server_default="0")
+    progress: Mapped[float] = mapped_column(Float, default=0.0, server_default="0")
+    loop_health: Mapped[dict[str, Any] | None] = mapped_column()
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    started_at: Mapped[datetime | None] = mapped_column()
+    ended_at: Mapped[datetime | None] = mapped_column()
+    metrics: Mapped[dict[str, Any] | None] = mapped_column()
+    telemetry_path: Mapped[str | None] = mapped_column(String(512))
+
+
+class AuditEntry(Base):
+    """Who did what, and when. Rows are only ever added (``audit.record``)."""
+
+    __tablename__ = "audit"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    t: Mapped[datetime] = mapped_column(default=utcnow, index=True)
+    user_id: Mapped[int | None] = mapped_column(ForeignKey("users.id"), index=True)
+    action: Mapped[str] = mapped_column(String(64), index=True)
+    target: Mapped[str | None] = mapped_column(String(128))
+    detail: Mapped[dict[str, Any] | None] = mapped_column()
+
+
+class AuditAppendOnly(RuntimeError):
+    """Something tried to change or remove an audit entry."""
+
+
+@event.listens_for(AuditEntry, "before_update")
+def _refuse_audit_update(_mapper: Mapper[Any], _conn: Any, target: AuditEntry) -> None:
+    raise AuditAppendOnly(f"audit entry {target.id} cannot be changed: the audit is append-only")
+
+
+@event.listens_for(AuditEntry, "before_delete")
+def _refuse_audit_delete(_mapper: Mapper[Any], _conn: Any, target: AuditEntry) -> None:
+    raise AuditAppendOnly(f"audit entry {target.id} cannot be deleted: the audit is append-only")
+
+
+@event.listens_for(Session, "do_orm_execute")
+def _refuse_audit_bulk(state: ORMExecuteState) -> None:
+    """Bulk ``update(AuditEntry)`` / ``delete(AuditEntry)`` bypass the mapper events."""
+    if (state.is_update or state.is_delete) and any(
+        m.class_ is AuditEntry for m in state.all_mappers
+    ):
+        raise AuditAppendOnly("bulk UPDATE/DELETE of the audit is refused: it is append-only")

@@ -1,0 +1,15 @@
+"""One router per domain, mounted under ``/api/v1`` by ``app.server.app``."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from . import audit, auth, patients, users
+
+__all__ = ["api_router"]
+
+api_router = APIRouter()
+api_router.include_router(auth.router)
+api_router.include_router(users.router)
+api_router.include_router(patients.router)
+api_router.include_router(audit.router)

@@ -1,0 +1,193 @@
+"""``/patients``: pseudonymous patients with their range of motion inside the device limits.
+
+- A therapist sees, changes and deletes only their own patients; anyone else's is
+  404, exactly as if it did not exist. Admins see all and may give a patient to
+  another user (``therapist_id``).
+- Every write is validated as a whole record by ``validation.validate_patient``
+  (after a PATCH is merged), so a partial change cannot break a cross-field rule.
+- Audited: ``patient.create``, ``patient.delete``, ``patient.limits`` (range-of-motion
+  edits, old and new values), ``patient.update`` (other fields, by name only: notes
+  and body data are not copied into the audit), ``patient.reassign``.
+- A patient with sessions cannot be deleted (409): the sessions are clinical records.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, HTTPException, Response
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from .. import audit
+from ..models import Patient, TherapySession, User
+from ..schemas import (
+    IdPath,
+    LimitQuery,
+    OffsetQuery,
+    Page,
+    PatientCreate,
+    PatientPublic,
+    PatientUpdate,
+)
+from ..security import CurrentUser, SessionDep
+from ..validation import InputInvalid, device_limits, validate_patient
+
+router = APIRouter(prefix="/patients", tags=["patients"])
+
+NOT_FOUND: dict[int | str, dict[str, Any]] = {404: {"description": "not found, or not yours"}}
+LIMIT_FIELDS = ("rom_lower_deg", "rom_upper_deg")
+EDITABLE = (
+    "code",
+    "height_m",
+    "mass_kg",
+    "arm_side",
+    "upper_arm_m",
+    "forearm_m",
+    "rom_lower_deg",
+    "rom_upper_deg",
+    "mas_level",
+    "notes",
+)
+
+
+def owned_patient(patient_id: IdPath, user: CurrentUser, session: SessionDep) -> Patient:
+    """The patient, if ``user`` may see it; otherwise 404, as if it did not exist."""
+    patient = session.get(Patient, patient_id)
+    if patient is None or (user.role != "admin" and patient.therapist_id != user.id):
+        raise HTTPException(404, f"patient {patient_id} not found")
+    return patient
+
+
+OwnedPatient = Annotated[Patient, Depends(owned_patient)]
+
+
+def _owner(session: Session, user: User, therapist_id: int | None) -> int:
+    """Whom the patient belongs to: the caller, or (admins only) another active user."""
+    if therapist_id is None or therapist_id == user.id:
+        return user.id
+    if user.role != "admin":
+        raise HTTPException(403, "a therapist can only own patients themself")
+    owner = session.get(User, therapist_id)
+    if owner is None or not owner.active:
+        raise InputInvalid.one("therapist_id", f"no active user with id {therapist_id}")
+    return owner.id
+
+
+def _code_free(session: Session, code: str, patient_id: int | None = None) -> None:
+    taken = session.scalars(select(Patient.id).where(Patient.code == code)).first()
+    if taken is not None and taken != patient_id:
+        raise HTTPException(409, f"a patient with code {code!r} already exists")
+
+
+@router.get("")
+def list_patients(
+    user: CurrentUser, session: SessionDep, limit: LimitQuery = 100, offset: OffsetQuery = 0
+) -> Page[PatientPublic]:
+    query = select(Patient)
+    if user.role != "admin":
+        query = query.where(Patient.therapist_id == user.id)
+    total = session.scalar(select(func.count()).select_from(query.subquery())) or 0
+    rows = session.scalars(query.order_by(Patient.id).limit(limit).offset(offset)).all()
+    return Page(
+        items=[PatientPublic.model_validate(p) for p in rows],
+        total=total,
+        limit=limit,
+        offset=offset,
+    )
+
+
+@router.post("", status_code=201, responses={409: {"description": "code taken"}})
+def create_patient(body: PatientCreate, user: CurrentUser, session: SessionDep) -> PatientPublic:
+    lim = device_limits()
+    values: dict[str, Any] = body.model_dump(exclude={"therapist_id"})
+    if body.rom_lower_deg is None:
+        values["rom_lower_deg"] = list(lim.lower_deg)
+    if body.rom_upper_deg is None:
+        values["rom_upper_deg"] = list(lim.upper_deg)
+    validate_patient(values)
+    owner = _owner(session, user, body.therapist_id)
+    _code_free(session, body.code)
+    patient = Patient(**values, therapist_id=owner)
+    session.add(patient)
+    session.flush()
+    audit.record(
+        session,
+        user,
+        "patient.create",
+        f"patient:{patient.id}",
+        {
+            "code": patient.code,
+            "therapist_id": owner,
+            "rom_lower_deg": patient.rom_lower_deg,
+            "rom_upper_deg": patient.rom_upper_deg,
+        },
+    )
+    session.commit()
+    return PatientPublic.model_validate(patient)
+
+
+@router.get("/{patient_id}", responses=NOT_FOUND)
+def read_patient(patient: OwnedPatient) -> PatientPublic:
+    return PatientPublic.model_validate(patient)
+
+
+@router.patch("/{patient_id}", responses={**NOT_FOUND, 409: {"description": "code taken"}})
+def update_patient(
+    body: PatientUpdate, patient: OwnedPatient, user: CurrentUser, session: SessionDep
+) -> PatientPublic:
+    sent = body.model_dump(exclude_unset=True)
+    merged = {name: getattr(patient, name) for name in EDITABLE}
+    merged.update({k: v for k, v in sent.items() if k != "therapist_id"})
+    validate_patient(merged)
+    if "therapist_id" in sent:
+        owner = _owner(session, user, sent["therapist_id"])
+        if owner != patient.therapist_id:
+            audit.record(
+                session,
+                user,
+                "patient.reassign",
+                f"patient:{patient.id}",
+                {"from": patient.therapist_id, "to": owner},
+            )
+            patient.therapist_id = owner
+    if merged["code"] != patient.code:
+        _code_free(session, merged["code"], patient.id)
+    changed = [n for n in EDITABLE if merged[n] != getattr(patient, n)]
+    limits = [n for n in changed if n in LIMIT_FIELDS]
+    if limits:
+        audit.record(
+            session,
+            user,
+            "patient.limits",
+            f"patient:{patient.id}",
+            {n: {"from": getattr(patient, n), "to": merged[n]} for n in LIMIT_FIELDS},
+        )
+    others = [n for n in changed if n not in LIMIT_FIELDS]
+    if others:
+        audit.record(session, user, "patient.update", f"patient:{patient.id}", {"fields": others})
+    for name in changed:
+        setattr(patient, name, merged[name])
+    session.commit()
+    return PatientPublic.model_validate(patient)
+
+
+@router.delete(
+    "/{patient_id}",
+    status_code=204,
+    responses={**NOT_FOUND, 409: {"description": "the patient has sessions"}},
+)
+def delete_patient(patient: OwnedPatient, user: CurrentUser, session: SessionDep) -> Response:
+    sessions = session.scalar(
+        select(func.count())
+        .select_from(TherapySession)
+        .where(TherapySession.patient_id == patient.id)
+    )
+    if sessions:
+        raise HTTPException(
+            409, f"patient {patient.id} has {sessions} session(s), which are kept as records"
+        )
+    audit.record(session, user, "patient.delete", f"patient:{patient.id}", {"code": patient.code})
+    session.delete(patient)
+    session.commit()
+    return Response(status_code=204)

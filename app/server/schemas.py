@@ -1,0 +1,223 @@
+"""The API's pydantic schemas, separate from the tables (``models``).
+
+``*Create`` is what a client sends to make a thing, ``*Update`` a partial change (only
+the fields sent are applied), ``*Public`` what the API returns.
+
+Text inputs refuse NUL characters and unpaired surrogates, which no database column
+can store; numbers must be finite. Physical ranges are not repeated here: they are
+checked by ``validation`` against the plant's own limits (one source of truth), and
+errors name the field.
+
+Imports nothing from the project.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any, Generic, Literal, TypeVar
+
+from fastapi import Path, Query
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    FiniteFloat,
+    StrictInt,
+    StringConstraints,
+    model_validator,
+)
+
+__all__ = [
+    "MAX_ID",
+    "AuditPublic",
+    "Code",
+    "IdPath",
+    "LimitQuery",
+    "OffsetQuery",
+    "Page",
+    "PatientCreate",
+    "PatientPublic",
+    "PatientUpdate",
+    "Readiness",
+    "Role",
+    "Token",
+    "UserCreate",
+    "UserPublic",
+    "UserUpdate",
+    "clean_text",
+]
+
+MAX_ID = 2**31 - 1
+"""Ids are 32-bit on PostgreSQL: a larger one can only be 'not found', never a query."""
+MAX_PAGE = 500
+
+
+def clean_text(value: str) -> str:
+    if "\x00" in value:
+        raise ValueError("text must not contain NUL characters")
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError:
+        raise ValueError("text must be valid Unicode (no unpaired surrogates)") from None
+    return value
+
+
+Text = Annotated[str, AfterValidator(clean_text)]
+Role = Literal["admin", "therapist"]
+Username = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.@-]{2,63}$")]
+Code = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_-]{1,31}$")]
+"""A pseudonymous patient code (letters, digits, ``_``, ``-``): never a name."""
+Password = Annotated[str, Field(min_length=1, max_length=1024), AfterValidator(clean_text)]
+Id = Annotated[int, Field(ge=1, le=MAX_ID)]
+IdPath = Annotated[int, Path(ge=1, le=MAX_ID, description="the record's id")]
+LimitQuery = Annotated[int, Query(ge=1, le=MAX_PAGE, description="page size")]
+OffsetQuery = Annotated[int, Query(ge=0, le=10**9, description="rows to skip")]
+Notes = Annotated[str, Field(max_length=4000), AfterValidator(clean_text)]
+Degrees = list[FiniteFloat]
+
+T = TypeVar("T")
+
+
+class Page(BaseModel, Generic[T]):
+    items: list[T]
+    total: int
+    limit: int
+    offset: int
+
+
+class Token(BaseModel):
+    access_token: str
+    token_type: Literal["bearer"] = "bearer"
+
+
+# -- users ---------------------------------------------------------------------------
+
+
+class UserCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    username: Username
+    password: Password
+    role: Role = "therapist"
+
+
+class UserUpdate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    role: Role | None = None
+    active: bool | None = None
+    password: Password | None = None
+
+    @model_validator(mode="after")
+    def _no_nulls(self) -> UserUpdate:
+        _refuse_nulls(self, self.model_fields_set)
+        return self
+
+
+class UserPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    username: str
+    role: Role
+    active: bool
+    created_at: datetime
+
+
+# -- patients ------------------------------------------------------------------------
+
+PATIENT_OPTIONAL = {"upper_arm_m", "forearm_m"}
+"""Fields a PATCH may set to ``null`` (the segment length is then derived from height)."""
+
+
+class PatientCreate(BaseModel):
+    """A new patient. Lengths [m], mass [kg], range of motion per joint [deg] (7 values).
+
+    Without ``rom_lower_deg`` / ``rom_upper_deg`` the range is the device's own.
+    ``therapist_id`` (admins only) gives the patient to a therapist; by default the
+    patient belongs to whoever creates it.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    code: Code
+    height_m: FiniteFloat
+    mass_kg: FiniteFloat
+    arm_side: Literal["right", "left"]
+    upper_arm_m: FiniteFloat | None = None
+    forearm_m: FiniteFloat | None = None
+    rom_lower_deg: Degrees | None = None
+    rom_upper_deg: Degrees | None = None
+    mas_level: StrictInt = Field(description="Modified Ashworth Scale, 0..4 (1+ rounds up)")
+    notes: Notes = ""
+    therapist_id: Id | None = None
+
+
+class PatientUpdate(BaseModel):
+    """A partial change: only the fields sent are changed, then the whole is revalidated."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    code: Code | None = None
+    height_m: FiniteFloat | None = None
+    mass_kg: FiniteFloat | None = None
+    arm_side: Literal["right", "left"] | None = None
+    upper_arm_m: FiniteFloat | None = None
+    forearm_m: FiniteFloat | None = None
+    rom_lower_deg: Degrees | None = None
+    rom_upper_deg: Degrees | None = None
+    mas_level: StrictInt | None = None
+    notes: Notes | None = None
+    therapist_id: Id | None = None
+
+    @model_validator(mode="after")
+    def _no_nulls(self) -> PatientUpdate:
+        _refuse_nulls(self, self.model_fields_set - PATIENT_OPTIONAL)
+        return self
+
+
+class PatientPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    code: str
+    height_m: float
+    mass_kg: float
+    arm_side: str
+    upper_arm_m: float | None
+    forearm_m: float | None
+    rom_lower_deg: list[float]
+    rom_upper_deg: list[float]
+    mas_level: int
+    notes: str
+    therapist_id: int
+    created_at: datetime
+    updated_at: datetime
+
+
+# -- audit and health ----------------------------------------------------------------
+
+
+class AuditPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    t: datetime
+    user_id: int | None
+    action: str
+    target: str | None
+    detail: dict[str, Any] | None
+
+
+class Readiness(BaseModel):
+    ready: bool
+    database: str
+    migrations: str
+    runtime: str
+
+
+def _refuse_nulls(model: BaseModel, fields: set[str]) -> None:
+    nulls = sorted(f for f in fields if getattr(model, f) is None)
+    if nulls:
+        raise ValueError(f"{', '.join(nulls)} cannot be null: leave the field out to keep it")
