@@ -11,7 +11,8 @@ applied at start-up), ``security`` (argon2, JWT, access dependencies), ``schemas
 domain under ``/api/v1``), ``audit``, ``logs``, ``errors``, ``cli`` (``serve`` and
 ``admin create``).
 
-Imports ``plant`` (patient and device limits); never ``control`` internals yet.
+Imports ``plant`` (patient and device limits) and the public ``control`` modules
+(``trajectories``, ``references``) for the exercise library.
 """
 
 from __future__ import annotations
