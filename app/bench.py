@@ -69,8 +69,52 @@ def bench_plant() -> dict[str, float]:
     return out
 
 
+def bench_control() -> dict[str, object]:
+    """7-DoF ``update`` medians per controller, RBF scaling, and the closed loop's speed.
+
+    ``closed_loop_rtf``: simulated seconds per wall second of the full 1 kHz loop
+    (plant with patient + ``rbf-ftsmc-pp`` + the tabulated 16 s Cartesian square +
+    the runner, no recording), over the whole exercise.
+    """
+    from control.bench import bench_update
+    from control.modes import PassiveMode
+    from control.trajectories import make_exercise
+    from plant import PatientProfile, SimConfig, SimulatedPlant, load_robot
+
+    from .runner import ControlLoop
+
+    upd = bench_update("ets-marse", steps=20000)
+    scaling = {
+        str(kq): bench_update("ets-marse", ("rbf-ftsmc-pp",), 5000, rbf_centres=kq)["rbf-ftsmc-pp"]
+        for kq in (32, 128, 512, 1024)
+    }
+    from control.controllers import make_controller
+
+    robot = load_robot("ets-marse")
+    traj = make_exercise("cartesian-square", robot)
+    rtfs = []
+    for _ in range(3):
+        plant = SimulatedPlant(robot, SimConfig(), PatientProfile(), q0=traj.start)
+        loop = ControlLoop(plant, make_controller("rbf-ftsmc-pp", robot), PassiveMode(traj, 1e-3))
+        loop.start()
+        t0 = time.perf_counter()
+        loop.run(traj.duration)
+        rtfs.append(traj.duration / (time.perf_counter() - t0))
+    rtf = statistics.median(rtfs)
+    return {
+        "update_us": {k: round(v["median_us"], 2) for k, v in upd.items()},
+        "update_p99_us": {k: round(v["p99_us"], 2) for k, v in upd.items()},
+        "rbf_scaling_us": {
+            f"{kq} centres (k={int(v['k'])})": round(v["median_us"], 2) for kq, v in scaling.items()
+        },
+        "closed_loop_rtf": round(rtf, 2),
+        "closed_loop_step_us": round(1e3 / rtf, 2),
+    }
+
+
 SECTIONS: dict[str, Callable[[], dict[str, object]]] = {
     "plant": bench_plant,  # type: ignore[dict-item]
+    "control": bench_control,
 }
 
 

@@ -1,0 +1,504 @@
+"""Typed gain configurations of the named controllers, validated early.
+
+One frozen dataclass per law. Per-joint gains are tuples of length n (diagonal
+matrices stored as vectors, as in ``control.md``); the defaults are the 7-DoF values
+(for the proposed law: the paper's §4.2.2). :func:`default_gains` gives the recorded
+defaults for n = 7 and n = 2, and :func:`with_overrides` applies user overrides.
+
+Every field carries its valid range in its metadata; construction raises
+:class:`~control.base.InvalidGain` naming the gain and the range on any violation
+(negative, NaN, exponent outside its range, wrong length, unknown name).
+
+Every config also carries the *reporting* envelope ``phi0, phif, alpha`` (eq 4): the
+proposed law uses it in its transform; the others only report band violations against
+it, so "time outside the band" compares like with like.
+
+May import: ``numpy`` and ``control.base``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+import numpy as np
+
+from .base import InvalidGain
+
+__all__ = [
+    "ComputedTorqueGains",
+    "FtsmcGains",
+    "FxtsmcGains",
+    "GainConfig",
+    "NftsmcGains",
+    "PdGravityGains",
+    "default_gains",
+    "gain_ranges",
+    "with_overrides",
+]
+
+INF = math.inf
+
+J7 = tuple[float, ...]
+
+
+def _m(
+    lo: float = -INF,
+    hi: float = INF,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    joint: bool = True,
+    kind: str = "float",
+    choices: tuple[Any, ...] = (),
+    optional: bool = False,
+    doc: str = "",
+) -> dict[str, Any]:
+    """A gain field's metadata: valid range ``lo ≤ (<) x ≤ (<) hi``, kind and meaning."""
+    return dict(
+        lo=lo,
+        hi=hi,
+        lo_open=lo_open,
+        hi_open=hi_open,
+        joint=joint,
+        kind=kind,
+        choices=choices,
+        optional=optional,
+        doc=doc,
+    )
+
+
+def _range_text(m: Mapping[str, Any]) -> str:
+    if m["choices"]:
+        return "one of " + ", ".join(repr(c) for c in m["choices"])
+    lo = ("(" if m["lo_open"] else "[") + (f"{m['lo']:g}" if m["lo"] > -INF else "-inf")
+    hi = (f"{m['hi']:g}" if m["hi"] < INF else "inf") + (")" if m["hi_open"] else "]")
+    return f"{lo}, {hi}"
+
+
+def _in_range(x: float, m: Mapping[str, Any]) -> bool:
+    if math.isnan(x):
+        return False
+    lo_ok = x > m["lo"] if m["lo_open"] else x >= m["lo"]
+    hi_ok = x < m["hi"] if m["hi_open"] else x <= m["hi"]
+    return lo_ok and hi_ok
+
+
+class GainConfig:
+    """Mixin: field validation for the frozen gain dataclasses below."""
+
+    def __post_init__(self) -> None:
+        n: int | None = None
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            m = f.metadata
+            if not m:
+                continue
+            v = getattr(self, f.name)
+            if v is None and m["optional"]:
+                continue
+            where = f"{type(self).__name__}.{f.name}"
+            if m["choices"]:
+                if v not in m["choices"]:
+                    raise InvalidGain(f"{where} = {v!r}: must be {_range_text(m)}")
+                continue
+            vals = v if m["joint"] else (v,)
+            if m["joint"]:
+                if not isinstance(v, tuple) or len(v) == 0:
+                    raise InvalidGain(f"{where} must be a non-empty tuple (one value per joint)")
+                if n is None:
+                    n = len(v)
+                elif len(v) != n:
+                    raise InvalidGain(f"{where} has {len(v)} values; the other gains have {n}")
+            for x in vals:
+                if isinstance(x, bool) or not isinstance(x, int | float | np.floating | np.integer):
+                    raise InvalidGain(f"{where} = {v!r}: not a number")
+                if m["kind"] == "int" and float(x) != int(x):
+                    raise InvalidGain(f"{where} = {v!r}: must be an integer")
+                if not _in_range(float(x), m):
+                    raise InvalidGain(f"{where} = {v!r}: must be in {_range_text(m)} ({m['doc']})")
+        self._check()
+
+    def _check(self) -> None:
+        """Cross-field constraints (override in a subclass)."""
+
+    @property
+    def n(self) -> int:
+        return len(self.phi0)  # type: ignore[attr-defined]
+
+    def _cross(self, name_a: str, name_b: str, what: str) -> None:
+        """Require ``a_i > b_i`` for every joint."""
+        a, b = getattr(self, name_a), getattr(self, name_b)
+        if not all(x > y for x, y in zip(a, b, strict=True)):
+            raise InvalidGain(
+                f"{type(self).__name__}: need {name_a} > {name_b} ({what}); "
+                f"got {name_a}={a!r}, {name_b}={b!r}"
+            )
+
+
+def _j(*v: float) -> J7:
+    return tuple(float(x) for x in v)
+
+
+# shared by every config (each class gets its own Field objects)
+_PHI0_D, _PHIF_D, _ALPHA_D = _j(*[0.1] * 7), _j(*[0.01] * 7), _j(*[2.0] * 7)
+_PHI0_M = _m(0.0, lo_open=True, doc="envelope start φ0 [rad], eq 4")
+_PHIF_M = _m(0.0, lo_open=True, doc="envelope floor φf [rad], eq 4")
+_ALPHA_M = _m(0.0, 1e4, lo_open=True, doc="envelope rate α [1/s], eq 4")
+_HOLD_M = _m(
+    0.0,
+    10.0,
+    joint=False,
+    doc="[s] how long a non-finite sample holds the last finite command before zero",
+)
+
+
+@dataclass(frozen=True)
+class FtsmcGains(GainConfig):
+    """The composed law: ``rbf-ftsmc-pp`` (eq 37), ``ftsmc-pp`` and ``ftsmc``.
+
+    Defaults (7-DoF): the paper's §4.2.2 gains. ``beta4`` (undefined in the paper) is
+    mapped to the per-joint adaptation rate of eq 44: ``L⁻¹ = Γ = β4 / ⟨‖φ‖²⟩`` with
+    ``rate_normalise`` (default), so that ``dN̂_i/dt ≈ β4_i s_i`` whatever the network
+    layout, or ``Γ = β4`` literally without it (``control.rbf`` says why). ``delta``
+    is the band-edge margin of the transform (``control.performance``). ``s_max``
+    optionally saturates s where it enters the reaching law and the adaptation (a
+    sampled-data safeguard: ``ρ′(s)`` grows without bound for ν1* > 1); ``inf`` = the
+    paper's law. The ``rbf_*``, ``adaptation``, ``rate_normalise``, ``sigma_mod`` and
+    ``w_max`` fields only matter for ``rbf-ftsmc-pp``. ``sigma_mod = 0``,
+    ``w_max = inf`` and ``s_max = inf`` (the law as printed) are the reproduction's
+    defaults; sessions should set ``sigma_mod`` and ``w_max`` (see ``control.rbf``).
+    The 2-DoF defaults are in ``_TWO_DOF`` (see the comment there).
+    """
+
+    k: J7 = field(
+        default=_j(100, 100, 100, 150, 500, 400, 600),
+        metadata=_m(0.0, lo_open=True, doc="K of eq 10"),
+    )
+    lam: J7 = field(
+        default=_j(45, 45, 45, 35, 20, 20, 10), metadata=_m(0.0, lo_open=True, doc="Λ of eq 10")
+    )
+    gamma1: J7 = field(
+        default=_j(*[1.2] * 7), metadata=_m(1.0, 10.0, lo_open=True, doc="γ1* of eq 11, > 1")
+    )
+    gamma2: J7 = field(
+        default=_j(*[0.6] * 7),
+        metadata=_m(0.0, 1.0, lo_open=True, hi_open=True, doc="γ2* of eq 12, in (0, 1)"),
+    )
+    mu: J7 = field(
+        default=_j(*[0.3] * 7),
+        metadata=_m(0.0, 1.0, lo_open=True, hi_open=True, doc="μ of eq 25, in (0, 1)"),
+    )
+    nu1: J7 = field(
+        default=_j(*[1.7] * 7), metadata=_m(1.0, 10.0, lo_open=True, doc="ν1* of eq 27, > 1")
+    )
+    nu2: J7 = field(
+        default=_j(*[0.7] * 7),
+        metadata=_m(0.0, 1.0, lo_open=True, hi_open=True, doc="ν2* of eq 28, in (0, 1)"),
+    )
+    beta1: J7 = field(
+        default=_j(*[1.0] * 7), metadata=_m(0.0, lo_open=True, doc="β1 of eq 26, > 0")
+    )
+    beta2: J7 = field(
+        default=_j(*[1.0] * 7), metadata=_m(0.0, lo_open=True, doc="β2 of eq 26, > 0")
+    )
+    beta3: J7 = field(default=_j(*[1.0] * 7), metadata=_m(0.0, doc="β3 of eq 26, >= 0"))
+    beta4: J7 = field(
+        default=_j(*[0.3] * 7), metadata=_m(0.0, 1e6, doc="adaptation rate Γ of eq 44, >= 0")
+    )
+    rate_normalise: bool = field(
+        default=True,
+        metadata=_m(
+            joint=False,
+            choices=(True, False),
+            doc="Γ_i = β4_i / mean ‖φ_(i)‖² (True) or Γ = β4 (False)",
+        ),
+    )
+    s_max: J7 = field(
+        default=_j(*[INF] * 7),
+        metadata=_m(
+            0.0, lo_open=True, doc="|s| saturation where s enters eq 26 and eq 44 (inf = none)"
+        ),
+    )
+    phi0: J7 = field(default=_PHI0_D, metadata=_PHI0_M)
+    phif: J7 = field(default=_PHIF_D, metadata=_PHIF_M)
+    alpha: J7 = field(default=_ALPHA_D, metadata=_ALPHA_M)
+    delta: float = field(
+        default=0.05,
+        metadata=_m(
+            0.0,
+            1.0,
+            lo_open=True,
+            hi_open=True,
+            joint=False,
+            doc="band clip margin δ: |e/φ| <= 1 - δ in eq 8",
+        ),
+    )
+    adaptation: str = field(
+        default="paper",
+        metadata=_m(
+            joint=False,
+            choices=("paper", "lyapunov"),
+            doc="eq 44 as printed, or with the RΦD⁻¹ factor restored",
+        ),
+    )
+    sigma_mod: float = field(
+        default=0.0, metadata=_m(0.0, 1e4, joint=False, doc="σ-modification rate [1/s]")
+    )
+    w_max: float = field(
+        default=INF, metadata=_m(0.0, lo_open=True, joint=False, doc="projection radius of ‖Ŵ‖_F")
+    )
+    rbf_layout: str = field(
+        default="structured",
+        metadata=_m(joint=False, choices=("structured", "full"), doc="see control.rbf"),
+    )
+    rbf_centres: int = field(
+        default=128,
+        metadata=_m(
+            1, 20000, joint=False, kind="int", doc="position centres k_q (structured) or k (full)"
+        ),
+    )
+    rbf_vel_centres: int = field(
+        default=5,
+        metadata=_m(
+            0, 50, joint=False, kind="int", doc="per-joint velocity centres m_v (structured)"
+        ),
+    )
+    rbf_width: float = field(
+        default=1.5,
+        metadata=_m(0.0, 100.0, lo_open=True, joint=False, doc="σ / mean nearest-centre distance"),
+    )
+    rbf_qd_box: J7 | None = field(
+        default=None,
+        metadata=_m(
+            0.0,
+            lo_open=True,
+            optional=True,
+            doc="velocity box ±[rad/s] (None: 0.5 × velocity limit)",
+        ),
+    )
+    rbf_q_lo: J7 | None = field(
+        default=None, metadata=_m(optional=True, doc="position box low [rad] (None: limits)")
+    )
+    rbf_q_hi: J7 | None = field(
+        default=None, metadata=_m(optional=True, doc="position box high [rad] (None: limits)")
+    )
+    nan_hold_s: float = field(default=0.05, metadata=_HOLD_M)
+
+    def _check(self) -> None:
+        self._cross("phi0", "phif", "eq 4: φ0 > φf")
+
+
+@dataclass(frozen=True)
+class NftsmcGains(GainConfig):
+    """Controller 1 of §4.1, eq 49 (non-singular fast terminal SMC).
+
+    The paper prints no gains (it cites [55]); these are our tuning (``default_gains``
+    records the 2-DoF set). ``ed_floor`` is the singularity guard: the factor
+    ``|ė|^(1−α2)`` multiplying the reaching terms uses ``max(|ė|, ed_floor)``.
+    """
+
+    lam1: J7 = field(default=_j(*[1.0] * 7), metadata=_m(0.0, doc="λ1 of s̄, >= 0"))
+    lam2: J7 = field(default=_j(*[0.05] * 7), metadata=_m(0.0, lo_open=True, doc="λ2 of s̄, > 0"))
+    alpha1: J7 = field(
+        default=_j(*[2.0] * 7), metadata=_m(1.0, 10.0, lo_open=True, doc="α1* > α2*")
+    )
+    alpha2: J7 = field(
+        default=_j(*[1.5] * 7),
+        metadata=_m(1.0, 2.0, lo_open=True, hi_open=True, doc="α2* in (1, 2)"),
+    )
+    k1: J7 = field(default=_j(*[5.0] * 7), metadata=_m(0.0, doc="K1 (sig^0.5), >= 0"))
+    k2: J7 = field(default=_j(*[5.0] * 7), metadata=_m(0.0, doc="K2 (sig^1.5), >= 0"))
+    k3: J7 = field(default=_j(*[0.5] * 7), metadata=_m(0.0, doc="K3 (sign), >= 0"))
+    ed_floor: J7 = field(
+        default=_j(*[1e-3] * 7), metadata=_m(0.0, lo_open=True, doc="|ė| floor [rad/s]")
+    )
+    phi0: J7 = field(default=_PHI0_D, metadata=_PHI0_M)
+    phif: J7 = field(default=_PHIF_D, metadata=_PHIF_M)
+    alpha: J7 = field(default=_ALPHA_D, metadata=_ALPHA_M)
+    nan_hold_s: float = field(default=0.05, metadata=_HOLD_M)
+
+    def _check(self) -> None:
+        self._cross("phi0", "phif", "eq 4: φ0 > φf")
+        self._cross("alpha1", "alpha2", "eq 49: α2* < α1*")
+
+
+@dataclass(frozen=True)
+class FxtsmcGains(GainConfig):
+    """Controller 2 of §4.1, eq 50 (fixed-time SMC), with the ``D θ̈d`` erratum fixed.
+
+    The paper prints no gains (it cites [56]); these are our tuning. ``e_floor`` is
+    the singularity guard: ``|e|^(δ1−1)`` uses ``max(|e|, e_floor)``.
+    """
+
+    lam1: J7 = field(default=_j(*[2.0] * 7), metadata=_m(0.0, doc="λ1 (sig^δ1), >= 0"))
+    lam2: J7 = field(default=_j(*[2.0] * 7), metadata=_m(0.0, doc="λ2 (sig^δ2), >= 0"))
+    lam3: J7 = field(default=_j(*[10.0] * 7), metadata=_m(0.0, doc="λ3 (linear), >= 0"))
+    delta1: J7 = field(
+        default=_j(*[0.5] * 7),
+        metadata=_m(0.0, 1.0, lo_open=True, hi_open=True, doc="δ1* in (0, 1)"),
+    )
+    delta2: J7 = field(default=_j(*[1.5] * 7), metadata=_m(1.0, 10.0, lo_open=True, doc="δ2* > 1"))
+    k1: J7 = field(default=_j(*[5.0] * 7), metadata=_m(0.0, doc="K1 (sig^0.5), >= 0"))
+    k2: J7 = field(default=_j(*[5.0] * 7), metadata=_m(0.0, doc="K2 (sig^1.5), >= 0"))
+    k3: J7 = field(default=_j(*[10.0] * 7), metadata=_m(0.0, doc="K3 (linear), >= 0"))
+    e_floor: J7 = field(
+        default=_j(*[1e-3] * 7), metadata=_m(0.0, lo_open=True, doc="|e| floor [rad]")
+    )
+    phi0: J7 = field(default=_PHI0_D, metadata=_PHI0_M)
+    phif: J7 = field(default=_PHIF_D, metadata=_PHIF_M)
+    alpha: J7 = field(default=_ALPHA_D, metadata=_ALPHA_M)
+    nan_hold_s: float = field(default=0.05, metadata=_HOLD_M)
+
+    def _check(self) -> None:
+        self._cross("phi0", "phif", "eq 4: φ0 > φf")
+
+
+@dataclass(frozen=True)
+class PdGravityGains(GainConfig):
+    """PD + gravity compensation: ``τ = −Kp e − Kd ė + G(q)`` (a reference baseline)."""
+
+    kp: J7 = field(default=_j(400, 400, 200, 200, 50, 50, 50), metadata=_m(0.0, doc="Kp [N·m/rad]"))
+    kd: J7 = field(
+        default=_j(20, 20, 10, 10, 2.5, 2.5, 2.5), metadata=_m(0.0, doc="Kd [N·m·s/rad]")
+    )
+    phi0: J7 = field(default=_PHI0_D, metadata=_PHI0_M)
+    phif: J7 = field(default=_PHIF_D, metadata=_PHIF_M)
+    alpha: J7 = field(default=_ALPHA_D, metadata=_ALPHA_M)
+    nan_hold_s: float = field(default=0.05, metadata=_HOLD_M)
+
+
+@dataclass(frozen=True)
+class ComputedTorqueGains(GainConfig):
+    """Computed torque: ``τ = D(θ̈d − Kd ė − Kp e) + C q̇ + G (+ F)`` (full model).
+
+    Default ``Kp = ω²``, ``Kd = 2ω`` with ω = 20 rad/s (critically damped);
+    ``friction`` adds the model's ``F(q̇)``.
+    """
+
+    kp: J7 = field(default=_j(*[400.0] * 7), metadata=_m(0.0, doc="Kp [1/s²]"))
+    kd: J7 = field(default=_j(*[40.0] * 7), metadata=_m(0.0, doc="Kd [1/s]"))
+    friction: bool = field(
+        default=True, metadata=_m(joint=False, choices=(True, False), doc="add F(q̇)")
+    )
+    phi0: J7 = field(default=_PHI0_D, metadata=_PHI0_M)
+    phif: J7 = field(default=_PHIF_D, metadata=_PHIF_M)
+    alpha: J7 = field(default=_ALPHA_D, metadata=_ALPHA_M)
+    nan_hold_s: float = field(default=0.05, metadata=_HOLD_M)
+
+
+GAIN_TYPES: dict[str, type[GainConfig]] = {
+    "rbf-ftsmc-pp": FtsmcGains,
+    "ftsmc-pp": FtsmcGains,
+    "ftsmc": FtsmcGains,
+    "nftsmc": NftsmcGains,
+    "fxtsmc": FxtsmcGains,
+    "pd-gravity": PdGravityGains,
+    "computed-torque": ComputedTorqueGains,
+}
+
+# 2-DoF defaults (the paper prints none for its simulation), chosen once by a coarse
+# per-law grid (one rule for every law: least IAE on the seed scenario with and
+# without a bounded step disturbance, subject to max|τ| <= 200 N·m and TV/s <= 1000
+# N·m/s per joint), and recorded here. ``exorehab compare --tune`` re-tunes every law
+# around these values with one equal-budget procedure (``app.studies.tune``).
+# Summed IAE [rad·s] of the chosen points: rbf-ftsmc-pp 0.0145, nftsmc 0.0437,
+# fxtsmc 0.0031, pd-gravity 0.0087, computed-torque 0.0110. The proposed law's gains
+# are shared by its two variants.
+_PROPOSED_2DOF: dict[str, Any] = dict(
+    k=(200.0, 200.0), lam=(90.0, 90.0), beta1=(0.3, 0.3), beta2=(0.3, 0.3)
+)
+_TWO_DOF: dict[str, dict[str, Any]] = {
+    # 4-D X and real Coriolis at the seed's speeds: the full layout (control.rbf), over
+    # the seed trajectory's region (eqs 51-52) with >= 0.5 rad margin
+    "rbf-ftsmc-pp": dict(
+        _PROPOSED_2DOF,
+        rbf_layout="full",
+        rbf_centres=256,
+        rbf_qd_box=(2.0, 2.0),
+        rbf_q_lo=(-0.5, 0.5),
+        rbf_q_hi=(2.0, 2.75),
+    ),
+    "ftsmc-pp": dict(_PROPOSED_2DOF),
+    "ftsmc": dict(_PROPOSED_2DOF),
+    "nftsmc": dict(lam2=0.2, k1=1.0, k2=1.0, k3=0.0),
+    "fxtsmc": dict(lam1=2.0, lam2=2.0, lam3=20.0, k1=5.0, k2=5.0, k3=80.0),
+    "pd-gravity": dict(kp=6400.0, kd=80.0),
+    "computed-torque": dict(kp=1600.0, kd=80.0),
+}
+
+C = TypeVar("C", bound=GainConfig)
+
+
+def gain_ranges(cls: type[GainConfig]) -> dict[str, str]:
+    """``{gain: "valid range (meaning)"}`` of a config class."""
+    return {
+        f.name: f"{_range_text(f.metadata)} ({f.metadata['doc']})"
+        for f in dataclasses.fields(cls)  # type: ignore[arg-type]
+        if f.metadata
+    }
+
+
+def _normalise(cls: type[GainConfig], name: str, value: Any, n: int) -> Any:
+    f = {f.name: f for f in dataclasses.fields(cls)}[name]  # type: ignore[arg-type]
+    m = f.metadata
+    if m["choices"] or not m["joint"]:
+        if m["kind"] == "int" and isinstance(value, float) and value.is_integer():
+            return int(value)
+        return value
+    if value is None and m["optional"]:
+        return None
+    if isinstance(value, str | bytes | Mapping):
+        raise InvalidGain(f"{cls.__name__}.{name} = {value!r}: not a number")
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidGain(f"{cls.__name__}.{name} = {value!r}: not a number") from None
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise InvalidGain(f"{cls.__name__}.{name} has shape {arr.shape}; need a scalar or ({n},)")
+    return tuple(float(x) for x in arr)
+
+
+def with_overrides(gains: C, **overrides: Any) -> C:
+    """A copy of ``gains`` with ``overrides`` (scalars broadcast to every joint).
+
+    Unknown names raise :class:`InvalidGain` listing the valid ones.
+    """
+    cls = type(gains)
+    valid = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
+    unknown = sorted(set(overrides) - set(valid))
+    if unknown:
+        raise InvalidGain(f"unknown gain(s) {unknown} for {cls.__name__}; valid: {valid}")
+    n = gains.n
+    norm = {k: _normalise(cls, k, v, n) for k, v in overrides.items()}
+    return dataclasses.replace(gains, **norm)  # type: ignore[type-var]
+
+
+def default_gains(name: str, n: int) -> GainConfig:
+    """The recorded defaults of controller ``name`` for an n-joint robot (n = 7 or 2)."""
+    try:
+        cls = GAIN_TYPES[name]
+    except KeyError:
+        raise InvalidGain(
+            f"unknown controller {name!r}; choose one of {list(GAIN_TYPES)}"
+        ) from None
+    base = cls()
+    if n == 7:
+        return base
+    if n != 2:
+        raise InvalidGain(
+            f"no recorded default gains for n = {n} joints (have 7 and 2); "
+            "pass every per-joint gain explicitly"
+        )
+    # shrink every per-joint default to its first two joints, then apply the 2-DoF set
+    shrunk: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        v = getattr(base, f.name)
+        if f.metadata.get("joint") and isinstance(v, tuple):
+            shrunk[f.name] = v[:2]
+    g = dataclasses.replace(base, **shrunk)  # type: ignore[type-var]
+    return with_overrides(g, **_TWO_DOF[name])
