@@ -90,12 +90,30 @@ class RealtimeClock:
 
 @dataclass
 class LoopStats:
-    """Loop health: lateness of each wake-up past its deadline, and misses."""
+    """Loop health: lateness of each wake-up past its deadline, and misses.
+
+    ``recent`` is a preallocated ring of the last ``len(recent)`` lateness values [s]
+    (no growth on the 1 kHz path); ``lateness`` keeps every value only if asked.
+    """
 
     cycles: int = 0
     missed: int = 0  # cycles whose work ended after the next deadline
     lateness_max_s: float = 0.0
     lateness: list[float] = field(default_factory=list)  # filled only if requested
+    recent: Vec = field(default_factory=lambda: np.zeros(2000))
+
+    def health(self, dt: float) -> dict[str, float]:
+        """p50/p99/max lateness [µs] over the recent window, misses and cycles."""
+        m = min(self.cycles, self.recent.size)
+        w = self.recent[:m] if m else np.zeros(1)
+        return {
+            "cycles": self.cycles,
+            "missed_deadlines": self.missed,
+            "lateness_p50_us": round(float(np.percentile(w, 50)) * 1e6, 1),
+            "lateness_p99_us": round(float(np.percentile(w, 99)) * 1e6, 1),
+            "lateness_max_us": round(self.lateness_max_s * 1e6, 1),
+            "period_ms": dt * 1e3,
+        }
 
 
 class Recorder:
@@ -174,7 +192,7 @@ class ControlLoop:
         self.stats = LoopStats()
         self._keep_lateness = keep_lateness
         self.t = 0.0  # loop time [s] since start
-        self._t0 = 0.0
+        self._t0 = self._next = 0.0
         self.last_state: JointState | None = None
         self.last_tau = np.zeros(plant.n)
 
@@ -187,7 +205,7 @@ class ControlLoop:
         s = self.plant.read()
         self.ref.reset(s)
         self.controller.reset(s)
-        self._t0 = self.clock.now()
+        self._t0 = self._next = self.clock.now()
         self.t = 0.0
         self.last_state = s
         return s
@@ -225,19 +243,30 @@ class ControlLoop:
         self._pace()
 
     def _pace(self) -> None:
+        """Wait for the next period's start; after an overrun, skip the missed slots.
+
+        The schedule keeps its phase: a cycle that ends after the next start misses
+        the slots it overran (counted in ``missed``) instead of running a burst of
+        back-to-back cycles to catch up (which would sample the plant faster than
+        the period). The safety layer is told how many slots were missed.
+        """
         st = self.stats
         st.cycles += 1
         self.t = st.cycles * self.dt
-        deadline = self._t0 + self.t
-        if self.clock.now() > deadline:  # the work itself overran the period
-            st.missed += 1
-            if self.safety is not None:
-                self.safety.deadline(True, self.t)
-        elif self.safety is not None:
-            self.safety.deadline(False, self.t)
+        self._next += self.dt
+        now = self.clock.now()
+        missed = 0
+        if now > self._next:  # the work (or a pause of this process) overran
+            missed = int((now - self._next) / self.dt) + 1
+            self._next += missed * self.dt
+            st.missed += missed
+        if self.safety is not None:
+            self.safety.deadline(missed, self.t)
+        deadline = self._next
         woke = self.clock.wait_until(deadline)
         late = woke - deadline
         st.lateness_max_s = max(st.lateness_max_s, late)
+        st.recent[st.cycles % st.recent.size] = late
         if self._keep_lateness:
             st.lateness.append(late)
 

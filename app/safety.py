@@ -11,7 +11,7 @@ Every control period the runtime calls, in this order::
 Faults (each latches, with a reason in plain words): e-stop; NaN/Inf or stale sensor
 data; position beyond the patient's range of motion (plus a margin); velocity over
 the limit; a band violation (``|q − q_ref| ≥ φ``) lasting longer than ``band_fault_s``;
-repeated deadline misses; a non-finite controller output.
+a control-loop stall or too many missed periods; a non-finite controller output.
 
 The **protective stop** (every fault but the e-stop) first holds the arm where the
 fault found it (PD + the robot's gravity model, within the torque limits) for
@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -79,7 +80,8 @@ class SafetyConfig:
     position_margin: float = math.radians(3.0)  # [rad] beyond the ROM before a fault
     stale_periods: int = 5  # fresh samples missing in a row before a fault
     band_fault_s: float = 0.2  # [s] sustained band violation before a fault
-    max_consecutive_misses: int = 5  # deadline misses in a row
+    max_missed_per_s: int = 50  # missed control periods within any 1 s window
+    max_gap_s: float = 0.02  # [s] one overrun that long leaves the arm uncontrolled
     hold_s: float = 0.3  # [s] controlled hold before torque off
     hold_kp: Vec | None = None  # [N·m/rad]; default: full torque at 0.2 rad
     hold_kd: Vec | None = None  # [N·m·s/rad]; default: kp / 20
@@ -133,7 +135,7 @@ class Safety:
         self._last_seq: int | None = None
         self._stale_count = 0
         self._band_run = np.zeros(self.n)
-        self._misses = 0
+        self._miss_log: deque[tuple[float, int]] = deque()
         self._hold_q: Vec | None = None
         self._hold_until = 0.0
         self.band_violation_samples = 0
@@ -175,17 +177,33 @@ class Safety:
         self.fault = None
         self._stale_count = 0
         self._band_run[:] = 0.0
-        self._misses = 0
+        self._miss_log.clear()
         self._hold_q = None
 
-    def deadline(self, missed: bool, t: float) -> None:
-        """Report one period's deadline outcome; repeated misses trip."""
-        self._misses = self._misses + 1 if missed else 0
-        if self._misses >= self.config.max_consecutive_misses and self.ok:
+    def deadline(self, missed: int, t: float) -> None:
+        """Report how many control periods this cycle overran (0 = on time).
+
+        Trips when one overrun leaves the arm uncontrolled for ``max_gap_s`` or more,
+        or when more than ``max_missed_per_s`` periods are missed within 1 s.
+        """
+        if missed <= 0:
+            return
+        c = self.config
+        self._miss_log.append((t, missed))
+        while self._miss_log and self._miss_log[0][0] < t - 1.0:
+            self._miss_log.popleft()
+        recent = sum(m for _, m in self._miss_log)
+        if not self.ok:
+            return
+        if missed * self.dt >= c.max_gap_s:
             self.trip(
                 FaultCode.DEADLINE,
-                f"the control loop missed {self._misses} deadlines in a row",
+                f"the control loop stalled for {missed * self.dt * 1e3:.0f} ms",
                 t,
+            )
+        elif recent > c.max_missed_per_s:
+            self.trip(
+                FaultCode.DEADLINE, f"the control loop missed {recent} periods within one second", t
             )
 
     # ---------------------------------------------------------------- checks

@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from importlib.metadata import PackageNotFoundError, version
-from typing import Protocol
+from typing import Any, Protocol
 
 import anyio.to_thread
 from fastapi import APIRouter, FastAPI, Request
@@ -40,7 +40,7 @@ API_PREFIX = "/api/v1"
 class Runtime(Protocol):
     """What the server's lifespan needs from the control runtime (and its viser bridge).
 
-    Nothing implements it yet: the runtime is the next part of issue 4. Until then
+    :class:`app.runtime.manager.RuntimeManager` implements it; with ``runtime=None``
     ``app.state.runtime`` is ``None`` and ``/readyz`` says ``"not configured"``.
     """
 
@@ -83,9 +83,23 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         engine.dispose()
 
 
-def create_app(settings: Settings | None = None, *, runtime: Runtime | None = None) -> FastAPI:
-    """Build the app; nothing touches the database until the lifespan starts."""
+_DEFAULT_RUNTIME: Any = object()
+
+
+def create_app(
+    settings: Settings | None = None, *, runtime: Runtime | None = _DEFAULT_RUNTIME
+) -> FastAPI:
+    """Build the app; nothing touches the database until the lifespan starts.
+
+    ``runtime``: by default the real control runtime
+    (:class:`app.runtime.manager.RuntimeManager`); ``None`` runs the server without
+    one (sessions then answer 503 to actions, and ``/readyz`` says so).
+    """
     settings = settings if settings is not None else Settings()
+    if runtime is _DEFAULT_RUNTIME:
+        from ..runtime.manager import RuntimeManager
+
+        runtime = RuntimeManager(settings)
     app = FastAPI(
         title="exorehab",
         summary="Robot-assisted upper-limb rehabilitation: patients, exercises, sessions.",

@@ -89,7 +89,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     sys.stdout.flush()
     configure_logging()
     uvicorn.run(
-        create_app(settings),
+        create_app(settings),  # with the control runtime
         host=settings.host,
         port=settings.port,
         workers=1,  # one robot loop: never more than one worker

@@ -138,12 +138,47 @@ def test_torque_is_clamped_and_nonfinite_output_trips(ets) -> None:
     assert np.isfinite(plant.tau_applied).all()
 
 
-def test_repeated_deadline_misses_trip(ets) -> None:
+def test_deadline_overruns_trip_on_a_long_stall_or_many_misses(ets) -> None:
     _, _, _, safety = _loop(ets)
-    for k in range(4):
-        safety.deadline(True, k * 1e-3)
-    safety.deadline(False, 0.004)
-    assert safety.ok  # not consecutive
-    for k in range(5):
-        safety.deadline(True, k * 1e-3)
+    for k in range(40):  # 40 isolated single misses in one second: tolerated
+        safety.deadline(1, k * 0.02)
+    assert safety.ok
+    for k in range(12):  # then 12 more within the same second: > 50
+        safety.deadline(1, 0.8 + k * 1e-3)
     assert safety.fault is not None and safety.fault.code is FaultCode.DEADLINE
+    assert "within one second" in safety.fault.message
+    _, _, _, safety = _loop(ets)
+    safety.deadline(19, 1.0)  # a 19 ms overrun: still under the 20 ms gap
+    assert safety.ok
+    safety.deadline(25, 2.0)
+    assert safety.fault is not None and "stalled for 25 ms" in safety.fault.message
+
+
+def test_loop_skips_missed_slots_instead_of_bursting(ets) -> None:
+    """After a stall the loop resumes on its phase, one cycle per period."""
+    from app.runner import ControlLoop
+
+    class StallClock:
+        def __init__(self) -> None:
+            self.now_s, self.waits = 0.0, []
+
+        def now(self) -> float:
+            return self.now_s
+
+        def wait_until(self, deadline: float) -> float:
+            self.waits.append(deadline)
+            self.now_s = max(self.now_s, deadline)
+            return self.now_s
+
+    robot = ets
+    plant = SimulatedPlant(robot, SimConfig(), PatientProfile(), q0=Q0)
+    fixed = RefSample(Q0, np.zeros(7), np.zeros(7))
+    clock = StallClock()
+    loop = ControlLoop(plant, PDGravity(robot), FnRef(lambda t, s: fixed), clock=clock)
+    loop.start()
+    loop.cycle()
+    clock.now_s += 0.0075  # the process was descheduled for 7.5 ms
+    loop.cycle()
+    loop.cycle()
+    assert loop.stats.missed == 7
+    assert np.allclose(np.diff(clock.waits), [0.008, 0.001], atol=1e-12)

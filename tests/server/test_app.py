@@ -20,8 +20,13 @@ def test_healthz_and_readyz(client):
         "ready": True,
         "database": "ok",
         "migrations": "0001 (head 0001)",
-        "runtime": "not configured",
+        "runtime": "ready",  # the default app carries the control runtime
     }
+
+
+def test_readyz_without_a_runtime(settings):
+    with TestClient(create_app(settings, runtime=None)) as client:
+        assert client.get("/readyz").json()["runtime"] == "not configured"
 
 
 def test_readyz_is_503_when_the_database_is_unreachable(client, app, tmp_path):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from . import audit, auth, exercises, patients, users
+from . import audit, auth, exercises, patients, sessions, users
 
 __all__ = ["api_router"]
 
@@ -13,4 +13,5 @@ api_router.include_router(auth.router)
 api_router.include_router(users.router)
 api_router.include_router(patients.router)
 api_router.include_router(exercises.router)
+api_router.include_router(sessions.router)
 api_router.include_router(audit.router)

@@ -1,0 +1,33 @@
+"""What a session asks the control process for. Plain data: it is pickled across."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = ["PlanItem", "SessionSpec"]
+
+
+@dataclass(frozen=True)
+class PlanItem:
+    exercise_id: str
+    repetitions: int = 1
+    speed: float = 1.0
+    definition: dict[str, Any] | None = None  # a custom exercise's stored definition
+
+
+@dataclass(frozen=True)
+class SessionSpec:
+    session_id: int
+    mode: str  # passive | active | assistive
+    plan: tuple[PlanItem, ...]
+    controller: str
+    gains: dict[str, Any] = field(default_factory=dict)
+    plant: dict[str, Any] = field(default_factory=lambda: {"kind": "sim"})
+    clock: str = "realtime"  # realtime | fast
+    patient: dict[str, Any] = field(default_factory=dict)  # PatientProfile fields
+    rom_lower_deg: tuple[float, ...] | None = None
+    rom_upper_deg: tuple[float, ...] | None = None
+    q0: tuple[float, ...] | None = None  # where the simulated arm rests at start [rad]
+    assistance: float = 0.5  # assistive mode's level in [0, 1]
+    heartbeat_timeout_s: float = 0.5

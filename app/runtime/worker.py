@@ -1,0 +1,403 @@
+"""The control process of one session.
+
+It owns the plant, the controller and the safety layer; the server only sends it
+commands and reads what it publishes. Every period (1 kHz)::
+
+    commands (pipe) → ControlLoop.cycle (read → safety → controller → safety → write)
+                    → frame into the shared-memory ring → status every 50 ms
+
+Session states (the server checks legality before sending a command):
+``armed`` (plant configured, brakes on) → ``running`` ⇄ ``paused`` → ``completed`` |
+``stopped`` | ``faulted``. ``stop`` holds the reference for ``HOLD_S`` then turns
+torque off; ``estop`` turns torque off within the period and latches; a safety fault
+holds, then turns torque off (``faulted``). ``rearm`` clears the latch and returns to
+``armed``: nothing moves until ``start``.
+
+Heartbeat: the server sends ``hb`` every 100 ms. If none arrives for
+``heartbeat_timeout_s``, or the pipe breaks (the server died), the process turns
+torque off at once and exits: motion never outlives its supervisor.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import time
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from control.base import RefSample
+from control.controllers import make_controller, pretrained_rbf
+from control.gains import FtsmcGains, default_gains, with_overrides
+from control.metrics import MetricsAccumulator
+from control.modes import ActiveMode, AssistiveMode, PassiveMode
+from control.performance import Envelope
+from control.references import Limits, approach
+from control.trajectories import Piecewise, Trajectory
+from plant import JointState, Lifecycle, PatientProfile, SimConfig, SimulatedPlant, load_robot
+
+from ..runner import ControlLoop, FastClock, RealtimeClock
+from ..safety import FaultCode, Safety, SafetyConfig
+from .spec import PlanItem, SessionSpec
+from .telemetry import FrameRing
+
+__all__ = ["STATES", "main"]
+
+Vec = npt.NDArray[np.float64]
+STATES = ("idle", "armed", "running", "paused", "completed", "stopped", "faulted", "aborted")
+CODE = {s: i for i, s in enumerate(STATES)}
+HOLD_S = 0.5  # [s] reference hold before torque off, on stop and on completion
+STATUS_EVERY_S = 0.05
+
+
+def build_trajectory(item: PlanItem, robot: Any) -> Trajectory:
+    """One plan item's whole reference (repetitions at speed), from code or its definition."""
+    from app.server.exercises import Entry, builtin_specs, session_trajectory
+    from app.server.models import Exercise
+
+    if item.definition is None:
+        entry = Entry(item.exercise_id, spec=builtin_specs()[item.exercise_id])
+    else:
+        entry = Entry(
+            item.exercise_id, row=Exercise(slug=item.exercise_id, definition=item.definition)
+        )
+    return session_trajectory(entry, robot, item.speed, item.repetitions)
+
+
+class SessionReference:
+    """The session's reference: approach + plan, played by the mode; pause and hold.
+
+    Implements the runner's ``RefSource``. Times are loop times [s] on the dt grid.
+    """
+
+    def __init__(self, spec: SessionSpec, robot: Any, limits: Limits, dt: float) -> None:
+        self.spec, self.robot, self.limits, self.dt = spec, robot, limits, dt
+        self.items = [build_trajectory(it, robot) for it in spec.plan]
+        self.mode: Any = None
+        self.segments: list[tuple[float, float, int, float]] = []  # start, end, item, cycle
+        self.duration = 0.0
+        self._hold: RefSample | None = None
+        self._paused_at: float | None = None
+        self._shift = 0.0
+        self._last: RefSample | None = None
+        self._tau = 0.0
+        self._t0 = 0.0
+
+    def reset(self, state: JointState) -> None:
+        """Build the plan from the measured pose: approach, items, approaches between."""
+        parts: list[Trajectory] = []
+        q = np.asarray(state.q, float)
+        t = 0.0
+        self.segments = []
+        for i, traj in enumerate(self.items):
+            move = approach(traj, q).move
+            parts.append(move)
+            t += move.duration
+            cycle = traj.duration / max(1, self.spec.plan[i].repetitions)
+            self.segments.append((t, t + traj.duration, i, cycle))
+            parts.append(traj)
+            t += traj.duration
+            q = traj.end
+        whole = Piecewise(parts)
+        self.duration = whole.duration
+        sm = self.spec.mode
+        if sm == "passive":
+            self.mode = PassiveMode(whole, self.dt)
+        elif sm == "active":
+            self.mode = ActiveMode(self.robot, self.limits)
+        else:
+            self.mode = AssistiveMode(whole, self.robot, self.spec.assistance)
+        self.mode.reset(state)
+        self._t0 = float(state.t)
+        self._hold, self._paused_at, self._shift, self._tau = None, None, 0.0, 0.0
+
+    def update(self, t: float, dt: float, state: JointState) -> RefSample:
+        if self._hold is not None:
+            return self._hold
+        self._tau = t - self._shift
+        ref = self.mode.update(self._t0 + self._tau, dt, state)
+        self._last = ref
+        return ref
+
+    def hold(self) -> None:
+        """Freeze the reference where it is, at rest."""
+        last = self._last
+        if last is not None and self._hold is None:
+            z = np.zeros_like(last.q)
+            self._hold = RefSample(last.q.copy(), z, z.copy())
+
+    def pause(self, t: float) -> None:
+        self.hold()
+        self._paused_at = t
+
+    def resume(self, t: float) -> None:
+        if self._paused_at is not None:
+            self._shift += t - self._paused_at
+        self._paused_at, self._hold = None, None
+
+    @property
+    def done(self) -> bool:
+        if self.spec.mode == "assistive":
+            return bool(self.mode is not None and self.mode.done)
+        return self._tau >= self.duration
+
+    def progress(self) -> tuple[float, int, int]:
+        """``(fraction of the plan, exercise index, repetition)`` (0-based)."""
+        frac = min(1.0, self._tau / self.duration) if self.duration > 0 else 0.0
+        idx, rep = 0, 0
+        for start, end, i, cycle in self.segments:
+            if self._tau >= start:
+                idx = i
+                rep = (
+                    int(min(self._tau, end - 1e-9) - start) // 1
+                    if cycle <= 0
+                    else int((min(self._tau, end - 1e-9) - start) // cycle)
+                )
+        return frac, idx, max(0, rep)
+
+
+class Worker:
+    def __init__(self, conn: Connection, spec: SessionSpec, ring: FrameRing) -> None:
+        self.conn, self.spec, self.ring = conn, spec, ring
+        patient = PatientProfile(**spec.patient) if spec.patient else PatientProfile()
+        self.robot = robot = load_robot("ets-marse", patient)
+        self.dt = 1e-3
+        lo = np.radians(spec.rom_lower_deg) if spec.rom_lower_deg else None
+        hi = np.radians(spec.rom_upper_deg) if spec.rom_upper_deg else None
+        self.limits = Limits.for_patient(robot, lower=lo, upper=hi)
+        q0 = np.asarray(spec.q0, float) if spec.q0 else np.radians([0, 20, 0, 60, 0, 0, 0])
+        if spec.plant.get("kind", "sim") != "sim":
+            raise ValueError("this runtime drives the simulated plant only")
+        self.plant = SimulatedPlant(
+            robot, SimConfig(dt=self.dt), patient, q0=np.clip(q0, robot.lower, robot.upper)
+        )
+        gains = default_gains(spec.controller, robot.n)
+        if spec.gains:
+            gains = with_overrides(gains, **spec.gains)
+        rbf = None
+        if spec.controller == "rbf-ftsmc-pp" and isinstance(gains, FtsmcGains):
+            rbf, _ = pretrained_rbf(robot, gains)
+            if math.isinf(gains.w_max) and "w_max" not in spec.gains:
+                # sessions bound the adaptive weights (projection), the studies do not
+                gains = with_overrides(gains, w_max=3.0 * float(np.linalg.norm(rbf.weights)) + 1.0)
+        self.gains = gains
+        self.controller = make_controller(spec.controller, robot, gains=gains, rbf=rbf)
+        env = Envelope(gains.phi0, gains.phif, gains.alpha)  # type: ignore[attr-defined]
+        self.envelope = env
+        self.safety = Safety(
+            SafetyConfig.for_robot(robot, lower=self.limits.lower, upper=self.limits.upper),
+            robot,
+            self.dt,
+        )
+        self.clock = FastClock() if spec.clock == "fast" else RealtimeClock()
+        self.ref = SessionReference(spec, robot, self.limits, self.dt)
+        self.loop = ControlLoop(
+            self.plant,
+            self.controller,
+            self.ref,
+            safety=self.safety,
+            phi=lambda t: env.at(t)[0],
+            clock=self.clock,
+        )
+        self.state = "armed"
+        self.fault: str | None = None
+        self.latched = False
+        self.metrics = MetricsAccumulator(robot.n)
+        self.q_min = np.full(robot.n, np.inf)
+        self.q_max = np.full(robot.n, -np.inf)
+        self._hold_until: float | None = None
+        self.estop_at: float | None = None
+        self.session_t = 0.0  # [s] the session's own clock: frame times, monotonic
+        self.t_base = 0.0
+        self.started = False
+        self._last_hb = time.monotonic()
+        self._last_status = 0.0
+        self._exit = False
+        self.plant.configure()
+
+    # ---------------------------------------------------------------- commands
+    def handle(self, msg: dict[str, Any]) -> None:
+        cmd = msg.get("cmd")
+        t = self.loop.t
+        if cmd == "hb":
+            self._last_hb = time.monotonic()
+        elif cmd == "start" and self.state == "armed":
+            self.safety.reset()
+            self.metrics.reset()
+            self.loop = ControlLoop(
+                self.plant,
+                self.controller,
+                self.ref,
+                safety=self.safety,
+                phi=self.loop.phi,
+                clock=self.clock,
+            )
+            self.loop.start()
+            self.t_base = self.session_t
+            self.started = True
+            self._set("running")
+        elif cmd == "pause" and self.state == "running":
+            self.ref.pause(t)
+            self._set("paused")
+        elif cmd == "resume" and self.state == "paused":
+            self.ref.resume(t)
+            self._set("running")
+        elif cmd == "stop" and self.state in ("running", "paused"):
+            self.ref.hold()
+            self._hold_until = t + HOLD_S
+            self._pending = "stopped"
+        elif cmd == "stop" and self.state == "armed":
+            self._set("stopped")
+        elif cmd == "estop":
+            self.safety.estop(t, msg.get("who", "operator"))
+            self._torque_off()
+            self.estop_at = self.session_t
+            self.latched = True
+            self.fault = "emergency stop pressed: torque off, latched until re-armed"
+            self._set("stopped")
+        elif cmd == "rearm" and self.state in ("stopped", "faulted"):
+            self.safety.rearm()
+            self.latched = False
+            self.fault = None
+            self._set("armed")
+        elif cmd == "shutdown":
+            self._torque_off()
+            self._exit = True
+        self._send_status(force=True)
+
+    def _torque_off(self) -> None:
+        if self.plant.lifecycle is Lifecycle.ACTIVE:
+            self.plant.deactivate()
+
+    def _set(self, state: str) -> None:
+        """Enter ``state`` and publish the full status at once (the server waits on it)."""
+        self.state = state
+        self.conn.send(self.status())
+
+    # ---------------------------------------------------------------- loop
+    def tick(self) -> None:
+        st = self.state
+        if st in ("running", "paused"):
+            self.loop.cycle()
+            s, t = self.loop.last_state, self.loop.t - self.dt
+            assert s is not None
+            ref = self.ref._last if self.ref._hold is None else self.ref._hold
+            phi = self.envelope.at(t)[0]
+            self.session_t = self.t_base + t + self.dt
+            if ref is not None:
+                self.ring.write(
+                    self.t_base + t,
+                    CODE[st],
+                    s.q,
+                    ref.q,
+                    phi,
+                    self.loop.last_tau,
+                    self.controller.diag.s,
+                )
+                if np.isfinite(s.q).all():
+                    self.metrics.add(t, s.q - ref.q, self.loop.last_tau, phi)
+                    np.minimum(self.q_min, s.q, out=self.q_min)
+                    np.maximum(self.q_max, s.q, out=self.q_max)
+            if not self.safety.ok and self.safety.fault is not None and not self.latched:
+                if self.safety.torque_off:
+                    self.fault = self.safety.fault.message
+                    self._set("faulted")
+            elif self._hold_until is not None and t >= self._hold_until:
+                self._hold_until = None
+                self._torque_off()
+                self._set(self._pending)
+            elif st == "running" and self.ref.done and self._hold_until is None:
+                self.ref.hold()
+                self._hold_until = t + HOLD_S
+                self._pending = "completed"
+        else:  # armed / stopped / faulted / completed: brakes on, keep watching
+            if self.started:  # keep the record going while braked: q, zero torque
+                s = self.plant.read()
+                nan = np.full(self.robot.n, np.nan)
+                self.ring.write(
+                    self.session_t, CODE[st], s.q, nan, nan, np.zeros(self.robot.n), nan
+                )
+                self.session_t += self.dt
+            time.sleep(self.dt)
+        if self.state == "completed":
+            self._exit = True
+
+    def status(self) -> dict[str, Any]:
+        frac, idx, rep = self.ref.progress() if self.ref.segments else (0.0, 0, 0)
+        s = self.loop.last_state
+        m = self.metrics.result().as_dict() if self.metrics.count > 1 else None
+        if m is not None:
+            m["rom_min_deg"] = np.degrees(self.q_min).round(2).tolist()
+            m["rom_max_deg"] = np.degrees(self.q_max).round(2).tolist()
+        return {
+            "type": "status",
+            "state": self.state,
+            "fault": self.fault,
+            "latched": self.latched,
+            "progress": round(frac, 4),
+            "exercise_index": idx,
+            "repetition": rep,
+            "t": round(self.session_t, 4),
+            "estop_at": self.estop_at,
+            "pid": os.getpid(),
+            "q": None if s is None else np.asarray(s.q).round(6).tolist(),
+            "loop": self.loop.stats.health(self.dt),
+            "metrics": m,
+        }
+
+    def _send_status(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if force or now - self._last_status >= STATUS_EVERY_S:
+            self._last_status = now
+            self.conn.send(self.status())
+
+    def run(self) -> None:
+        self._set("armed")
+        self._send_status(force=True)
+        timeout = self.spec.heartbeat_timeout_s
+        try:
+            while not self._exit:
+                while self.conn.poll():
+                    self.handle(self.conn.recv())
+                if time.monotonic() - self._last_hb > timeout:
+                    self._lost("the server stopped answering (heartbeat lost)")
+                    return
+                self.tick()
+                self._send_status()
+        except (EOFError, BrokenPipeError, ConnectionResetError, OSError):
+            self._lost("the connection to the server broke")
+            return
+        self._send_status(force=True)
+
+    def _lost(self, why: str) -> None:
+        """Supervisor gone: torque off now (brakes), then leave at once.
+
+        ``os._exit`` skips the interpreter's slow teardown: with the server gone there
+        is nobody to report to, and the arm is already braked.
+        """
+        self.safety.trip(FaultCode.SUPERVISOR, why, self.loop.t, hold=False)
+        self._torque_off()
+        self.fault = why
+        with contextlib.suppress(Exception):
+            self._set("faulted")
+        os._exit(3)
+
+
+def main(conn: Connection, spec: SessionSpec, ring_name: str, n: int) -> None:
+    """Entry point of the control process (``multiprocessing`` spawn target)."""
+    ring = FrameRing(n, name=ring_name)
+    try:
+        try:
+            worker = Worker(conn, spec, ring)
+        except Exception as exc:  # report any set-up failure in words
+            conn.send({"type": "error", "message": f"{type(exc).__name__}: {exc}"})
+            return
+        worker.run()
+    finally:
+        ring.shm.close()
+        with contextlib.suppress(Exception):
+            conn.close()

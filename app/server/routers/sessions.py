@@ -1,0 +1,439 @@
+"""Sessions: plan, run and review a therapy session (``/api/v1/sessions``).
+
+- ``POST /``: create (``idle``), validated against the patient: every exercise
+  against the patient's range of motion and predicted torque, the controller name
+  and its gain overrides.
+- ``POST /{id}/start|pause|resume|stop|estop|rearm``: drive the state machine
+  ``idle → armed → running ⇄ paused → completed | stopped | faulted | aborted``. An
+  action not allowed in the current state answers 409 saying why. ``estop`` is
+  accepted in every state. ``rearm`` never restarts motion: ``start`` must follow.
+- ``GET /{id}``: state, fault (plain words), progress and loop health;
+  ``GET /{id}/metrics``; ``GET /{id}/telemetry?format=csv|parquet`` (100 Hz);
+  ``WS /{id}/stream?token=…``: live frames at ~30 Hz.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import math
+from typing import Annotated, Any, Literal
+
+import jwt
+from fastapi import APIRouter, Depends, HTTPException, Query, Request, WebSocket
+from fastapi.responses import Response
+from pydantic import BaseModel, ConfigDict, Field
+from sqlalchemy import select
+from starlette.websockets import WebSocketDisconnect
+
+from control.base import InvalidGain
+from control.controllers import CONTROLLER_NAMES
+from control.gains import default_gains, with_overrides
+from control.trajectories import TrajectoryError
+
+from ...runtime.manager import ACTIONS, RuntimeManager, RuntimeUnavailable
+from ...runtime.spec import PlanItem, SessionSpec
+from ...runtime.telemetry import GROUPS, read_telemetry
+from ...runtime.worker import STATES
+from .. import audit
+from .. import exercises as ex
+from ..models import Patient, TherapySession, User
+from ..schemas import IdPath, Page
+from ..security import CurrentUser, SessionDep, decode_token
+
+router = APIRouter(prefix="/sessions", tags=["sessions"])
+
+
+class PlanEntry(BaseModel):
+    exercise_id: str = Field(min_length=1, max_length=64)
+    repetitions: int = Field(1, ge=1, le=100)
+    speed: float = Field(1.0, gt=0.0, le=4.0)
+
+
+class PlantSpec(BaseModel):
+    kind: Literal["sim", "hardware"] = "sim"
+    host: str | None = Field(None, max_length=255)
+    port: int | None = Field(None, ge=1, le=65535)
+
+
+class SessionCreate(BaseModel):
+    patient_id: int = Field(ge=1)
+    mode: Literal["passive", "active", "assistive"] = "passive"
+    exercises: list[PlanEntry] = Field(min_length=1, max_length=20)
+    controller: str = "rbf-ftsmc-pp"
+    gains: dict[str, float | list[float] | str] = Field(default_factory=dict, max_length=40)
+    plant: PlantSpec = Field(default_factory=lambda: PlantSpec(kind="sim", host=None, port=None))
+    clock: Literal["realtime", "fast"] = "realtime"
+    assistance: float = Field(0.5, ge=0.0, le=1.0)
+
+
+class SessionPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    patient_id: int
+    therapist_id: int
+    mode: str
+    exercises: list[dict[str, Any]]
+    controller: str
+    gains: dict[str, Any]
+    plant: dict[str, Any]
+    clock: str
+    state: str
+    fault: str | None
+    progress: float
+    exercise_index: int
+    repetition: int
+    loop_health: dict[str, Any] | None
+    live: bool = False
+    latched: bool = False
+    control_pid: int | None = None  # the session's control process, while it lives
+
+
+def _runtime(request: Request) -> RuntimeManager:
+    rt = request.app.state.runtime
+    if not isinstance(rt, RuntimeManager):
+        raise HTTPException(503, "the control runtime is not configured on this server")
+    return rt
+
+
+RuntimeDep = Annotated[RuntimeManager, Depends(_runtime)]
+
+
+def owned_session(session_id: IdPath, user: CurrentUser, db: SessionDep) -> TherapySession:
+    row = db.get(TherapySession, session_id)
+    if row is None or (user.role != "admin" and row.therapist_id != user.id):
+        raise HTTPException(404, f"session {session_id} not found")
+    return row
+
+
+OwnedSession = Annotated[TherapySession, Depends(owned_session)]
+
+
+def _public(row: TherapySession, rt: RuntimeManager | None) -> SessionPublic:
+    out = SessionPublic.model_validate(row)
+    proc = rt.get(row.id) if rt is not None else None
+    if proc is not None and proc.proc.is_alive():
+        st = proc.status
+        out.live = True
+        out.control_pid = proc.proc.pid
+        out.state = proc.state
+        out.fault = st.get("fault", out.fault)
+        out.latched = bool(st.get("latched", False))
+        out.progress = float(st.get("progress", out.progress))
+        out.exercise_index = int(st.get("exercise_index", out.exercise_index))
+        out.repetition = int(st.get("repetition", out.repetition))
+        if st.get("loop") is not None:
+            out.loop_health = {
+                **(out.loop_health or {}),
+                **st["loop"],
+                "q": st.get("q"),
+                "t": st.get("t"),
+            }
+    return out
+
+
+def _validate_gains(controller: str, gains: dict[str, Any]) -> None:
+    if controller not in CONTROLLER_NAMES:
+        raise HTTPException(
+            422, f"unknown controller {controller!r}; choose one of {', '.join(CONTROLLER_NAMES)}"
+        )
+    try:
+        with_overrides(default_gains(controller, 7), **gains)
+    except InvalidGain as exc:
+        raise HTTPException(422, f"invalid gains for {controller}: {exc}") from None
+
+
+@router.post("", status_code=201, response_model=SessionPublic)
+def create_session(
+    body: SessionCreate, user: CurrentUser, db: SessionDep, request: Request
+) -> SessionPublic:
+    patient = db.get(Patient, body.patient_id)
+    if patient is None or (user.role != "admin" and patient.therapist_id != user.id):
+        raise HTTPException(404, f"patient {body.patient_id} not found")
+    if body.plant.kind == "hardware":
+        raise HTTPException(
+            422,
+            "the hardware plant is not available on this server yet "
+            "(the network link to the robot is a separate issue); use "
+            '{"kind": "sim"}',
+        )
+    _validate_gains(body.controller, body.gains)
+    problems: list[str] = []
+    for i, item in enumerate(body.exercises):
+        entry = ex.find(db, user, item.exercise_id)
+        if entry is None:
+            raise HTTPException(422, f"exercises[{i}]: unknown exercise {item.exercise_id!r}")
+        try:
+            report = ex.validate_for_patient(entry, patient, item.speed, item.repetitions)
+        except TrajectoryError as exc:
+            raise HTTPException(422, f"exercises[{i}] ({item.exercise_id}): {exc}") from None
+        problems += [f"{item.exercise_id}: {v.message}" for v in report.violations]
+    if problems:
+        raise HTTPException(422, "the plan does not fit this patient: " + "; ".join(problems))
+    row = TherapySession(
+        patient_id=patient.id,
+        therapist_id=patient.therapist_id,
+        mode=body.mode,
+        exercises=[e.model_dump() for e in body.exercises],
+        controller=body.controller,
+        gains=dict(body.gains),
+        plant=body.plant.model_dump(exclude_none=True),
+        clock=body.clock,
+        state="idle",
+    )
+    row.loop_health = {"assistance": body.assistance}
+    db.add(row)
+    db.flush()
+    audit.record(
+        db,
+        user,
+        "session.create",
+        f"session:{row.id}",
+        {
+            "patient_id": patient.id,
+            "controller": body.controller,
+            "gains": dict(body.gains),
+            "mode": body.mode,
+        },
+    )
+    db.commit()
+    rt = request.app.state.runtime
+    return _public(row, rt if isinstance(rt, RuntimeManager) else None)
+
+
+@router.get("", response_model=Page[SessionPublic])
+def list_sessions(
+    user: CurrentUser,
+    db: SessionDep,
+    request: Request,
+    limit: Annotated[int, Query(ge=1, le=200)] = 50,
+    offset: Annotated[int, Query(ge=0, le=10**9)] = 0,
+    patient_id: Annotated[int | None, Query(ge=1)] = None,
+) -> Page[SessionPublic]:
+    q = select(TherapySession)
+    if user.role != "admin":
+        q = q.where(TherapySession.therapist_id == user.id)
+    if patient_id is not None:
+        q = q.where(TherapySession.patient_id == patient_id)
+    rows = list(db.scalars(q.order_by(TherapySession.id.desc())))
+    rt = request.app.state.runtime
+    rtm = rt if isinstance(rt, RuntimeManager) else None
+    items = [_public(r, rtm) for r in rows[offset : offset + limit]]
+    return Page(items=items, total=len(rows), limit=limit, offset=offset)
+
+
+@router.get("/{session_id}", response_model=SessionPublic)
+def get_session(row: OwnedSession, request: Request) -> SessionPublic:
+    rt = request.app.state.runtime
+    return _public(row, rt if isinstance(rt, RuntimeManager) else None)
+
+
+def _spec(row: TherapySession, db: Any, user: User, q0: Any = None) -> SessionSpec:
+    patient = db.get(Patient, row.patient_id)
+    plan = []
+    for item in row.exercises:
+        entry = ex.find(db, user, item["exercise_id"])
+        if entry is None:
+            raise HTTPException(409, f"exercise {item['exercise_id']!r} no longer exists")
+        definition = dict(entry.row.definition) if entry.row is not None else None
+        plan.append(
+            PlanItem(
+                item["exercise_id"], int(item["repetitions"]), float(item["speed"]), definition
+            )
+        )
+    return SessionSpec(
+        session_id=row.id,
+        mode=row.mode,
+        plan=tuple(plan),
+        controller=row.controller,
+        gains=dict(row.gains or {}),
+        plant=dict(row.plant),
+        clock=row.clock,
+        patient=dict(
+            height_m=patient.height_m,
+            mass_kg=patient.mass_kg,
+            arm_side=patient.arm_side,
+            upper_arm_m=patient.upper_arm_m,
+            forearm_m=patient.forearm_m,
+            mas_level=patient.mas_level,
+        ),
+        rom_lower_deg=tuple(patient.rom_lower_deg),
+        rom_upper_deg=tuple(patient.rom_upper_deg),
+        q0=tuple(q0) if q0 is not None else None,
+        assistance=float((row.loop_health or {}).get("assistance", 0.5)),
+    )
+
+
+@router.post(
+    "/{session_id}/{action}",
+    response_model=SessionPublic,
+    responses={409: {"description": "not allowed in the current state"}},
+)
+def act(
+    row: OwnedSession, action: str, user: CurrentUser, db: SessionDep, rt: RuntimeDep
+) -> SessionPublic:
+    if action not in ACTIONS:
+        raise HTTPException(404, f"unknown action {action!r}; actions: {', '.join(ACTIONS)}")
+    proc = rt.get(row.id)
+    live = proc is not None and proc.proc.is_alive()
+    state = proc.state if live and proc is not None else row.state
+    if state not in ACTIONS[action]:
+        raise HTTPException(
+            409,
+            f"cannot {action} a session that is {state}; {action} is "
+            f"allowed when {' or '.join(ACTIONS[action])}",
+        )
+    audit.record(db, user, f"session.{action}", f"session:{row.id}", {"from": state})
+    db.commit()
+    try:
+        if action == "estop" and not live:
+            pass  # nothing is moving: recorded, nothing to stop
+        elif action in ("start", "rearm") and not live:
+            last_q = (row.loop_health or {}).get("q")
+            rt.launch(_spec(row, db, user, last_q))
+            if action == "start":
+                rt.command(row.id, "start", user.username)
+        else:
+            rt.command(row.id, action, user.username)
+    except RuntimeUnavailable as exc:
+        raise HTTPException(
+            503, f"the control runtime could not {action} the session: {exc}"
+        ) from None
+    db.refresh(row)
+    return _public(row, rt)
+
+
+@router.get("/{session_id}/metrics")
+def session_metrics(row: OwnedSession, request: Request) -> dict[str, Any]:
+    rt = request.app.state.runtime
+    proc = rt.get(row.id) if isinstance(rt, RuntimeManager) else None
+    m = (
+        proc.status.get("metrics")
+        if proc is not None and proc.status.get("metrics")
+        else row.metrics
+    )
+    duration = None
+    if row.started_at is not None and row.ended_at is not None:
+        duration = (row.ended_at - row.started_at).total_seconds()
+    return {
+        "session_id": row.id,
+        "state": proc.state if proc is not None else row.state,
+        "control": m,
+        "exercises": row.exercises,
+        "repetitions_done": (row.repetition + 1) if row.state == "completed" else row.repetition,
+        "exercise_index": row.exercise_index,
+        "range_of_motion_deg": None
+        if not m
+        else {"min": m.get("rom_min_deg"), "max": m.get("rom_max_deg")},
+        "duration_s": duration,
+    }
+
+
+@router.get("/{session_id}/telemetry")
+def session_telemetry(
+    row: OwnedSession,
+    request: Request,
+    format: Annotated[Literal["csv", "parquet"], Query()] = "csv",
+) -> Response:
+    rt = request.app.state.runtime
+    if not isinstance(rt, RuntimeManager):
+        raise HTTPException(503, "the control runtime is not configured on this server")
+    path = rt.telemetry_path(row.id)
+    if not path.with_suffix(".json").exists():
+        raise HTTPException(404, f"session {row.id} has no telemetry yet")
+    _cols, rows = read_telemetry(path)
+    n = 7
+    table: dict[str, Any] = {
+        "t": rows[:, 0],
+        "state": [STATES[int(s)] if 0 <= s < len(STATES) else "?" for s in rows[:, 1]],
+    }
+    for gi, g in enumerate(GROUPS):
+        block = rows[:, 2 + gi * n : 2 + (gi + 1) * n]
+        for j in range(n):
+            table[f"{g}{j + 1}"] = block[:, j]
+        if g == "q_ref":
+            q = rows[:, 2 : 2 + n]
+            for j in range(n):
+                table[f"e{j + 1}"] = q[:, j] - block[:, j]
+    fname = f"session-{row.id}-telemetry"
+    if format == "parquet":
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        buf = io.BytesIO()
+        pq.write_table(pa.table(table), buf)
+        return Response(
+            buf.getvalue(),
+            media_type="application/vnd.apache.parquet",
+            headers={"Content-Disposition": f'attachment; filename="{fname}.parquet"'},
+        )
+    names = list(table)
+    out = io.StringIO()
+    out.write(",".join(names) + "\n")
+    data = [table[k] for k in names]
+    for i in range(rows.shape[0]):
+        out.write(
+            ",".join(x[i] if isinstance(x[i], str) else repr(float(x[i])) for x in data) + "\n"
+        )
+    return Response(
+        out.getvalue(),
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="{fname}.csv"'},
+    )
+
+
+@router.websocket("/{session_id}/stream")
+async def stream(websocket: WebSocket, session_id: int, token: str = "") -> None:
+    """Live frames at ~30 Hz: ``{state, fault, progress, loop, columns?, frames}``.
+
+    Browsers cannot set headers on a WebSocket, so the bearer token comes as
+    ``?token=``. A missing/invalid token or a session the user may not see closes
+    the socket with code 4401 / 4404 before any data.
+    """
+    app = websocket.app
+    try:
+        claims = decode_token(token, app.state.settings)
+        uid = int(claims["sub"])
+    except (jwt.InvalidTokenError, KeyError, ValueError):
+        await websocket.close(code=4401, reason="login required")
+        return
+    with app.state.sessionmaker() as db:
+        user = db.get(User, uid)
+        row = db.get(TherapySession, session_id)
+        allowed = (
+            user is not None
+            and user.active
+            and row is not None
+            and (user.role == "admin" or row.therapist_id == user.id)
+        )
+    if not allowed:
+        await websocket.close(code=4404, reason="session not found")
+        return
+    rt = app.state.runtime
+    await websocket.accept()
+    from ...runtime.telemetry import frame_columns
+
+    await websocket.send_json({"columns": frame_columns(7), "state_names": list(STATES)})
+    last = -1
+    try:
+        while True:
+            if not isinstance(rt, RuntimeManager):
+                await websocket.send_json({"state": "unavailable"})
+                break
+            last, frames = rt.frames_since(session_id, last)
+            proc = rt.get(session_id)
+            st = proc.status if proc is not None else {}
+            await websocket.send_json(
+                {
+                    "state": proc.state if proc is not None else None,
+                    "fault": st.get("fault"),
+                    "progress": st.get("progress"),
+                    "latched": st.get("latched"),
+                    "loop": st.get("loop"),
+                    "frames": [[x if math.isfinite(x) else None for x in f] for f in frames],
+                }
+            )
+            await asyncio.sleep(1 / 30)
+    except (WebSocketDisconnect, RuntimeError):
+        return
