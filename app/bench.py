@@ -112,9 +112,17 @@ def bench_control() -> dict[str, object]:
     }
 
 
+def _bench_runtime() -> dict[str, object]:
+    """See :mod:`app.bench_runtime` (a real server, 2 × 60 s of the realtime loop)."""
+    from .bench_runtime import bench_runtime
+
+    return bench_runtime()
+
+
 SECTIONS: dict[str, Callable[[], dict[str, object]]] = {
     "plant": bench_plant,  # type: ignore[dict-item]
     "control": bench_control,
+    "runtime": _bench_runtime,
 }
 
 

@@ -130,6 +130,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .server.cli import register as register_server
 
     register_server(sub)  # serve, admin create
+    from .server.backup import register as register_backup
+
+    register_backup(sub)  # backup --out FILE, restore FILE
 
     return parser
 

@@ -101,16 +101,29 @@ class LoopStats:
     lateness_max_s: float = 0.0
     lateness: list[float] = field(default_factory=list)  # filled only if requested
     recent: Vec = field(default_factory=lambda: np.zeros(2000))
+    #: lateness histogram over the whole run, 1 µs bins, the last bin ≥ 50 ms
+    hist: npt.NDArray[np.int64] = field(default_factory=lambda: np.zeros(50001, np.int64))
+
+    def record(self, late: float) -> None:
+        """One wake-up's lateness [s] (O(1), no allocation)."""
+        self.lateness_max_s = max(self.lateness_max_s, late)
+        self.recent[self.cycles % self.recent.size] = late
+        self.hist[min(max(int(late * 1e6), 0), 50000)] += 1
+
+    def percentile_us(self, p: float) -> float:
+        """The ``p``-th percentile of the whole run's lateness [µs], from the histogram."""
+        total = int(self.hist.sum())
+        if total == 0:
+            return 0.0
+        return float(np.searchsorted(np.cumsum(self.hist), p / 100.0 * total))
 
     def health(self, dt: float) -> dict[str, float]:
-        """p50/p99/max lateness [µs] over the recent window, misses and cycles."""
-        m = min(self.cycles, self.recent.size)
-        w = self.recent[:m] if m else np.zeros(1)
+        """Lateness p50/p99/max [µs] over the whole run, misses, cycles, and the rate."""
         return {
             "cycles": self.cycles,
             "missed_deadlines": self.missed,
-            "lateness_p50_us": round(float(np.percentile(w, 50)) * 1e6, 1),
-            "lateness_p99_us": round(float(np.percentile(w, 99)) * 1e6, 1),
+            "lateness_p50_us": self.percentile_us(50),
+            "lateness_p99_us": self.percentile_us(99),
             "lateness_max_us": round(self.lateness_max_s * 1e6, 1),
             "period_ms": dt * 1e3,
         }
@@ -265,8 +278,7 @@ class ControlLoop:
         deadline = self._next
         woke = self.clock.wait_until(deadline)
         late = woke - deadline
-        st.lateness_max_s = max(st.lateness_max_s, late)
-        st.recent[st.cycles % st.recent.size] = late
+        st.record(late)
         if self._keep_lateness:
             st.lateness.append(late)
 

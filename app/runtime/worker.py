@@ -217,6 +217,7 @@ class Worker:
         self._last_hb = time.monotonic()
         self._last_status = 0.0
         self._exit = False
+        self.sched = "other"
         self.plant.configure()
 
     # ---------------------------------------------------------------- commands
@@ -344,6 +345,7 @@ class Worker:
             "t": round(self.session_t, 4),
             "estop_at": self.estop_at,
             "pid": os.getpid(),
+            "sched": self.sched,
             "q": None if s is None else np.asarray(s.q).round(6).tolist(),
             "loop": self.loop.stats.health(self.dt),
             "metrics": m,
@@ -387,12 +389,27 @@ class Worker:
         os._exit(3)
 
 
+def realtime_priority() -> str:
+    """Ask for SCHED_FIFO (needs root or CAP_SYS_NICE); say which policy we run under.
+
+    ``architecture.md`` measured a 3.4 ms worst case under SCHED_FIFO against 10-27 ms
+    with the default policy. The loop still sleeps most of each period, so the
+    server and the other core's work are not starved.
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+    except (AttributeError, PermissionError, OSError):
+        return "other"
+    return "fifo"
+
+
 def main(conn: Connection, spec: SessionSpec, ring_name: str, n: int) -> None:
     """Entry point of the control process (``multiprocessing`` spawn target)."""
     ring = FrameRing(n, name=ring_name)
     try:
         try:
-            worker = Worker(conn, spec, ring)
+            worker = Worker(conn, spec, ring)  # set-up at normal priority
+            worker.sched = realtime_priority() if spec.clock == "realtime" else "other"
         except Exception as exc:  # report any set-up failure in words
             conn.send({"type": "error", "message": f"{type(exc).__name__}: {exc}"})
             return

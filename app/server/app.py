@@ -8,7 +8,10 @@ The lifespan, in order:
 
 and undoes them in reverse at shutdown. Routers, one per domain, are mounted under
 ``/api/v1``; ``/healthz`` and ``/readyz`` sit at the root for probes; OpenAPI docs are
-at ``/docs``. Run it with one worker only: each worker would start its own robot loop.
+at ``/docs``. Every answer carries the security headers of ``headers``; failed logins
+are rate limited by ``app.state.login_limiter`` (``ratelimit``). Run it with one
+worker only: each worker would start its own robot loop (and keep its own login
+windows).
 """
 
 from __future__ import annotations
@@ -27,7 +30,9 @@ from sqlalchemy.exc import SQLAlchemyError
 
 from . import errors, migrate
 from .db import make_engine, make_sessionmaker
+from .headers import SecurityHeadersMiddleware
 from .logs import REQUEST_ID_HEADER, RequestIdMiddleware
+from .ratelimit import LoginLimiter
 from .routers import api_router
 from .schemas import Readiness
 from .settings import Settings
@@ -108,7 +113,11 @@ def create_app(
     )
     app.state.settings = settings
     app.state.runtime = runtime
+    app.state.login_limiter = LoginLimiter(
+        settings.login_max_failures, settings.login_max_failures_per_ip, settings.login_window_s
+    )
     app.add_middleware(RequestIdMiddleware)
+    app.add_middleware(SecurityHeadersMiddleware, csp=settings.content_security_policy)
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware,

@@ -48,6 +48,7 @@ def make_engine(url: str, *, transactional_ddl: bool = False, **kwargs: Any) -> 
         event.listen(engine, "connect", _sqlite_on_connect)
         if transactional_ddl:
             event.listen(engine, "connect", _sqlite_manual_transactions)
+            event.listen(engine, "connect", _sqlite_foreign_keys_off)
             event.listen(engine, "begin", _sqlite_begin_immediate)
         return engine
     return create_engine(url, hide_parameters=True, pool_pre_ping=True, **kwargs)
@@ -59,6 +60,18 @@ def _sqlite_on_connect(dbapi_connection: Any, _record: Any) -> None:
         cursor.execute("PRAGMA journal_mode=WAL")
         cursor.execute("PRAGMA foreign_keys=ON")
         cursor.execute(f"PRAGMA busy_timeout={SQLITE_BUSY_TIMEOUT_MS}")
+    finally:
+        cursor.close()
+
+
+def _sqlite_foreign_keys_off(dbapi_connection: Any, _record: Any) -> None:
+    """Migrations only: SQLite's batch mode copies tables, and enforcing foreign keys
+    while a referenced table is dropped and re-created would fail on a database that
+    holds data. ``migrate`` checks every key (``PRAGMA foreign_key_check``) before it
+    commits instead. (The pragma is a no-op inside a transaction: it runs at connect.)"""
+    cursor = dbapi_connection.cursor()
+    try:
+        cursor.execute("PRAGMA foreign_keys=OFF")
     finally:
         cursor.close()
 

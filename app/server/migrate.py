@@ -39,6 +39,13 @@ def _run(url: str, action: str, revision: str) -> None:
             cfg = alembic_config()
             cfg.attributes["connection"] = conn
             getattr(command, action)(cfg, revision)
+            if conn.dialect.name == "sqlite":  # keys were not enforced while migrating
+                broken = conn.exec_driver_sql("PRAGMA foreign_key_check").fetchall()
+                if broken:
+                    raise RuntimeError(
+                        f"migration {action} to {revision} would break foreign keys: "
+                        f"{broken[:5]}; nothing was changed"
+                    )
     finally:
         engine.dispose()
 

@@ -7,6 +7,10 @@ Insecure defaults are refused outside development, after full-stack-fastapi-temp
   so tokens survive a restart and two data directories never share a key.
 - ``env=production``: a missing, short or placeholder secret refuses to start, with a
   message saying how to make one. A wildcard CORS origin is refused too.
+- Secrets can come from files instead (Docker/compose secrets):
+  ``EXOREHAB_SECRET_KEY_FILE`` holds the token key, ``EXOREHAB_DATABASE_PASSWORD_FILE``
+  the database password, put into ``database_url``. A file that cannot be read, or a
+  key given both ways, refuses to start.
 
 Imports nothing from the project.
 """
@@ -49,12 +53,34 @@ class Settings(BaseSettings):
         "PostgreSQL: postgresql+psycopg://user:password@host:5432/dbname",
     )
     secret_key: SecretStr | None = None
+    secret_key_file: Path | None = Field(
+        default=None, description="A file holding the token key (e.g. /run/secrets/token_key)."
+    )
+    database_password_file: Path | None = Field(
+        default=None,
+        description="A file holding the database password, put into database_url "
+        "(which then carries no password itself).",
+    )
     token_minutes: int = Field(default=60, ge=1, le=24 * 60)
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=0, le=65535)
     cors_origins: Annotated[list[str], NoDecode] = Field(
         default_factory=list,
         description="Allowed browser origins, comma-separated; empty (closed) by default.",
+    )
+    login_max_failures: int = Field(
+        default=5, ge=1, description="Failed logins per username within the window."
+    )
+    login_max_failures_per_ip: int = Field(
+        default=20,
+        ge=1,
+        description="Failed logins per client address within the window (a ward behind "
+        "one NAT shares an address, so this is looser than the per-username limit).",
+    )
+    login_window_s: float = Field(default=60.0, gt=0, le=24 * 3600)
+    content_security_policy: str = Field(
+        default="",
+        description="Overrides the Content-Security-Policy header (empty: the built-in one).",
     )
 
     @field_validator("cors_origins", mode="before")
@@ -70,6 +96,24 @@ class Settings(BaseSettings):
         self.data_dir.mkdir(parents=True, exist_ok=True)
         if not self.database_url:
             self.database_url = f"sqlite:///{self.data_dir / 'exorehab.db'}"
+        if self.database_password_file is not None:
+            from sqlalchemy.engine import make_url  # here: building the CLI parser stays light
+
+            password = _read_secret_file(self.database_password_file, "DATABASE_PASSWORD")
+            url = make_url(self.database_url)
+            if url.password is not None:
+                raise InsecureSettings(
+                    "EXOREHAB_DATABASE_URL carries a password and EXOREHAB_DATABASE_PASSWORD_FILE "
+                    "is set too: give the password one way only"
+                )
+            self.database_url = url.set(password=password).render_as_string(hide_password=False)
+        if self.secret_key_file is not None:
+            if self.secret_key is not None:
+                raise InsecureSettings(
+                    "both EXOREHAB_SECRET_KEY and EXOREHAB_SECRET_KEY_FILE are set: give the "
+                    "token key one way only"
+                )
+            self.secret_key = SecretStr(_read_secret_file(self.secret_key_file, "SECRET_KEY"))
         if self.secret_key is not None:
             _check_secret(self.secret_key.get_secret_value())
         elif self.env == "development":
@@ -77,8 +121,9 @@ class Settings(BaseSettings):
         else:
             raise InsecureSettings(
                 f"EXOREHAB_SECRET_KEY is not set, and env={self.env!r} refuses to start "
-                f"without one: set it to a random value of at least {MIN_SECRET_LENGTH} "
-                f"characters, e.g. from `{_HOW_TO}`"
+                f"without one: set it (or EXOREHAB_SECRET_KEY_FILE, a file holding it) to a "
+                f"random value of at least {MIN_SECRET_LENGTH} characters, e.g. from "
+                f"`{_HOW_TO}`"
             )
         if self.env != "development" and "*" in self.cors_origins:
             raise InsecureSettings(
@@ -105,6 +150,20 @@ def _check_secret(key: str) -> None:
             f"EXOREHAB_SECRET_KEY has {len(key)} characters; at least {MIN_SECRET_LENGTH} "
             f"are required, e.g. from `{_HOW_TO}`"
         )
+
+
+def _read_secret_file(path: Path, name: str) -> str:
+    """The first line of a secret file, stripped; refused when missing or empty."""
+    try:
+        lines = path.expanduser().read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeError) as e:
+        raise InsecureSettings(
+            f"EXOREHAB_{name}_FILE={str(path)!r} cannot be read ({type(e).__name__})"
+        ) from None
+    value = lines[0].strip() if lines else ""
+    if not value:
+        raise InsecureSettings(f"EXOREHAB_{name}_FILE={str(path)!r} is empty")
+    return value
 
 
 def _development_secret(path: Path) -> str:

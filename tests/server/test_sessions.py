@@ -89,6 +89,8 @@ def test_full_passive_session_over_rest_and_websocket(client, team) -> None:
         assert "completed" in states and seen_frames > 10
     done = _wait(client, alice, sid, ("completed",))
     assert done["progress"] == pytest.approx(1.0) and done["fault"] is None
+    proc = client.app.state.runtime.get(sid)
+    proc.thread.join(10)  # the process has ended and its telemetry file is closed
     m = client.get(f"/api/v1/sessions/{sid}/metrics", headers=alice.headers).json()
     ctl = m["control"]
     assert len(ctl["iae"]) == 7 and max(ctl["max_abs_error"]) < 0.05

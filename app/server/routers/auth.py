@@ -3,18 +3,26 @@
 Every attempt is audited (``auth.login`` or ``auth.login_failed`` with the reason);
 the password never is. The answer to a failure is the same whatever the reason, and
 an unknown user costs the same hashing time as a wrong password.
+
+Failures are rate limited (``app.state.login_limiter``, see ``ratelimit``): past
+``EXOREHAB_LOGIN_MAX_FAILURES`` per username or ``EXOREHAB_LOGIN_MAX_FAILURES_PER_IP``
+per client address within ``EXOREHAB_LOGIN_WINDOW_S``, an attempt is answered 429 with
+``Retry-After`` before any password is checked, even a right one. Throttled attempts
+are logged (scope and wait only), not audited, so a flood cannot fill the audit.
 """
 
 from __future__ import annotations
 
+import logging
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException
+from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.security import OAuth2PasswordRequestForm
 from sqlalchemy import select
 
 from .. import audit
 from ..models import User
+from ..ratelimit import LoginLimiter
 from ..schemas import Token, clean_text
 from ..security import (
     MAX_PASSWORD_LENGTH,
@@ -31,6 +39,7 @@ router = APIRouter(prefix="/auth", tags=["auth"])
 FAILED = HTTPException(
     401, "incorrect username or password", headers={"WWW-Authenticate": "Bearer"}
 )
+log = logging.getLogger("exorehab.auth")
 
 
 def _printable(username: str) -> str:
@@ -41,12 +50,33 @@ def _printable(username: str) -> str:
         return username.encode("utf-8", "replace").decode("utf-8").replace("\x00", "?")[:64]
 
 
-@router.post("/token", responses={401: {"description": "incorrect username or password"}})
+@router.post(
+    "/token",
+    responses={
+        401: {"description": "incorrect username or password"},
+        429: {"description": "too many failed logins: wait for Retry-After seconds"},
+    },
+)
 def login(
     form: Annotated[OAuth2PasswordRequestForm, Depends()],
     session: SessionDep,
     settings: SettingsDep,
+    request: Request,
 ) -> Token:
+    limiter: LoginLimiter = request.app.state.login_limiter
+    address = request.client.host if request.client else "unknown"
+    throttled = limiter.blocked(form.username, address)
+    if throttled is not None:
+        log.warning(
+            "login throttled",
+            extra={"scope": throttled.scope, "retry_after_s": throttled.retry_after_s},
+        )
+        raise HTTPException(
+            429,
+            f"too many failed logins for this {throttled.scope}: "
+            f"try again in {throttled.retry_after_s} s",
+            headers={"Retry-After": str(throttled.retry_after_s)},
+        )
     name = _printable(form.username)
     user = None
     if name == form.username and len(form.username) <= 64:
@@ -67,7 +97,9 @@ def login(
             {"username": name, "reason": reason},
         )
         session.commit()
+        limiter.failed(form.username, address)
         raise FAILED
+    limiter.succeeded(form.username)
     if needs_rehash(user.password_hash):
         user.password_hash = hash_password(form.password)
     audit.record(session, user, "auth.login", f"user:{user.id}")

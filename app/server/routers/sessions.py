@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import io
 import math
 from typing import Annotated, Any, Literal
@@ -38,7 +39,7 @@ from ...runtime.worker import STATES
 from .. import audit
 from .. import exercises as ex
 from ..models import Patient, TherapySession, User
-from ..schemas import IdPath, Page
+from ..schemas import MAX_ID, IdPath, Page
 from ..security import CurrentUser, SessionDep, decode_token
 
 router = APIRouter(prefix="/sessions", tags=["sessions"])
@@ -250,14 +251,7 @@ def _spec(row: TherapySession, db: Any, user: User, q0: Any = None) -> SessionSp
         gains=dict(row.gains or {}),
         plant=dict(row.plant),
         clock=row.clock,
-        patient=dict(
-            height_m=patient.height_m,
-            mass_kg=patient.mass_kg,
-            arm_side=patient.arm_side,
-            upper_arm_m=patient.upper_arm_m,
-            forearm_m=patient.forearm_m,
-            mas_level=patient.mas_level,
-        ),
+        patient=dataclasses.asdict(ex.patient_profile(patient)),
         rom_lower_deg=tuple(patient.rom_lower_deg),
         rom_upper_deg=tuple(patient.rom_upper_deg),
         q0=tuple(q0) if q0 is not None else None,
@@ -397,6 +391,9 @@ async def stream(websocket: WebSocket, session_id: int, token: str = "") -> None
         uid = int(claims["sub"])
     except (jwt.InvalidTokenError, KeyError, ValueError):
         await websocket.close(code=4401, reason="login required")
+        return
+    if not (1 <= session_id <= MAX_ID and 1 <= uid <= MAX_ID):
+        await websocket.close(code=4404, reason="session not found")
         return
     with app.state.sessionmaker() as db:
         user = db.get(User, uid)

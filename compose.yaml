@@ -1,0 +1,105 @@
+# exorehab at a clinic: the dashboard server, PostgreSQL 15 and a TLS reverse proxy.
+# Step by step: docs/deploy.md. Before the first `docker compose up -d`, make the two
+# secret files (never commit them; `.dockerignore` and `.gitignore` keep them out):
+#
+#   mkdir -p deploy/secrets && chmod 700 deploy/secrets
+#   python3 -c 'import secrets; print(secrets.token_urlsafe(48))' > deploy/secrets/token_key
+#   python3 -c 'import secrets; print(secrets.token_urlsafe(32))' > deploy/secrets/db_password
+#
+# Only the proxy publishes ports; the app and the database are reachable on the
+# compose network only. One app replica only: each would start its own robot loop.
+name: exorehab
+
+services:
+  app:
+    build:
+      context: .
+      dockerfile: Dockerfile
+    image: exorehab:0.1.0
+    restart: unless-stopped
+    environment:
+      EXOREHAB_ENV: production
+      EXOREHAB_DATA_DIR: /data
+      EXOREHAB_DATABASE_URL: postgresql+psycopg://exorehab@db:5432/exorehab
+      EXOREHAB_DATABASE_PASSWORD_FILE: /run/secrets/db_password
+      EXOREHAB_SECRET_KEY_FILE: /run/secrets/token_key
+      EXOREHAB_TOKEN_MINUTES: "60"
+      # Only the proxy reaches the app: trust its X-Forwarded-For for the client
+      # address (login rate limiting per address, the access log).
+      FORWARDED_ALLOW_IPS: "*"
+    secrets:
+      - token_key
+      - db_password
+    volumes:
+      - appdata:/data
+    expose:
+      - "8000"
+    depends_on:
+      db:
+        condition: service_healthy
+    healthcheck:
+      test:
+        - CMD
+        - python
+        - -c
+        - "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/readyz', timeout=4)"
+      interval: 30s
+      timeout: 5s
+      retries: 3
+      start_period: 60s
+
+  db:
+    image: postgres:15
+    restart: unless-stopped
+    environment:
+      POSTGRES_DB: exorehab
+      POSTGRES_USER: exorehab
+      POSTGRES_PASSWORD_FILE: /run/secrets/db_password
+    secrets:
+      - db_password
+    volumes:
+      - pgdata:/var/lib/postgresql/data
+    healthcheck:
+      test: ["CMD-SHELL", "pg_isready -U exorehab -d exorehab"]
+      interval: 10s
+      timeout: 5s
+      retries: 5
+      start_period: 30s
+
+  proxy:
+    image: caddy:2
+    restart: unless-stopped
+    environment:
+      # The name the clinic's browsers use for this server (see docs/deploy.md, TLS).
+      EXOREHAB_SITE: ${EXOREHAB_SITE:-localhost}
+      # "internal" (Caddy's own CA), or the paths of the clinic's certificate and key
+      # as mounted below: "/certs/cert.pem /certs/key.pem".
+      EXOREHAB_TLS: ${EXOREHAB_TLS:-internal}
+    ports:
+      - "443:443"
+      - "80:80"
+    volumes:
+      - ./deploy/Caddyfile:/etc/caddy/Caddyfile:ro
+      - ./deploy/certs:/certs:ro
+      - caddydata:/data
+      - caddyconfig:/config
+    depends_on:
+      app:
+        condition: service_healthy
+    healthcheck:
+      test: ["CMD", "wget", "-q", "-O", "/dev/null", "http://127.0.0.1:2019/config/"]
+      interval: 30s
+      timeout: 5s
+      retries: 3
+
+secrets:
+  token_key:
+    file: ./deploy/secrets/token_key
+  db_password:
+    file: ./deploy/secrets/db_password
+
+volumes:
+  appdata:
+  pgdata:
+  caddydata:
+  caddyconfig:

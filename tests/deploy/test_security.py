@@ -1,0 +1,259 @@
+"""Security defaults: rate-limited login, security headers, no cookies, closed CORS, and
+secrets from files (as compose gives them)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+from fastapi.testclient import TestClient
+from pydantic import ValidationError
+
+from app.server import Settings, create_app
+from app.server.models import User
+from app.server.ratelimit import LoginLimiter
+from app.server.security import hash_password
+
+ROOT = Path(__file__).resolve().parents[2]
+TOKEN = "/api/v1/auth/token"
+PASSWORD = "correct horse battery staple"
+KEY = "Jq3v-9xK2pLm7RtZ8wYb4NcF6hDs1GaE0uVo5iQe"
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 1000.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+@pytest.fixture
+def clock() -> Clock:
+    return Clock()
+
+
+@pytest.fixture
+def cheap_hashing(monkeypatch):
+    """argon2 at its lowest cost: these tests count attempts, not hashing strength."""
+    from argon2 import PasswordHasher
+
+    from app.server import security
+
+    monkeypatch.setattr(
+        security, "_hasher", PasswordHasher(time_cost=1, memory_cost=8, parallelism=1)
+    )
+    security._dummy_hash.cache_clear()
+    yield
+    security._dummy_hash.cache_clear()
+
+
+@pytest.fixture
+def client(tmp_path, clock, cheap_hashing):
+    settings = Settings(data_dir=tmp_path / "data")
+    app = create_app(settings)
+    app.state.login_limiter = LoginLimiter(
+        settings.login_max_failures,
+        settings.login_max_failures_per_ip,
+        settings.login_window_s,
+        clock=clock,
+    )
+    with TestClient(app) as c:
+        with app.state.sessionmaker() as s:
+            s.add(User(username="carol", password_hash=hash_password(PASSWORD), role="admin"))
+            s.commit()
+        yield c
+
+
+def _login(client, username="carol", password="a wrong password!"):
+    return client.post(TOKEN, data={"username": username, "password": password})
+
+
+def test_five_failures_a_minute_lock_the_username_with_retry_after(client, clock):
+    for _ in range(5):
+        assert _login(client).status_code == 401
+        clock.t += 1
+    r = _login(client, password=PASSWORD)  # even the right password now waits
+    assert r.status_code == 429
+    assert "username" in r.json()["detail"]
+    assert (
+        int(r.headers["Retry-After"]) == 55
+    )  # the first failure (t0) leaves the window at t0 + 60
+    assert _login(client, "someone-else").status_code == 401  # other usernames go on
+    assert _login(client, "CAROL").status_code == 429  # case does not dodge the limit
+    clock.t += 55
+    assert _login(client, password=PASSWORD).status_code == 200  # the window slid on
+
+
+def test_a_success_forgets_the_usernames_failures(client, clock):
+    for _ in range(4):
+        assert _login(client).status_code == 401
+    assert _login(client, password=PASSWORD).status_code == 200
+    for _ in range(4):
+        assert _login(client).status_code == 401  # a fresh budget of five
+    assert _login(client).status_code == 401
+    assert _login(client).status_code == 429
+
+
+def test_an_address_is_limited_across_usernames(client, clock):
+    for i in range(20):
+        assert _login(client, f"guess-{i}").status_code == 401
+    r = _login(client, "guess-new")
+    assert r.status_code == 429 and "address" in r.json()["detail"]
+    assert int(r.headers["Retry-After"]) >= 1
+
+
+def test_throttled_attempts_are_not_audited(client, clock):
+    for _ in range(8):
+        _login(client)
+    with client.app.state.sessionmaker() as s:
+        from sqlalchemy import func, select
+
+        from app.server.models import AuditEntry
+
+        n = s.scalar(select(func.count()).where(AuditEntry.action == "auth.login_failed"))
+    assert n == 5
+
+
+def test_the_429_is_documented(client):
+    spec = client.get("/openapi.json").json()
+    assert "429" in spec["paths"][TOKEN]["post"]["responses"]
+
+
+@pytest.mark.parametrize("path", ["/healthz", "/api/v1/patients", "/nowhere", TOKEN])
+def test_every_answer_carries_the_security_headers(client, path):
+    r = client.get(path)
+    assert r.headers["x-content-type-options"] == "nosniff"
+    assert r.headers["referrer-policy"] == "no-referrer"
+    assert r.headers["x-frame-options"] == "DENY"
+    csp = r.headers["content-security-policy"]
+    assert "default-src 'self'" in csp and "frame-ancestors 'none'" in csp
+    assert "script-src 'self';" in csp  # no inline or remote scripts on the app's pages
+
+
+def test_the_docs_page_gets_the_csp_its_cdn_assets_need(client):
+    r = client.get("/docs")
+    assert r.status_code == 200
+    csp = r.headers["content-security-policy"]
+    assert "https://cdn.jsdelivr.net" in csp
+    assert "cdn.jsdelivr.net/npm/swagger-ui-dist" in r.text  # what FastAPI's page loads
+
+
+def test_the_csp_can_be_replaced_by_setting(tmp_path):
+    app = create_app(Settings(data_dir=tmp_path, content_security_policy="default-src 'none'"))
+    with TestClient(app) as c:
+        assert c.get("/healthz").headers["content-security-policy"] == "default-src 'none'"
+
+
+def test_no_answer_sets_a_cookie(client):
+    """Bearer tokens only: there are no cookies, so no cookie flags to get wrong."""
+    responses = [
+        _login(client, password=PASSWORD),
+        _login(client, "nobody"),
+        client.get("/healthz"),
+        client.get("/readyz"),
+        client.get("/docs"),
+    ]
+    for r in responses:
+        assert "set-cookie" not in r.headers, r.request.url
+
+
+def test_cors_is_closed_by_default(client):
+    preflight = client.options(
+        "/api/v1/patients",
+        headers={"Origin": "https://evil.example", "Access-Control-Request-Method": "GET"},
+    )
+    assert "access-control-allow-origin" not in preflight.headers
+    get = client.get("/healthz", headers={"Origin": "https://evil.example"})
+    assert "access-control-allow-origin" not in get.headers
+
+
+def test_cors_opens_to_listed_origins_only(tmp_path):
+    app = create_app(Settings(data_dir=tmp_path, cors_origins="https://dash.clinic.lan"))
+    with TestClient(app) as c:
+        ok = c.get("/healthz", headers={"Origin": "https://dash.clinic.lan"})
+        assert ok.headers["access-control-allow-origin"] == "https://dash.clinic.lan"
+        other = c.get("/healthz", headers={"Origin": "https://evil.example"})
+        assert "access-control-allow-origin" not in other.headers
+
+
+# -------------------------------------------------------------- secrets from files
+
+
+def test_the_compose_environment_makes_valid_production_settings(tmp_path, monkeypatch):
+    """compose.yaml's app environment, with its /run/secrets files made in tmp_path."""
+    env = yaml.safe_load((ROOT / "compose.yaml").read_text())["services"]["app"]["environment"]
+    (tmp_path / "token_key").write_text(KEY + "\n")
+    (tmp_path / "db_password").write_text("p@ss:w/rd%\n")  # characters a URL must escape
+    for key, value in env.items():
+        value = str(value).replace("/run/secrets/", f"{tmp_path}/")
+        if key == "EXOREHAB_DATA_DIR":
+            value = str(tmp_path / "data")
+        monkeypatch.setenv(key, value)
+    s = Settings()
+    assert s.env == "production" and s.secret == KEY
+    from sqlalchemy.engine import make_url
+
+    url = make_url(s.database_url)
+    assert (url.username, url.password, url.host, url.database) == (
+        "exorehab",
+        "p@ss:w/rd%",
+        "db",
+        "exorehab",
+    )
+
+
+@pytest.mark.parametrize(
+    ("content", "why"),
+    [
+        (None, "cannot be read"),
+        ("", "is empty"),
+        ("changethis\n", "placeholder"),
+        ("short-but-random-Zx81\n", "at least 32"),
+    ],
+)
+def test_a_bad_secret_file_refuses_to_start(tmp_path, monkeypatch, content, why):
+    path = tmp_path / "token_key"
+    if content is not None:
+        path.write_text(content)
+    monkeypatch.setenv("EXOREHAB_ENV", "production")
+    monkeypatch.setenv("EXOREHAB_SECRET_KEY_FILE", str(path))
+    with pytest.raises(ValidationError, match=why):
+        Settings(data_dir=tmp_path / "data")
+
+
+def test_a_key_given_two_ways_refuses_to_start(tmp_path, monkeypatch):
+    (tmp_path / "token_key").write_text(KEY)
+    monkeypatch.setenv("EXOREHAB_SECRET_KEY_FILE", str(tmp_path / "token_key"))
+    monkeypatch.setenv("EXOREHAB_SECRET_KEY", KEY)
+    with pytest.raises(ValidationError, match="one way only"):
+        Settings(data_dir=tmp_path / "data")
+
+
+def test_a_password_given_two_ways_refuses_to_start(tmp_path, monkeypatch):
+    (tmp_path / "pw").write_text("secret-pw")
+    monkeypatch.setenv("EXOREHAB_DATABASE_URL", "postgresql+psycopg://u:inline@db/x")
+    monkeypatch.setenv("EXOREHAB_DATABASE_PASSWORD_FILE", str(tmp_path / "pw"))
+    with pytest.raises(ValidationError, match="one way only"):
+        Settings(data_dir=tmp_path / "data")
+
+
+def test_production_without_any_key_still_refuses(tmp_path, monkeypatch):
+    monkeypatch.setenv("EXOREHAB_ENV", "production")
+    with pytest.raises(ValidationError, match="EXOREHAB_SECRET_KEY is not set"):
+        Settings(data_dir=tmp_path)
+
+
+def test_the_windows_keep_a_bounded_number_of_keys(clock):
+    from app.server.ratelimit import SlidingWindow
+
+    w = SlidingWindow(2, 60.0, clock=clock, max_keys=3)
+    for key in "abcd":
+        w.hit(key)
+        w.hit(key)
+    assert w.retry_after("a") == 0  # the stalest key was dropped, not the newest
+    assert w.retry_after("d") == 60
+    assert len(w._events) == 3
+    clock.t += 60
+    assert w.retry_after("d") == 0  # and windows empty out by themselves
