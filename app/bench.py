@@ -119,10 +119,18 @@ def _bench_runtime() -> dict[str, object]:
     return bench_runtime()
 
 
+def _bench_link() -> dict[str, object]:
+    """See :mod:`plant.link.bench` (RTT, packet rate, IAE over the link vs in-process)."""
+    from plant.link.bench import bench_link
+
+    return bench_link()
+
+
 SECTIONS: dict[str, Callable[[], dict[str, object]]] = {
     "plant": bench_plant,  # type: ignore[dict-item]
     "control": bench_control,
     "runtime": _bench_runtime,
+    "link": _bench_link,
 }
 
 

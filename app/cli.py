@@ -133,6 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .server.backup import register as register_backup
 
     register_backup(sub)  # backup --out FILE, restore FILE
+    from plant.link.cli import register as register_emulator
+
+    register_emulator(sub)  # emulator --port P: the robot side of the hardware link
 
     return parser
 

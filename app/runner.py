@@ -21,9 +21,9 @@ import numpy as np
 import numpy.typing as npt
 
 from control.base import Controller, RefSample
-from plant import JointCommand, JointState, Lifecycle, Plant
+from plant import JointCommand, JointState, Lifecycle, Plant, PlantError
 
-from .safety import Safety, SafetyState
+from .safety import FaultCode, Safety, SafetyState
 
 __all__ = ["ControlLoop", "FastClock", "LoopStats", "RealtimeClock", "Recorder", "RefSource"]
 
@@ -213,10 +213,15 @@ class ControlLoop:
         """Configure and activate the plant; reset the controller from the first sample."""
         if self.plant.lifecycle is Lifecycle.UNCONFIGURED:
             self.plant.configure()
+        s = self.plant.read()
+        self.ref.reset(s)
+        # one throw-away period before torque is enabled: first calls compile and
+        # allocate (~7 ms), and a hardware target allows 10 ms from enable to torque
+        self.controller.reset(s)
+        self.controller.update(0.0, self.dt, s, self.ref.update(0.0, self.dt, s))
         if self.plant.lifecycle is not Lifecycle.ACTIVE:
             self.plant.activate()
         s = self.plant.read()
-        self.ref.reset(s)
         self.controller.reset(s)
         self._t0 = self._next = self.clock.now()
         self.t = 0.0
@@ -231,6 +236,14 @@ class ControlLoop:
         sf = self.safety
         phi = self.phi(t) if self.phi is not None else None
         if sf is not None:
+            link_fault = getattr(self.plant, "fault", None)  # a hardware link's latched fault
+            if link_fault is not None and sf.ok:
+                code = (
+                    FaultCode.ESTOP
+                    if getattr(link_fault, "kind", "") == "estop"
+                    else FaultCode.LINK
+                )
+                sf.trip(code, f"robot link: {link_fault}", t, hold=False)
             sf.check(t, s, ref.q, phi)
         cmd = self.controller.update(t, self.dt, s, ref)
         tau = cmd.tau
@@ -240,7 +253,12 @@ class ControlLoop:
             if self.plant.lifecycle is Lifecycle.ACTIVE:
                 self.plant.deactivate()
         else:
-            self.plant.write(JointCommand(tau))
+            try:
+                self.plant.write(JointCommand(tau))
+            except PlantError as exc:  # e.g. the link dropped between read and write
+                if sf is None:
+                    raise
+                sf.trip(FaultCode.LINK, f"the plant refused the command: {exc}", t, hold=False)
         self.last_state, self.last_tau = s, tau
         if self.recorder is not None:
             diag = self.controller.diag

@@ -95,6 +95,7 @@ class SafetyConfig:
         upper: Vec | None = None,
         band_fault_s: float = 0.2,
         hold_s: float = 0.3,
+        stale_periods: int = 5,
     ) -> SafetyConfig:
         """Device limits, tightened to a patient's range of motion when given."""
         lo = robot.lower if lower is None else np.maximum(np.asarray(lower, float), robot.lower)
@@ -106,6 +107,7 @@ class SafetyConfig:
             robot.effort.copy(),
             band_fault_s=band_fault_s,
             hold_s=hold_s,
+            stale_periods=stale_periods,
             joint_names=tuple(f"J{i + 1}" for i in range(robot.n)),
         )
 

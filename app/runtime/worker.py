@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import select
 import time
 from multiprocessing.connection import Connection
 from typing import Any
@@ -170,11 +171,18 @@ class Worker:
         hi = np.radians(spec.rom_upper_deg) if spec.rom_upper_deg else None
         self.limits = Limits.for_patient(robot, lower=lo, upper=hi)
         q0 = np.asarray(spec.q0, float) if spec.q0 else np.radians([0, 20, 0, 60, 0, 0, 0])
-        if spec.plant.get("kind", "sim") != "sim":
-            raise ValueError("this runtime drives the simulated plant only")
-        self.plant = SimulatedPlant(
-            robot, SimConfig(dt=self.dt), patient, q0=np.clip(q0, robot.lower, robot.upper)
-        )
+        self.plant: Any
+        if spec.plant.get("kind", "sim") == "hardware":
+            from plant.link import HardwarePlant, LinkClock
+
+            self.plant = HardwarePlant(str(spec.plant["host"]), int(spec.plant["port"]), self.dt)
+            self.plant.configure()  # handshake now: a wrong address fails the arming
+            link_clock = LinkClock(self.plant) if spec.clock == "realtime" else None
+        else:
+            self.plant = SimulatedPlant(
+                robot, SimConfig(dt=self.dt), patient, q0=np.clip(q0, robot.lower, robot.upper)
+            )
+            link_clock = None
         gains = default_gains(spec.controller, robot.n)
         if spec.gains:
             gains = with_overrides(gains, **spec.gains)
@@ -188,12 +196,17 @@ class Worker:
         self.controller = make_controller(spec.controller, robot, gains=gains, rbf=rbf)
         env = Envelope(gains.phi0, gains.phif, gains.alpha)  # type: ignore[attr-defined]
         self.envelope = env
+        # over the link, samples arrive on the target's clock, not ours: a period or two
+        # without a fresh one is jitter; the link itself declares stale at 10 ms
+        stale = 10 if spec.plant.get("kind") == "hardware" else 5
         self.safety = Safety(
-            SafetyConfig.for_robot(robot, lower=self.limits.lower, upper=self.limits.upper),
+            SafetyConfig.for_robot(
+                robot, lower=self.limits.lower, upper=self.limits.upper, stale_periods=stale
+            ),
             robot,
             self.dt,
         )
-        self.clock = FastClock() if spec.clock == "fast" else RealtimeClock()
+        self.clock: Any = link_clock or (FastClock() if spec.clock == "fast" else RealtimeClock())
         self.ref = SessionReference(spec, robot, self.limits, self.dt)
         self.loop = ControlLoop(
             self.plant,
@@ -218,7 +231,10 @@ class Worker:
         self._last_status = 0.0
         self._exit = False
         self.sched = "other"
-        self.plant.configure()
+        self._metrics: dict[str, Any] | None = None
+        self._metrics_at = 0.0
+        if self.plant.lifecycle is Lifecycle.UNCONFIGURED:
+            self.plant.configure()
 
     # ---------------------------------------------------------------- commands
     def handle(self, msg: dict[str, Any]) -> None:
@@ -268,6 +284,9 @@ class Worker:
         elif cmd == "shutdown":
             self._torque_off()
             self._exit = True
+            close = getattr(self.plant, "close", None)
+            if close is not None:
+                close()
         self._send_status(force=True)
 
     def _torque_off(self) -> None:
@@ -330,7 +349,11 @@ class Worker:
     def status(self) -> dict[str, Any]:
         frac, idx, rep = self.ref.progress() if self.ref.segments else (0.0, 0, 0)
         s = self.loop.last_state
-        m = self.metrics.result().as_dict() if self.metrics.count > 1 else None
+        now = time.monotonic()
+        if self.metrics.count > 1 and now - self._metrics_at >= 0.5:
+            self._metrics_at = now
+            self._metrics = self.metrics.result().as_dict()
+        m = self._metrics
         if m is not None:
             m["rom_min_deg"] = np.degrees(self.q_min).round(2).tolist()
             m["rom_max_deg"] = np.degrees(self.q_max).round(2).tolist()
@@ -346,16 +369,28 @@ class Worker:
             "estop_at": self.estop_at,
             "pid": os.getpid(),
             "sched": self.sched,
+            "link": getattr(self.plant, "link_stats", None),
             "q": None if s is None else np.asarray(s.q).round(6).tolist(),
             "loop": self.loop.stats.health(self.dt),
             "metrics": m,
         }
 
     def _send_status(self, force: bool = False) -> None:
+        """Publish the status every ``STATUS_EVERY_S`` (or now, if ``force``).
+
+        A periodic status is skipped when the pipe has no room: if the server is slow
+        to read, the loop must not block on it (a state change is always sent).
+        """
         now = time.monotonic()
         if force or now - self._last_status >= STATUS_EVERY_S:
+            if not force and not self._writable():
+                return
             self._last_status = now
             self.conn.send(self.status())
+
+    def _writable(self) -> bool:
+        _, w, _ = select.select([], [self.conn.fileno()], [], 0.0)
+        return bool(w)
 
     def run(self) -> None:
         self._set("armed")
@@ -389,31 +424,26 @@ class Worker:
         os._exit(3)
 
 
-def realtime_priority() -> str:
-    """Ask for SCHED_FIFO (needs root or CAP_SYS_NICE); say which policy we run under.
-
-    ``architecture.md`` measured a 3.4 ms worst case under SCHED_FIFO against 10-27 ms
-    with the default policy. The loop still sleeps most of each period, so the
-    server and the other core's work are not starved.
-    """
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
-    except (AttributeError, PermissionError, OSError):
-        return "other"
-    return "fifo"
-
-
 def main(conn: Connection, spec: SessionSpec, ring_name: str, n: int) -> None:
     """Entry point of the control process (``multiprocessing`` spawn target)."""
     ring = FrameRing(n, name=ring_name)
     try:
         try:
             worker = Worker(conn, spec, ring)  # set-up at normal priority
-            worker.sched = realtime_priority() if spec.clock == "realtime" else "other"
         except Exception as exc:  # report any set-up failure in words
             conn.send({"type": "error", "message": f"{type(exc).__name__}: {exc}"})
             return
-        worker.run()
+        if spec.clock == "realtime":
+            # SCHED_FIFO (if allowed) and no cyclic GC while the loop runs: measured
+            # here, an ordinary-priority loop was paused 9-17 ms under load, longer
+            # than the robot target's 10 ms watchdog (plant.link.realtime_priority)
+            from plant.link import realtime_priority
+
+            with realtime_priority() as granted:
+                worker.sched = "fifo" if granted else "other"
+                worker.run()
+        else:
+            worker.run()
     finally:
         ring.shm.close()
         with contextlib.suppress(Exception):

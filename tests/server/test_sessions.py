@@ -215,7 +215,8 @@ def test_access_rules(client, team) -> None:
         ({"exercises": [{"exercise_id": "elbow-flexion", "speed": 40}]}, 422, ""),
         ({"exercises": [{"exercise_id": "elbow-flexion", "repetitions": 0}]}, 422, ""),
         ({"mode": "turbo"}, 422, ""),
-        ({"plant": {"kind": "hardware", "host": "127.0.0.1", "port": 9}}, 422, "hardware"),
+        ({"plant": {"kind": "hardware"}}, 422, "host"),
+        ({"plant": {"kind": "hardware", "host": "127.0.0.1", "port": 9}}, 422, "real time"),
         ({"patient_id": 999999}, 404, "patient"),
     ],
 )

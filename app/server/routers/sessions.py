@@ -153,12 +153,14 @@ def create_session(
     if patient is None or (user.role != "admin" and patient.therapist_id != user.id):
         raise HTTPException(404, f"patient {body.patient_id} not found")
     if body.plant.kind == "hardware":
-        raise HTTPException(
-            422,
-            "the hardware plant is not available on this server yet "
-            "(the network link to the robot is a separate issue); use "
-            '{"kind": "sim"}',
-        )
+        if not body.plant.host or body.plant.port is None:
+            raise HTTPException(
+                422,
+                'a hardware plant needs "host" and "port" (the robot target or its '
+                "emulator: exorehab emulator --port P)",
+            )
+        if body.clock != "realtime":
+            raise HTTPException(422, 'a hardware plant runs in real time: use "clock": "realtime"')
     _validate_gains(body.controller, body.gains)
     problems: list[str] = []
     for i, item in enumerate(body.exercises):
@@ -210,7 +212,7 @@ def list_sessions(
     request: Request,
     limit: Annotated[int, Query(ge=1, le=200)] = 50,
     offset: Annotated[int, Query(ge=0, le=10**9)] = 0,
-    patient_id: Annotated[int | None, Query(ge=1)] = None,
+    patient_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
 ) -> Page[SessionPublic]:
     q = select(TherapySession)
     if user.role != "admin":

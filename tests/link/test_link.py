@@ -1,0 +1,426 @@
+"""The link end to end: real UDP on 127.0.0.1, the emulator in its own process.
+
+Figures printed with ``-s``. Bounds: each loop runs a fixed number of periods; every
+wait has a deadline.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+from typing import Any
+
+import numpy as np
+import pytest
+
+from app.runner import ControlLoop, Recorder
+from app.safety import Safety, SafetyConfig
+from control.controllers import make_controller
+from control.modes import PassiveMode
+from control.trajectories import Trajectory, make_exercise
+from plant import JointCommand, JointState, Lifecycle, load_robot
+from plant.link import HardwarePlant, LinkClock, LinkError, realtime_priority
+from plant.link import protocol as P
+
+from .conftest import ROOT, Emu
+
+ROBOT = load_robot("ets-marse")
+BAND_RAD = 0.05  # |q - q_ref| on every joint, every sample
+DT = 1e-3
+
+
+def _traj() -> Trajectory:
+    # elbow flexion at 2× speed: J4 moves 10° → ~60° in the first 2 s
+    return make_exercise("elbow-flexion", ROBOT, speed=2.0)
+
+
+def _q0_arg(traj: Trajectory) -> list[str]:
+    return ["--q0", ",".join(f"{x:.9f}" for x in traj.start)]
+
+
+def _session(
+    plant: HardwarePlant, traj: Trajectory, seconds: float
+) -> tuple[ControlLoop, Recorder]:
+    """The session loop of ``app.runner`` over the link, without the safety layer (its
+    deadline rule judges this shared VM's scheduler, not the link)."""
+    safety = Safety(SafetyConfig.for_robot(ROBOT), ROBOT, DT)
+    rec = Recorder(7, round(seconds / DT) + 10)
+    ctrl, mode = make_controller("pd-gravity", ROBOT), PassiveMode(traj, DT)
+    warm_up(ctrl, mode, safety, plant.read())
+    loop = ControlLoop(plant, ctrl, mode, recorder=rec, clock=LinkClock(plant))
+    loop.start()
+    return loop, rec
+
+
+def warm_up(ctrl: Any, mode: Any, safety: Safety, s: JointState) -> None:
+    """One throw-away period before enabling: the first call of each part is slow
+    (~7 ms here), and the target's watchdog allows 10 ms between enable and torque."""
+    mode.reset(s)
+    ctrl.reset(s)
+    ref = mode.update(0.0, DT, s)
+    safety.check(0.0, s, ref.q, None)
+    safety.filter(0.0, s, ctrl.update(0.0, DT, s, ref).tau)
+    safety.reset()
+
+
+def _track(emu: Emu, seconds: float = 2.0) -> tuple[np.ndarray, dict[str, Any], HardwarePlant]:
+    traj = _traj()
+    plant = HardwarePlant("127.0.0.1", emu.port)
+    plant.configure()
+    with realtime_priority():
+        loop, rec = _session(plant, traj, seconds)
+        loop.run(seconds)
+    assert plant.fault is None, plant.fault
+    assert loop.stats.cycles == round(seconds / DT)
+    a = rec.arrays()
+    moved = float(np.ptp(a["q"][:, 3]))
+    assert moved > 0.5, f"J4 moved only {moved:.3f} rad: the exercise did not run"
+    err = np.abs(a["q"] - a["q_ref"]).max(axis=0)
+    stats = plant.link_stats
+    plant.close()
+    return err, stats, plant
+
+
+def test_handshake_then_a_closed_loop_over_the_link_tracks(emulator: Any) -> None:
+    traj = _traj()
+    emu = emulator(*_q0_arg(traj))
+    err, stats, plant = _track(emu)
+    print(f"\nno loss: max|e| {np.round(err, 4)} rad; rtt p50 {stats['rtt_p50_us']} µs")
+    assert plant.robot_name == "ets-marse" and plant.target_dt == pytest.approx(DT)
+    assert err.max() < BAND_RAD
+    assert stats["rx"] >= 0.9 * 2000 and stats["malformed"] == 0
+    assert stats["rtt_samples"] > 1000 and stats["rtt_p50_us"] is not None
+
+
+def test_with_five_percent_loss_it_still_tracks_in_the_band(emulator: Any) -> None:
+    traj = _traj()
+    emu = emulator(*_q0_arg(traj), "--drop", "0.05", "--seed", "3")
+    err, stats, _ = _track(emu)
+    st = emu.status()["counters"]
+    print(f"\n5% loss: max|e| {np.round(err, 4)} rad; gaps {stats['gaps']}, counters {st}")
+    assert err.max() < BAND_RAD
+    # the loss really happened, both ways, at about the asked rate
+    assert 0.02 < stats["gaps"] / stats["rx"] < 0.1
+    assert st["dropped_in"] > 40 and st["dropped_out"] > 40
+
+
+def test_killing_the_emulator_faults_the_host_within_20_ms(emulator: Any) -> None:
+    traj = _traj()
+    emu = emulator(*_q0_arg(traj))
+    plant = HardwarePlant("127.0.0.1", emu.port)
+    plant.configure()
+    with realtime_priority():
+        loop, _ = _session(plant, traj, 1.0)
+        for _ in range(300):
+            loop.cycle()
+        assert plant.fault is None
+        t_kill = emu.kill(wait=False)
+        seen = math.nan
+        for _ in range(200):  # at most 200 more periods
+            with contextlib.suppress(LinkError):
+                loop.cycle()
+            if plant.fault is not None:
+                seen = time.perf_counter()
+                break
+    assert plant.fault is not None, "the host never noticed the target had gone"
+    detect_ms = (plant.fault_t - t_kill) * 1e3
+    seen_ms = (seen - t_kill) * 1e3
+    print(f"\nemulator killed: fault latched after {detect_ms:.1f} ms, seen by the loop at "
+          f"{seen_ms:.1f} ms: {plant.fault}")  # fmt: skip
+    assert plant.fault.kind == "stale"
+    assert detect_ms <= 20.0 and seen_ms <= 20.0
+    assert plant.lifecycle is Lifecycle.CONFIGURED
+    with pytest.raises(LinkError):
+        plant.write(JointCommand(np.zeros(7)))
+    plant.close()
+
+
+HOST_SCRIPT = r"""
+import sys, time
+import numpy as np
+from plant import JointCommand, load_robot
+from plant.link import HardwarePlant, LinkClock, realtime_priority
+robot = load_robot("ets-marse")
+plant = HardwarePlant("127.0.0.1", int(sys.argv[1]))
+plant.configure()
+q0 = plant.read().q.copy()
+plant.activate()
+clock = LinkClock(plant)
+t0 = clock.now()
+with realtime_priority():
+    for k in range(20000):
+        s = plant.read()
+        plant.write(JointCommand(robot.gravity(s.q) + 300.0 * (q0 - s.q) - 10.0 * s.qd))
+        if k == 300:
+            print("running", flush=True)
+        clock.wait_until(t0 + (k + 1) * 1e-3)
+"""
+
+
+def _wait_brake(emu: Emu, timeout: float = 2.0) -> dict[str, Any]:
+    end = time.perf_counter() + timeout
+    while time.perf_counter() < end:
+        s = emu.status()
+        if s["brake_t"] >= 0:
+            return s
+        time.sleep(0.005)
+    raise AssertionError("the emulator never braked")
+
+
+def _assert_watchdog_brake(emu: Emu, s: dict[str, Any], t_stop: float, label: str) -> None:
+    gap_ms = (s["brake_t"] - s["last_cmd_rx_t"]) * 1e3
+    after_stop_ms = (emu.t0 + s["brake_t"] - t_stop) * 1e3
+    print(f"\n{label}: brake {gap_ms:.2f} ms after the last command, "
+          f"{after_stop_ms:.2f} ms after the host stopped")  # fmt: skip
+    assert s["faults"] & P.Fault.WATCHDOG
+    assert s["latched"] and not s["enabled"] and s["brake"]
+    assert 8.0 <= gap_ms <= 10.0
+    assert 0.0 < after_stop_ms <= 10.0
+    q1 = np.array(emu.status()["q"])
+    time.sleep(0.05)
+    np.testing.assert_array_equal(np.array(emu.status()["q"]), q1)  # braked: not moving
+
+
+def test_killing_the_host_process_brakes_the_emulator_within_10_ms(
+    emulator: Any, procs: list[subprocess.Popen[bytes]]
+) -> None:
+    emu = emulator("--q0", "0,0.3,0,0.8,0,0,0")
+    host = subprocess.Popen(
+        [sys.executable, "-c", HOST_SCRIPT, str(emu.port)], stdout=subprocess.PIPE, cwd=ROOT
+    )
+    procs.append(host)
+    assert host.stdout is not None
+    r, _, _ = select.select([host.stdout], [], [], 20.0)
+    assert r and host.stdout.readline().strip() == b"running"
+    s0 = emu.status()
+    assert s0["enabled"] and not s0["brake"] and s0["brake_t"] < 0
+    t_kill = time.perf_counter()
+    os.kill(host.pid, signal.SIGKILL)
+    _assert_watchdog_brake(emu, _wait_brake(emu), t_kill, "host killed")
+
+
+def test_a_host_that_stops_writing_gets_the_emulator_braked(emulator: Any) -> None:
+    emu = emulator("--q0", "0,0.3,0,0.8,0,0,0")
+    plant = HardwarePlant("127.0.0.1", emu.port)
+    plant.configure()
+    q0 = plant.read().q.copy()
+    plant.activate()
+    clock = LinkClock(plant)
+    assert _hold_cycles(plant, clock, q0, 200) == 0
+    t_stop = time.perf_counter()  # the host hangs: no more commands, no disable
+    _assert_watchdog_brake(emu, _wait_brake(emu), t_stop, "host stopped")
+    time.sleep(0.02)
+    plant.read()
+    assert plant.fault is not None and plant.fault.kind == "target_brake"
+    plant.close()
+
+
+def _hold_cycles(plant: HardwarePlant, clock: LinkClock, q0: np.ndarray, n: int) -> int:
+    """``n`` periods of PD+gravity hold; returns how many writes were refused."""
+    refused = 0
+    t0 = clock.now()
+    with realtime_priority():
+        for k in range(n):
+            s = plant.read()
+            try:
+                plant.write(JointCommand(ROBOT.gravity(s.q) + 300.0 * (q0 - s.q) - 10.0 * s.qd))
+            except LinkError:
+                refused += 1
+            clock.wait_until(t0 + (k + 1) * DT)
+    return refused
+
+
+def test_reconnect_never_resumes_motion_without_a_new_enable(emulator: Any) -> None:
+    emu = emulator("--q0", "0,0.3,0,0.8,0,0,0")
+    with realtime_priority():  # the host loop must not be descheduled for 10 ms
+        plant = HardwarePlant("127.0.0.1", emu.port)
+        plant.configure()
+        q0 = plant.read().q.copy()
+        plant.activate()
+        clock = LinkClock(plant)
+        assert _hold_cycles(plant, clock, q0, 200) == 0
+        # the link drops for 100 ms, then comes back
+        emu.ctl(disconnect=True)
+        refused = _hold_cycles(plant, clock, q0, 100)
+        emu.ctl(disconnect=False)
+        assert refused > 50 and plant.fault is not None
+        assert _hold_cycles(plant, clock, q0, 100) == 100  # still refused: latched
+        s = emu.status()
+        assert not s["enabled"] and s["brake"] and s["faults"] & P.Fault.WATCHDOG
+        age = plant.link_stats["last_rx_age_ms"]
+        assert isinstance(age, float) and age < 5.0  # the link itself is back
+        # a host that just resumes sending torque (old enable id, no request) gets nothing
+        before = emu.status()
+        t0 = clock.now()
+        for k in range(100):
+            plant._send(P.Mode.TORQUE, np.full(7, 5.0), 0)
+            clock.wait_until(t0 + (k + 1) * DT)
+        after = emu.status()
+        assert not after["enabled"] and after["brake"]
+        assert after["q"] == before["q"], "the arm moved without a new enable"
+        assert after["counters"]["ignored_cmds"] - before["counters"].get("ignored_cmds", 0) >= 90
+        # a re-arm (activate: a fresh enable id) is what resumes
+        plant.activate()
+        assert plant.fault is None and emu.status()["enabled"]
+        assert _hold_cycles(plant, clock, q0, 200) == 0
+        assert np.abs(plant.read().q - q0).max() < BAND_RAD
+        plant.close()
+
+
+def test_a_restarted_emulator_stays_braked_until_enabled(emulator: Any) -> None:
+    first = emulator("--q0", "0,0.3,0,0.8,0,0,0")
+    port = first.port
+    plant = HardwarePlant("127.0.0.1", port)
+    plant.configure()
+    q0 = plant.read().q.copy()
+    plant.activate()
+    clock = LinkClock(plant)
+    _hold_cycles(plant, clock, q0, 100)
+    first.kill()
+    second = emulator("--q0", "0,0.3,0,0.8,0,0,0", port=port)
+    # old torque commands from the old session: not even a peer yet
+    for _ in range(50):
+        plant._send(P.Mode.TORQUE, np.full(7, 5.0), 0)
+        time.sleep(DT)
+    s = second.status()
+    assert not s["enabled"] and s["brake"] and s["rejected"].get("peer", 0) >= 40
+    # handshake again (configure) but no activate: still braked
+    plant.deactivate()
+    plant.configure()
+    for _ in range(50):
+        plant._send(P.Mode.TORQUE, np.full(7, 5.0), 0)
+        time.sleep(DT)
+    s = second.status()
+    assert not s["enabled"] and s["brake"] and s["counters"]["ignored_cmds"] >= 40
+    assert s["q"] == [0.0, 0.3, 0.0, 0.8, 0.0, 0.0, 0.0]
+    plant.activate()
+    assert second.status()["enabled"]
+    plant.close()
+
+
+def test_estop_on_the_target_faults_the_host_and_blocks_enable(emulator: Any) -> None:
+    emu = emulator("--q0", "0,0.3,0,0.8,0,0,0")
+    plant = HardwarePlant("127.0.0.1", emu.port)
+    plant.configure()
+    q0 = plant.read().q.copy()
+    plant.activate()
+    clock = LinkClock(plant)
+    _hold_cycles(plant, clock, q0, 100)
+    emu.ctl(estop=True)
+    _hold_cycles(plant, clock, q0, 30)
+    assert plant.fault is not None and plant.fault.kind == "estop"
+    plant.deactivate()
+    with pytest.raises(LinkError, match="e-stop"):
+        plant.activate()
+    emu.ctl(estop=False)
+    time.sleep(0.01)
+    s = emu.status()
+    assert s["latched"] and not s["enabled"]  # released, but still latched
+    plant.activate()
+    assert emu.status()["enabled"]
+    plant.close()
+
+
+def test_freeze_is_detected_as_stale_and_the_target_is_told_to_brake(emulator: Any) -> None:
+    emu = emulator("--q0", "0,0.3,0,0.8,0,0,0")
+    plant = HardwarePlant("127.0.0.1", emu.port)
+    plant.configure()
+    q0 = plant.read().q.copy()
+    plant.activate()
+    clock = LinkClock(plant)
+    _hold_cycles(plant, clock, q0, 100)
+    t = time.perf_counter()
+    emu.ctl(freeze=True)
+    _hold_cycles(plant, clock, q0, 40)
+    assert plant.fault is not None and plant.fault.kind == "stale"
+    assert (plant.fault_t - t) * 1e3 <= 20.0
+    seq = plant.read().seq
+    assert plant.read().seq == seq  # stale data keeps its seq (the safety layer sees it)
+    s = emu.status()
+    assert not s["enabled"] and s["faults"] & P.Fault.HOST_DISABLE  # told, not timed out
+    plant.close()
+
+
+def test_bad_packets_never_crash_the_emulator_and_are_counted(emulator: Any) -> None:
+    traj = _traj()
+    emu = emulator(*_q0_arg(traj))
+    plant = HardwarePlant("127.0.0.1", emu.port)
+    plant.configure()
+    loop, _ = _session(plant, traj, 1.0)
+    rng = np.random.default_rng(1)
+    junk = socket_junk(rng)
+    import socket
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    with realtime_priority():
+        for k in range(600):
+            loop.cycle()
+            if k % 2 == 0:
+                sock.sendto(junk[(k // 2) % len(junk)], ("127.0.0.1", emu.port))
+    for bad in (b"", b"not json", b"[1,2]", b'{"op": "explode"}', b'{"op":"set","x":1}'):
+        sock.sendto(bad, ("127.0.0.1", emu.control_port))
+    sock.close()
+    assert emu.alive()
+    s = emu.status()
+    print(f"\nemulator rejected {s['rejected']}, control {s['counters'].get('bad_control')}")
+    for reason in ("oversize", "short", "magic", "version", "type", "length", "crc"):
+        assert s["rejected"].get(reason, 0) > 0, reason
+    assert s["counters"].get("bad_control", 0) >= 4
+    assert s["enabled"] and plant.fault is None  # the session was never disturbed
+    plant.close()
+
+
+def socket_junk(rng: np.random.Generator) -> list[bytes]:
+    good = P.encode_command(10**6, 0.0, np.full(7, 30.0), 2, 0, 1, 1)
+    good_l = bytearray(good)
+    good_l[-1] ^= 0xFF
+    hello_v9 = P.encode_hello(0, 0.0, 1, version=9)
+    return [
+        bytes(2000),  # oversize
+        b"\x01\x02",  # short
+        rng.bytes(92),  # magic
+        hello_v9,  # version (and a version-mismatch ack back to the sender)
+        bytes(good_l),  # crc
+        good[:4] + bytes([P.VERSION, 99]) + good[6:],  # type
+        good[:-8],  # length
+        rng.bytes(300),
+    ]
+
+
+def test_delay_duplicates_and_reordering_still_track(emulator: Any) -> None:
+    """0.5 ms each way, 5% duplicates, 5% reordered: survived, and all of it seen.
+
+    Not the 0.05 rad band: the round trip (~1.1 ms) then lies near the target's period
+    edge, so a command lands one period late some of the time, and the default
+    PD-gravity gains ring on J1/J3/J5 in some runs (0.02-0.17 rad measured, also with
+    jitter on top): a controller margin, reported, not asserted."""
+    traj = _traj()
+    emu = emulator(
+        *_q0_arg(traj), "--delay-ms", "0.5", "--duplicate", "0.05", "--reorder", "0.05",
+        "--seed", "5",
+    )  # fmt: skip
+    err, stats, _ = _track(emu, seconds=1.5)  # asserts: no fault, all cycles, J4 moved
+    p50 = stats["rtt_p50_us"]
+    print(f"\n0.5 ms each way, 5% dup, 5% reorder: max|e| {np.round(err, 4)} rad; "
+          f"rtt p50 {p50} µs, late {stats['late']}")  # fmt: skip
+    assert err.max() < 0.5  # under control
+    assert isinstance(p50, float) and 900.0 < p50 < 3000.0  # two 0.5 ms legs
+    late = stats["late"]
+    assert isinstance(late, int) and late > 50  # duplicates and late packets dropped
+
+
+def test_jitter_is_survived_and_still_tracks(emulator: Any) -> None:
+    """±0.3 ms jitter each way, no added delay: the band holds."""
+    traj = _traj()
+    emu = emulator(*_q0_arg(traj), "--jitter-ms", "0.3", "--seed", "6")
+    err, stats, _ = _track(emu, seconds=1.5)
+    p50, p99 = stats["rtt_p50_us"], stats["rtt_p99_us"]
+    print(f"\n±0.3 ms jitter: max|e| {np.round(err, 4)} rad; rtt p50 {p50} p99 {p99} µs")
+    assert isinstance(p50, float) and isinstance(p99, float) and p99 - p50 > 150.0
+    assert err.max() < BAND_RAD

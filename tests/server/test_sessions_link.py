@@ -1,0 +1,77 @@
+"""Sessions over the hardware link: the emulator is a separate process on 127.0.0.1.
+
+The same API, runtime, safety layer, telemetry and metrics as with the simulated
+plant; only ``{"kind": "hardware", "host", "port"}`` differs.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from tests.link.conftest import Emu
+
+from .test_sessions import _act, _patient, _telemetry, _wait
+
+ELBOW = [{"exercise_id": "elbow-flexion", "repetitions": 1, "speed": 1.0}]
+
+
+@pytest.fixture
+def emulator():
+    # the robot rests inside the patient's range of motion (a start outside it is a
+    # position fault at once: the therapist must place the arm first)
+    emu = Emu("--q0", "0,0.35,0,1.05,0,0,0")
+    try:
+        yield emu
+    finally:
+        emu.kill()
+
+
+def _hardware_session(client, actor, pid, port) -> int:
+    body = {
+        "patient_id": pid,
+        "exercises": ELBOW,
+        "controller": "rbf-ftsmc-pp",
+        "clock": "realtime",
+        "plant": {"kind": "hardware", "host": "127.0.0.1", "port": port},
+    }
+    r = client.post("/api/v1/sessions", json=body, headers=actor.headers)
+    assert r.status_code == 201, r.text
+    return r.json()["id"]
+
+
+def test_a_session_runs_over_the_link_and_stops_when_the_robot_vanishes(
+    client, team, emulator
+) -> None:
+    alice = team.alice
+    sid = _hardware_session(client, alice, _patient(client, alice), emulator.port)
+    started = _act(client, alice, sid, "start")
+    assert started["state"] == "running", started["fault"]
+    time.sleep(3.0)  # approach + the start of the exercise, in real time over UDP
+    live = client.get(f"/api/v1/sessions/{sid}", headers=alice.headers).json()
+    assert live["state"] == "running", live["fault"]
+    emulator.kill()
+    done = _wait(client, alice, sid, ("faulted",), timeout=10)
+    assert "robot link" in done["fault"] or "sensor" in done["fault"], done["fault"]
+    time.sleep(0.8)  # the file is flushed twice a second
+    rows = [r for r in _telemetry(client, alice, sid) if r["state"] == "running"]
+    assert len(rows) > 200  # > 2 s at 100 Hz
+    e = np.array([[float(r[f"e{j}"]) for j in range(1, 8)] for r in rows])
+    phi = np.array([[float(r[f"phi{j}"]) for j in range(1, 8)] for r in rows])
+    assert np.all(np.abs(e) < phi)  # tracked inside the band over the link
+    m = client.get(f"/api/v1/sessions/{sid}/metrics", headers=alice.headers).json()
+    assert len(m["control"]["iae"]) == 7
+
+
+def test_a_wrong_robot_address_fails_the_start_with_a_reason(client, team) -> None:
+    alice = team.alice
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # nothing answers here
+    sid = _hardware_session(client, alice, _patient(client, alice), port)
+    r = client.post(f"/api/v1/sessions/{sid}/start", headers=alice.headers)
+    assert r.status_code == 503 and "handshake" in r.json()["detail"], r.text
