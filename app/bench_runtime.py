@@ -159,7 +159,8 @@ def _load(server: _Server, sid: int, seconds: float, stop: threading.Event) -> d
 
         from plant import MODELS_DIR
 
-        vs = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+        with contextlib.redirect_stdout(sys.stderr):  # viser prints a banner; stdout is JSON
+            vs = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
         try:
             arm = ViserUrdf(vs, MODELS_DIR / "ets_marse.urdf", root_node_name="/arm")
             k = 0
@@ -169,7 +170,8 @@ def _load(server: _Server, sid: int, seconds: float, stop: threading.Event) -> d
                 k += 1
                 time.sleep(1 / 30)
         finally:
-            vs.stop()
+            with contextlib.redirect_stdout(sys.stderr):
+                vs.stop()
 
     threads = [threading.Thread(target=f, daemon=True) for f in (rest, streams, viser_updates)]
     for t in threads:

@@ -201,6 +201,8 @@ class RuntimeManager:
         self._started = False
         self._db_lock = threading.Lock()
         self._last_quiet: dict[int, float] = {}
+        self.faults_total = 0  # for /metrics
+        self.estops_total = 0
 
     # ---------------------------------------------------------------- Runtime protocol
     def start(self) -> None:
@@ -284,6 +286,10 @@ class RuntimeManager:
                 row.metrics = status["metrics"]
             if transition is not None:
                 old, new = transition
+                if new == "faulted":
+                    self.faults_total += 1
+                if new == "stopped" and status.get("latched"):
+                    self.estops_total += 1
                 if new == "running" and row.started_at is None:
                     row.started_at = utcnow()
                 if new in ("completed", "stopped", "faulted"):

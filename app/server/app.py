@@ -24,7 +24,7 @@ from typing import Any, Protocol
 import anyio.to_thread
 from fastapi import APIRouter, FastAPI, Request
 from fastapi.middleware.cors import CORSMiddleware
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from sqlalchemy import text
 from sqlalchemy.exc import SQLAlchemyError
 
@@ -32,6 +32,7 @@ from . import errors, migrate
 from .db import make_engine, make_sessionmaker
 from .headers import SecurityHeadersMiddleware
 from .logs import REQUEST_ID_HEADER, RequestIdMiddleware
+from .metrics import CONTENT_TYPE, Metrics
 from .ratelimit import LoginLimiter
 from .routers import api_router
 from .schemas import Readiness
@@ -116,7 +117,8 @@ def create_app(
     app.state.login_limiter = LoginLimiter(
         settings.login_max_failures, settings.login_max_failures_per_ip, settings.login_window_s
     )
-    app.add_middleware(RequestIdMiddleware)
+    app.state.metrics = Metrics(app.state)
+    app.add_middleware(RequestIdMiddleware, observe=app.state.metrics.observe)
     app.add_middleware(SecurityHeadersMiddleware, csp=settings.content_security_policy)
     if settings.cors_origins:
         app.add_middleware(
@@ -163,6 +165,16 @@ def readyz(request: Request) -> JSONResponse:
         runtime=runtime_text,
     )
     return JSONResponse(body.model_dump(), status_code=200 if ready else 503)
+
+
+@_probes.get(
+    "/metrics",
+    response_class=Response,
+    responses={200: {"content": {CONTENT_TYPE: {}}, "description": "Prometheus text"}},
+)
+def metrics(request: Request) -> Response:
+    """Prometheus metrics: loop lateness and misses, sessions, faults, e-stops, latency."""
+    return Response(request.app.state.metrics.render(), media_type=CONTENT_TYPE)
 
 
 def _version() -> str:

@@ -55,8 +55,12 @@ def current_request_id() -> str | None:
 
 
 class RequestIdMiddleware:
-    def __init__(self, app: ASGIApp) -> None:
+    """Request ids, the access log line, and (if given) ``observe(method, route, status,
+    seconds)`` for each request (the ``/metrics`` latency histogram)."""
+
+    def __init__(self, app: ASGIApp, observe: Any = None) -> None:
         self.app = app
+        self.observe = observe
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -99,6 +103,13 @@ class RequestIdMiddleware:
                 body = {"detail": "internal error", "request_id": rid}
                 await send({"type": "http.response.body", "body": json.dumps(body).encode()})
         finally:
+            if self.observe is not None:
+                self.observe(
+                    scope.get("method", ""),
+                    route_template(scope),
+                    status,
+                    time.perf_counter() - start,
+                )
             access_log.info(
                 "%s %s %d",
                 scope.get("method"),

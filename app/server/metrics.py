@@ -1,0 +1,91 @@
+"""``GET /metrics``: Prometheus text format (``prometheus-client``, the reference library).
+
+- ``exorehab_http_request_duration_seconds`` (histogram; labels: method, the route
+  *template* — never ids — and status);
+- per live session (label: the session's numeric id, no patient data):
+  ``exorehab_loop_lateness_microseconds`` (quantile 0.5/0.99/1 over the run),
+  ``exorehab_loop_missed_deadlines``, ``exorehab_loop_cycles``;
+- ``exorehab_sessions_active`` (armed, running or paused), and the counters
+  ``exorehab_session_faults_total`` and ``exorehab_session_estops_total``.
+
+Like ``/healthz`` it needs no login (a scraper on the clinic's network); it carries
+no patient data.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+from prometheus_client import CollectorRegistry, Histogram, generate_latest
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
+from prometheus_client.registry import Collector
+
+__all__ = ["CONTENT_TYPE", "Metrics"]
+
+CONTENT_TYPE = "text/plain; version=0.0.4; charset=utf-8"
+
+
+class _RuntimeCollector(Collector):
+    def __init__(self, app_state: Any) -> None:
+        self.state = app_state
+
+    def collect(self) -> Iterator[Any]:
+        rt = getattr(self.state, "runtime", None)
+        late = GaugeMetricFamily(
+            "exorehab_loop_lateness_microseconds",
+            "control-loop wake-up lateness over the session's run",
+            labels=["session", "quantile"],
+        )
+        missed = GaugeMetricFamily(
+            "exorehab_loop_missed_deadlines",
+            "control periods missed in the session's run",
+            labels=["session"],
+        )
+        cycles = GaugeMetricFamily(
+            "exorehab_loop_cycles", "control periods run", labels=["session"]
+        )
+        active = GaugeMetricFamily("exorehab_sessions_active", "sessions armed, running or paused")
+        faults = CounterMetricFamily("exorehab_session_faults", "sessions that faulted")
+        estops = CounterMetricFamily("exorehab_session_estops", "emergency stops")
+        n_active = 0
+        sessions = dict(getattr(rt, "sessions", {}) or {})
+        for sid, proc in sessions.items():
+            if proc.state in ("armed", "running", "paused"):
+                n_active += 1
+            loop = (proc.status or {}).get("loop")
+            if not loop:
+                continue
+            for q, key in (
+                ("0.5", "lateness_p50_us"),
+                ("0.99", "lateness_p99_us"),
+                ("1", "lateness_max_us"),
+            ):
+                late.add_metric([str(sid), q], float(loop.get(key) or 0.0))
+            missed.add_metric([str(sid)], float(loop.get("missed_deadlines") or 0))
+            cycles.add_metric([str(sid)], float(loop.get("cycles") or 0))
+        active.add_metric([], n_active)
+        faults.add_metric([], float(getattr(rt, "faults_total", 0)))
+        estops.add_metric([], float(getattr(rt, "estops_total", 0)))
+        yield from (late, missed, cycles, active, faults, estops)
+
+
+class Metrics:
+    """The app's own registry (one per app: tests build many apps in one process)."""
+
+    def __init__(self, app_state: Any) -> None:
+        self.registry = CollectorRegistry()
+        self.requests = Histogram(
+            "exorehab_http_request_duration_seconds",
+            "HTTP request latency",
+            ["method", "route", "status"],
+            registry=self.registry,
+            buckets=(0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10),
+        )
+        self.registry.register(_RuntimeCollector(app_state))
+
+    def observe(self, method: str, route: str, status: int, seconds: float) -> None:
+        self.requests.labels(method, route, str(status)).observe(seconds)
+
+    def render(self) -> bytes:
+        return generate_latest(self.registry)
