@@ -35,6 +35,13 @@ BAND_RAD = 0.05  # |q - q_ref| on every joint, every sample
 DT = 1e-3
 
 
+# Where the target's 10 ms watchdog is not what a test is about, it gets 50 ms: this
+# shared 2-core VM stalls even a bare SCHED_FIFO 1 kHz loop by up to ~6 ms (and a busy
+# host by 8-11 ms; exorehab bench --only runtime), which would brake a 10 ms target at
+# random. The 10 ms watchdog is tested where it is the subject (host killed / silent).
+TOLERANT = ("--watchdog-ms", "50")
+
+
 def _traj() -> Trajectory:
     # elbow flexion at 2× speed: J4 moves 10° → ~60° in the first 2 s
     return make_exercise("elbow-flexion", ROBOT, speed=2.0)
@@ -89,7 +96,7 @@ def _track(emu: Emu, seconds: float = 2.0) -> tuple[np.ndarray, dict[str, Any], 
 
 def test_handshake_then_a_closed_loop_over_the_link_tracks(emulator: Any) -> None:
     traj = _traj()
-    emu = emulator(*_q0_arg(traj))
+    emu = emulator(*_q0_arg(traj), *TOLERANT)
     err, stats, plant = _track(emu)
     print(f"\nno loss: max|e| {np.round(err, 4)} rad; rtt p50 {stats['rtt_p50_us']} µs")
     assert plant.robot_name == "ets-marse" and plant.target_dt == pytest.approx(DT)
@@ -100,7 +107,7 @@ def test_handshake_then_a_closed_loop_over_the_link_tracks(emulator: Any) -> Non
 
 def test_with_five_percent_loss_it_still_tracks_in_the_band(emulator: Any) -> None:
     traj = _traj()
-    emu = emulator(*_q0_arg(traj), "--drop", "0.05", "--seed", "3")
+    emu = emulator(*_q0_arg(traj), "--drop", "0.05", "--seed", "3", *TOLERANT)
     err, stats, _ = _track(emu)
     st = emu.status()["counters"]
     print(f"\n5% loss: max|e| {np.round(err, 4)} rad; gaps {stats['gaps']}, counters {st}")
@@ -237,7 +244,7 @@ def _hold_cycles(plant: HardwarePlant, clock: LinkClock, q0: np.ndarray, n: int)
 
 
 def test_reconnect_never_resumes_motion_without_a_new_enable(emulator: Any) -> None:
-    emu = emulator("--q0", "0,0.3,0,0.8,0,0,0")
+    emu = emulator("--q0", "0,0.3,0,0.8,0,0,0", *TOLERANT)
     with realtime_priority():  # the host loop must not be descheduled for 10 ms
         plant = HardwarePlant("127.0.0.1", emu.port)
         plant.configure()
@@ -274,7 +281,7 @@ def test_reconnect_never_resumes_motion_without_a_new_enable(emulator: Any) -> N
 
 
 def test_a_restarted_emulator_stays_braked_until_enabled(emulator: Any) -> None:
-    first = emulator("--q0", "0,0.3,0,0.8,0,0,0")
+    first = emulator("--q0", "0,0.3,0,0.8,0,0,0", *TOLERANT)
     port = first.port
     plant = HardwarePlant("127.0.0.1", port)
     plant.configure()
@@ -283,7 +290,7 @@ def test_a_restarted_emulator_stays_braked_until_enabled(emulator: Any) -> None:
     clock = LinkClock(plant)
     _hold_cycles(plant, clock, q0, 100)
     first.kill()
-    second = emulator("--q0", "0,0.3,0,0.8,0,0,0", port=port)
+    second = emulator("--q0", "0,0.3,0,0.8,0,0,0", *TOLERANT, port=port)
     # old torque commands from the old session: not even a peer yet
     for _ in range(50):
         plant._send(P.Mode.TORQUE, np.full(7, 5.0), 0)
@@ -305,7 +312,7 @@ def test_a_restarted_emulator_stays_braked_until_enabled(emulator: Any) -> None:
 
 
 def test_estop_on_the_target_faults_the_host_and_blocks_enable(emulator: Any) -> None:
-    emu = emulator("--q0", "0,0.3,0,0.8,0,0,0")
+    emu = emulator("--q0", "0,0.3,0,0.8,0,0,0", *TOLERANT)
     plant = HardwarePlant("127.0.0.1", emu.port)
     plant.configure()
     q0 = plant.read().q.copy()
@@ -328,7 +335,7 @@ def test_estop_on_the_target_faults_the_host_and_blocks_enable(emulator: Any) ->
 
 
 def test_freeze_is_detected_as_stale_and_the_target_is_told_to_brake(emulator: Any) -> None:
-    emu = emulator("--q0", "0,0.3,0,0.8,0,0,0")
+    emu = emulator("--q0", "0,0.3,0,0.8,0,0,0", *TOLERANT)
     plant = HardwarePlant("127.0.0.1", emu.port)
     plant.configure()
     q0 = plant.read().q.copy()
@@ -418,7 +425,7 @@ def test_delay_duplicates_and_reordering_still_track(emulator: Any) -> None:
 def test_jitter_is_survived_and_still_tracks(emulator: Any) -> None:
     """±0.3 ms jitter each way, no added delay: the band holds."""
     traj = _traj()
-    emu = emulator(*_q0_arg(traj), "--jitter-ms", "0.3", "--seed", "6")
+    emu = emulator(*_q0_arg(traj), "--jitter-ms", "0.3", "--seed", "6", *TOLERANT)
     err, stats, _ = _track(emu, seconds=1.5)
     p50, p99 = stats["rtt_p50_us"], stats["rtt_p99_us"]
     print(f"\n±0.3 ms jitter: max|e| {np.round(err, 4)} rad; rtt p50 {p50} p99 {p99} µs")

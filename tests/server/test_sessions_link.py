@@ -20,9 +20,13 @@ ELBOW = [{"exercise_id": "elbow-flexion", "repetitions": 1, "speed": 1.0}]
 
 @pytest.fixture
 def emulator():
-    # the robot rests inside the patient's range of motion (a start outside it is a
-    # position fault at once: the therapist must place the arm first)
-    emu = Emu("--q0", "0,0.35,0,1.05,0,0,0")
+    # The robot rests inside the patient's range of motion (a start outside it is a
+    # position fault at once: the therapist must place the arm first). The target's
+    # watchdog is 50 ms here: the 10 ms watchdog itself is tested in tests/link; this
+    # test is about the session path, and this shared 2-core VM stalls even SCHED_FIFO
+    # processes for 8-11 ms now and then (exorehab bench --only runtime), which would
+    # brake a 10 ms target at random and test the VM instead.
+    emu = Emu("--q0", "0,0.35,0,1.05,0,0,0", "--watchdog-ms", "50")
     try:
         yield emu
     finally:
