@@ -172,10 +172,17 @@ class Worker:
         self.limits = Limits.for_patient(robot, lower=lo, upper=hi)
         q0 = np.asarray(spec.q0, float) if spec.q0 else np.radians([0, 20, 0, 60, 0, 0, 0])
         self.plant: Any
+        self.stale_periods = 5  # the simulated plant: a repeated sample 5 times is a fault
         if spec.plant.get("kind", "sim") == "hardware":
             from plant.link import HardwarePlant, LinkClock
 
-            self.plant = HardwarePlant(str(spec.plant["host"]), int(spec.plant["port"]), self.dt)
+            self.stale_periods = round(float(spec.plant.get("stale_ms") or 10) / 1e3 / self.dt)
+            self.plant = HardwarePlant(
+                str(spec.plant["host"]),
+                int(spec.plant["port"]),
+                self.dt,
+                stale_periods=self.stale_periods,
+            )
             self.plant.configure()  # handshake now: a wrong address fails the arming
             link_clock = LinkClock(self.plant) if spec.clock == "realtime" else None
         else:
@@ -197,8 +204,8 @@ class Worker:
         env = Envelope(gains.phi0, gains.phif, gains.alpha)  # type: ignore[attr-defined]
         self.envelope = env
         # over the link, samples arrive on the target's clock, not ours: a period or two
-        # without a fresh one is jitter; the link itself declares stale at 10 ms
-        stale = 10 if spec.plant.get("kind") == "hardware" else 5
+        # without a fresh one is jitter; the safety layer uses the link's own limit
+        stale = self.stale_periods
         self.safety = Safety(
             SafetyConfig.for_robot(
                 robot, lower=self.limits.lower, upper=self.limits.upper, stale_periods=stale

@@ -40,6 +40,7 @@ DT = 1e-3
 # host by 8-11 ms; exorehab bench --only runtime), which would brake a 10 ms target at
 # random. The 10 ms watchdog is tested where it is the subject (host killed / silent).
 TOLERANT = ("--watchdog-ms", "50")
+TOLERANT_STALE = 50  # host-side stale limit [periods] where staleness is not the subject
 
 
 def _traj() -> Trajectory:
@@ -78,7 +79,7 @@ def warm_up(ctrl: Any, mode: Any, safety: Safety, s: JointState) -> None:
 
 def _track(emu: Emu, seconds: float = 2.0) -> tuple[np.ndarray, dict[str, Any], HardwarePlant]:
     traj = _traj()
-    plant = HardwarePlant("127.0.0.1", emu.port)
+    plant = HardwarePlant("127.0.0.1", emu.port, stale_periods=TOLERANT_STALE)
     plant.configure()
     with realtime_priority():
         loop, rec = _session(plant, traj, seconds)
@@ -246,7 +247,7 @@ def _hold_cycles(plant: HardwarePlant, clock: LinkClock, q0: np.ndarray, n: int)
 def test_reconnect_never_resumes_motion_without_a_new_enable(emulator: Any) -> None:
     emu = emulator("--q0", "0,0.3,0,0.8,0,0,0", *TOLERANT)
     with realtime_priority():  # the host loop must not be descheduled for 10 ms
-        plant = HardwarePlant("127.0.0.1", emu.port)
+        plant = HardwarePlant("127.0.0.1", emu.port, stale_periods=TOLERANT_STALE)
         plant.configure()
         q0 = plant.read().q.copy()
         plant.activate()
@@ -256,7 +257,9 @@ def test_reconnect_never_resumes_motion_without_a_new_enable(emulator: Any) -> N
         emu.ctl(disconnect=True)
         refused = _hold_cycles(plant, clock, q0, 100)
         emu.ctl(disconnect=False)
-        assert refused > 50 and plant.fault is not None
+        assert (
+            refused > 100 - TOLERANT_STALE - 10 and plant.fault is not None
+        )  # stale, then refused
         assert _hold_cycles(plant, clock, q0, 100) == 100  # still refused: latched
         s = emu.status()
         assert not s["enabled"] and s["brake"] and s["faults"] & P.Fault.WATCHDOG
@@ -283,7 +286,7 @@ def test_reconnect_never_resumes_motion_without_a_new_enable(emulator: Any) -> N
 def test_a_restarted_emulator_stays_braked_until_enabled(emulator: Any) -> None:
     first = emulator("--q0", "0,0.3,0,0.8,0,0,0", *TOLERANT)
     port = first.port
-    plant = HardwarePlant("127.0.0.1", port)
+    plant = HardwarePlant("127.0.0.1", port, stale_periods=TOLERANT_STALE)
     plant.configure()
     q0 = plant.read().q.copy()
     plant.activate()
@@ -313,7 +316,7 @@ def test_a_restarted_emulator_stays_braked_until_enabled(emulator: Any) -> None:
 
 def test_estop_on_the_target_faults_the_host_and_blocks_enable(emulator: Any) -> None:
     emu = emulator("--q0", "0,0.3,0,0.8,0,0,0", *TOLERANT)
-    plant = HardwarePlant("127.0.0.1", emu.port)
+    plant = HardwarePlant("127.0.0.1", emu.port, stale_periods=TOLERANT_STALE)
     plant.configure()
     q0 = plant.read().q.copy()
     plant.activate()
@@ -356,8 +359,8 @@ def test_freeze_is_detected_as_stale_and_the_target_is_told_to_brake(emulator: A
 
 def test_bad_packets_never_crash_the_emulator_and_are_counted(emulator: Any) -> None:
     traj = _traj()
-    emu = emulator(*_q0_arg(traj))
-    plant = HardwarePlant("127.0.0.1", emu.port)
+    emu = emulator(*_q0_arg(traj), *TOLERANT)
+    plant = HardwarePlant("127.0.0.1", emu.port, stale_periods=TOLERANT_STALE)
     plant.configure()
     loop, _ = _session(plant, traj, 1.0)
     rng = np.random.default_rng(1)

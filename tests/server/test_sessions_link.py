@@ -25,7 +25,8 @@ def emulator():
     # watchdog is 50 ms here: the 10 ms watchdog itself is tested in tests/link; this
     # test is about the session path, and this shared 2-core VM stalls even SCHED_FIFO
     # processes for 8-11 ms now and then (exorehab bench --only runtime), which would
-    # brake a 10 ms target at random and test the VM instead.
+    # brake a 10 ms target at random and test the VM instead. For the same reason the
+    # sessions below declare the link stale after 50 ms (``stale_ms``), not 10.
     emu = Emu("--q0", "0,0.35,0,1.05,0,0,0", "--watchdog-ms", "50")
     try:
         yield emu
@@ -39,7 +40,7 @@ def _hardware_session(client, actor, pid, port) -> int:
         "exercises": ELBOW,
         "controller": "rbf-ftsmc-pp",
         "clock": "realtime",
-        "plant": {"kind": "hardware", "host": "127.0.0.1", "port": port},
+        "plant": {"kind": "hardware", "host": "127.0.0.1", "port": port, "stale_ms": 50},
     }
     r = client.post("/api/v1/sessions", json=body, headers=actor.headers)
     assert r.status_code == 201, r.text
@@ -62,6 +63,7 @@ def test_a_session_runs_over_the_link_and_stops_when_the_robot_vanishes(
     time.sleep(0.8)  # the file is flushed twice a second
     rows = [r for r in _telemetry(client, alice, sid) if r["state"] == "running"]
     assert len(rows) > 200  # > 2 s at 100 Hz
+    rows = rows[:-8]  # the last stale_ms (50 ms) + margin ran on the vanished robot's last state
     e = np.array([[float(r[f"e{j}"]) for j in range(1, 8)] for r in rows])
     phi = np.array([[float(r[f"phi{j}"]) for j in range(1, 8)] for r in rows])
     assert np.all(np.abs(e) < phi)  # tracked inside the band over the link
@@ -79,3 +81,25 @@ def test_a_wrong_robot_address_fails_the_start_with_a_reason(client, team) -> No
     sid = _hardware_session(client, alice, _patient(client, alice), port)
     r = client.post(f"/api/v1/sessions/{sid}/start", headers=alice.headers)
     assert r.status_code == 503 and "handshake" in r.json()["detail"], r.text
+
+
+def test_a_whole_session_completes_over_the_link(client, team, emulator) -> None:
+    alice = team.alice
+    pid = _patient(client, alice)
+    body = {
+        "patient_id": pid,
+        "controller": "rbf-ftsmc-pp",
+        "clock": "realtime",
+        "exercises": [{"exercise_id": "elbow-flexion", "repetitions": 1, "speed": 2.0}],
+        "plant": {"kind": "hardware", "host": "127.0.0.1", "port": emulator.port, "stale_ms": 50},
+    }
+    r = client.post("/api/v1/sessions", json=body, headers=alice.headers)
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    assert _act(client, alice, sid, "start")["state"] == "running"
+    done = _wait(client, alice, sid, ("completed", "faulted", "stopped"), timeout=40)
+    assert done["state"] == "completed", done["fault"]
+    m = client.get(f"/api/v1/sessions/{sid}/metrics", headers=alice.headers).json()
+    assert m["range_of_motion_deg"]["max"][3] > 95.0  # the real (emulated) elbow got there
+    assert sum(m["control"]["band_violations"]) == 0
+    assert emulator.status()["brake"]  # torque off at the end: the target is braked

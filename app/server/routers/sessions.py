@@ -55,6 +55,9 @@ class PlantSpec(BaseModel):
     kind: Literal["sim", "hardware"] = "sim"
     host: str | None = Field(None, max_length=255)
     port: int | None = Field(None, ge=1, le=65535)
+    # hardware only: no fresh state for this long is a protective stop (the link's
+    # default, 10 ms, suits a dedicated real-time network; a shared one may need more)
+    stale_ms: int | None = Field(None, ge=5, le=100)
 
 
 class SessionCreate(BaseModel):
@@ -63,7 +66,9 @@ class SessionCreate(BaseModel):
     exercises: list[PlanEntry] = Field(min_length=1, max_length=20)
     controller: str = "rbf-ftsmc-pp"
     gains: dict[str, float | list[float] | str] = Field(default_factory=dict, max_length=40)
-    plant: PlantSpec = Field(default_factory=lambda: PlantSpec(kind="sim", host=None, port=None))
+    plant: PlantSpec = Field(
+        default_factory=lambda: PlantSpec(kind="sim", host=None, port=None, stale_ms=None)
+    )
     clock: Literal["realtime", "fast"] = "realtime"
     assistance: float = Field(0.5, ge=0.0, le=1.0)
 
