@@ -7,7 +7,8 @@
   web traffic and viser cannot delay the 1 kHz loop — ``architecture.md`` measured a
   p99 of 0.3 → 2.2 ms when they share one);
 - the shared-memory frame ring, read by a supervisor thread every 10 ms: decimated
-  to 100 Hz into the telemetry file (fsync every 0.5 s), and kept in a short buffer
+  to 100 Hz into the telemetry file (to the OS every 0.5 s, fsync every 5 s: disk
+  syncs stall the real-time loop on this VM), and kept in a short buffer
   for the ~30 Hz WebSocket stream;
 - the heartbeat (every 100 ms), and the watch on the process: if it dies, the
   session is ``faulted`` with the reason.
@@ -111,6 +112,7 @@ class SessionProcess:
     # ---------------------------------------------------------------- supervision
     def _supervise(self) -> None:
         last_hb = last_flush = 0.0
+        last_sync = time.monotonic()
         try:
             while not self._stop.is_set():
                 now = time.monotonic()
@@ -123,8 +125,10 @@ class SessionProcess:
                         self._on_message(self.conn.recv())
                 self._pump_frames()
                 if now - last_flush >= 0.5:
-                    self.file.flush()
+                    self.file.flush(sync=now - last_sync >= 5.0)
                     last_flush = now
+                    if now - last_sync >= 5.0:
+                        last_sync = now
                 if not self.proc.is_alive():
                     with contextlib.suppress(EOFError, OSError):
                         while self.conn.poll():
@@ -259,10 +263,10 @@ class RuntimeManager:
         transition: tuple[str, str] | None = None,
         quiet: bool = False,
     ) -> None:
-        """Write the session's state/progress/health (status at most every 0.5 s)."""
+        """Write the session's state/progress/health (transitions at once, status every 2 s)."""
         now = time.monotonic()
-        if quiet and now - self._last_quiet.get(session_id, 0.0) < 0.5:
-            return
+        if quiet and now - self._last_quiet.get(session_id, 0.0) < 2.0:
+            return  # each commit is an fsync, which stalls the loop on this VM
         self._last_quiet[session_id] = now
         with self._db_lock, self.sessionmaker() as db:
             row = db.get(TherapySession, session_id)

@@ -9,7 +9,8 @@ A **frame** is one control period as a flat float64 record (``frame_columns(n)``
 
 The **file** keeps every ``decimate``-th frame (100 Hz by default) as raw
 little-endian float64 rows, with a JSON sidecar naming the columns; the supervisor
-flushes and fsyncs it at least once a second, so a crash loses at most about a second.
+hands it to the OS twice a second (a crash of the server loses at most ~0.5 s) and
+fsyncs it every 5 s (a power loss loses at most ~5 s).
 """
 
 from __future__ import annotations
@@ -132,9 +133,14 @@ class TelemetryFile:
             self._f.write(np.ascontiguousarray(keep, dtype="<f8").tobytes())
             self.rows += keep.shape[0]
 
-    def flush(self) -> None:
+    def flush(self, sync: bool = True) -> None:
+        """Hand the rows to the OS (survives a crash of this process); ``sync`` also
+        forces them to disk (survives a power loss). fsync is what stalls a real-time
+        loop on this VM (measured: a bare SCHED_FIFO loop's worst case went from 6 ms
+        to 24 ms with a 2 Hz fsync beside it), so the supervisor syncs less often."""
         self._f.flush()
-        os.fsync(self._f.fileno())
+        if sync:
+            os.fsync(self._f.fileno())
 
     def close(self) -> None:
         if not self._f.closed:
