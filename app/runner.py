@@ -208,6 +208,7 @@ class ControlLoop:
         self._t0 = self._next = 0.0
         self.last_state: JointState | None = None
         self.last_tau = np.zeros(plant.n)
+        self.last_phi: Vec | None = None
 
     def start(self) -> JointState:
         """Configure and activate the plant; reset the controller from the first sample."""
@@ -235,6 +236,7 @@ class ControlLoop:
         ref = self.ref.update(t, self.dt, s)
         sf = self.safety
         phi = self.phi(t) if self.phi is not None else None
+        self.last_phi = phi  # the band this period, for whoever records it
         if sf is not None:
             link_fault = getattr(self.plant, "fault", None)  # a hardware link's latched fault
             if link_fault is not None and sf.ok:

@@ -358,9 +358,3 @@ class RuntimeManager:
             return after, []
         rows = [(k, r) for k, r in list(proc.frames) if k > after]
         return (rows[-1][0] if rows else after), [r for _, r in rows]
-
-
-def columns() -> list[str]:
-    from .telemetry import frame_columns
-
-    return frame_columns(N)

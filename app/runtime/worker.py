@@ -153,11 +153,7 @@ class SessionReference:
         for start, end, i, cycle in self.segments:
             if self._tau >= start:
                 idx = i
-                rep = (
-                    int(min(self._tau, end - 1e-9) - start) // 1
-                    if cycle <= 0
-                    else int((min(self._tau, end - 1e-9) - start) // cycle)
-                )
+                rep = int((min(self._tau, end - 1e-9) - start) // cycle)  # cycle > 0
         return frac, idx, max(0, rep)
 
 
@@ -313,7 +309,8 @@ class Worker:
             s, t = self.loop.last_state, self.loop.t - self.dt
             assert s is not None
             ref = self.ref._last if self.ref._hold is None else self.ref._hold
-            phi = self.envelope.at(t)[0]
+            phi = self.loop.last_phi  # computed once per period, by the loop
+            assert phi is not None
             self.session_t = self.t_base + t + self.dt
             if ref is not None:
                 self.ring.write(
