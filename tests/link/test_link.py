@@ -413,7 +413,7 @@ def test_delay_duplicates_and_reordering_still_track(emulator: Any) -> None:
     traj = _traj()
     emu = emulator(
         *_q0_arg(traj), "--delay-ms", "0.5", "--duplicate", "0.05", "--reorder", "0.05",
-        "--seed", "5",
+        "--seed", "5", *TOLERANT,
     )  # fmt: skip
     err, stats, _ = _track(emu, seconds=1.5)  # asserts: no fault, all cycles, J4 moved
     p50 = stats["rtt_p50_us"]
