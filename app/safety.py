@@ -96,6 +96,8 @@ class SafetyConfig:
         band_fault_s: float = 0.2,
         hold_s: float = 0.3,
         stale_periods: int = 5,
+        max_missed_per_s: int = 50,
+        max_gap_s: float = 0.02,
     ) -> SafetyConfig:
         """Device limits, tightened to a patient's range of motion when given."""
         lo = robot.lower if lower is None else np.maximum(np.asarray(lower, float), robot.lower)
@@ -108,6 +110,8 @@ class SafetyConfig:
             band_fault_s=band_fault_s,
             hold_s=hold_s,
             stale_periods=stale_periods,
+            max_missed_per_s=max_missed_per_s,
+            max_gap_s=max_gap_s,
             joint_names=tuple(f"J{i + 1}" for i in range(robot.n)),
         )
 

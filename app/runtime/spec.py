@@ -31,3 +31,6 @@ class SessionSpec:
     q0: tuple[float, ...] | None = None  # where the simulated arm rests at start [rad]
     assistance: float = 0.5  # assistive mode's level in [0, 1]
     heartbeat_timeout_s: float = 0.5
+    # the deployment's real-time policy (Settings.deadline_*), see app.safety.SafetyConfig
+    max_missed_per_s: int = 50
+    max_gap_s: float = 0.02

@@ -204,7 +204,12 @@ class Worker:
         stale = self.stale_periods
         self.safety = Safety(
             SafetyConfig.for_robot(
-                robot, lower=self.limits.lower, upper=self.limits.upper, stale_periods=stale
+                robot,
+                lower=self.limits.lower,
+                upper=self.limits.upper,
+                stale_periods=stale,
+                max_missed_per_s=spec.max_missed_per_s,
+                max_gap_s=spec.max_gap_s,
             ),
             robot,
             self.dt,

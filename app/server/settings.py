@@ -78,6 +78,20 @@ class Settings(BaseSettings):
         "one NAT shares an address, so this is looser than the per-username limit).",
     )
     login_window_s: float = Field(default=60.0, gt=0, le=24 * 3600)
+    deadline_max_missed_per_s: int = Field(
+        default=50,
+        ge=1,
+        le=500,
+        description="A session faults when its 1 kHz control loop misses more than this many "
+        "periods within any one second (the torque is held, then removed).",
+    )
+    deadline_max_gap_ms: float = Field(
+        default=20.0,
+        ge=2.0,
+        le=100.0,
+        description="A session faults when one overrun of its control loop lasts this long "
+        "(the arm was uncontrolled for that time).",
+    )
     content_security_policy: str = Field(
         default="",
         description="Overrides the Content-Security-Policy header (empty: the built-in one).",

@@ -11,11 +11,27 @@ import time
 import numpy as np
 import pytest
 
+from app.server import Settings
 from tests.link.conftest import Emu
 
 from .test_sessions import _act, _patient, _telemetry, _wait
 
 ELBOW = [{"exercise_id": "elbow-flexion", "repetitions": 1, "speed": 1.0}]
+
+
+@pytest.fixture
+def settings(tmp_path, database_url: str) -> Settings:
+    # The deadline policy too is the VM's, not the link's subject here: on this shared
+    # 2-core machine the suite runs the server, the control process and the emulator's
+    # 1 kHz loop side by side, and a CI run saw 51-52 missed periods in one second
+    # (the clinical limit is 50) while the link itself was fine. The policy is tested
+    # where it is the subject (tests/app/test_safety.py, tests/runtime/test_worker_policy.py).
+    return Settings(
+        data_dir=tmp_path / "data",
+        database_url=database_url,
+        deadline_max_missed_per_s=500,
+        deadline_max_gap_ms=50.0,  # = the link's stale limit below
+    )
 
 
 @pytest.fixture

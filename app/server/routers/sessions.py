@@ -41,6 +41,7 @@ from .. import exercises as ex
 from ..models import Patient, TherapySession, User
 from ..schemas import MAX_ID, IdPath, Page
 from ..security import CurrentUser, SessionDep, decode_token
+from ..settings import Settings
 
 router = APIRouter(prefix="/sessions", tags=["sessions"])
 
@@ -237,7 +238,9 @@ def get_session(row: OwnedSession, request: Request) -> SessionPublic:
     return _public(row, rt if isinstance(rt, RuntimeManager) else None)
 
 
-def _spec(row: TherapySession, db: Any, user: User, q0: Any = None) -> SessionSpec:
+def _spec(
+    row: TherapySession, db: Any, user: User, settings: Settings, q0: Any = None
+) -> SessionSpec:
     patient = db.get(Patient, row.patient_id)
     plan = []
     for item in row.exercises:
@@ -263,6 +266,8 @@ def _spec(row: TherapySession, db: Any, user: User, q0: Any = None) -> SessionSp
         rom_upper_deg=tuple(patient.rom_upper_deg),
         q0=tuple(q0) if q0 is not None else None,
         assistance=float((row.loop_health or {}).get("assistance", 0.5)),
+        max_missed_per_s=settings.deadline_max_missed_per_s,
+        max_gap_s=settings.deadline_max_gap_ms / 1e3,
     )
 
 
@@ -292,7 +297,7 @@ def act(
             pass  # nothing is moving: recorded, nothing to stop
         elif action in ("start", "rearm") and not live:
             last_q = (row.loop_health or {}).get("q")
-            rt.launch(_spec(row, db, user, last_q))
+            rt.launch(_spec(row, db, user, rt.settings, last_q))
             if action == "start":
                 rt.command(row.id, "start", user.username)
         else:
