@@ -207,6 +207,8 @@ def _run(server: _Server, seconds: float, loaded: bool) -> dict[str, Any]:
             "lateness_max_us",
             "missed_deadlines",
             "cycles",
+            "sched",
+            "cpu",
         )
     }
     out["seconds"] = round(wall, 2)

@@ -285,6 +285,8 @@ class RuntimeManager:
                     **status["loop"],
                     "q": status.get("q"),
                     "t": status.get("t"),
+                    "sched": status.get("sched"),  # fifo | other
+                    "cpu": status.get("cpu"),  # the pinned CPU, or None
                 }
             if status.get("metrics") is not None:
                 row.metrics = status["metrics"]

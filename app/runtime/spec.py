@@ -34,3 +34,4 @@ class SessionSpec:
     # the deployment's real-time policy (Settings.deadline_*), see app.safety.SafetyConfig
     max_missed_per_s: int = 50
     max_gap_s: float = 0.02
+    rt_cpu: int | None = None  # the CPU the real-time loop is pinned to (app.runtime.cpu)

@@ -43,6 +43,7 @@ from plant import JointState, Lifecycle, PatientProfile, SimConfig, SimulatedPla
 
 from ..runner import ControlLoop, FastClock, RealtimeClock
 from ..safety import FaultCode, Safety, SafetyConfig
+from .cpu import pin
 from .spec import PlanItem, SessionSpec
 from .telemetry import FrameRing
 
@@ -239,6 +240,7 @@ class Worker:
         self._last_status = 0.0
         self._exit = False
         self.sched = "other"
+        self.cpu: int | None = None  # the CPU the loop is pinned to, if it is
         self._metrics: dict[str, Any] | None = None
         self._metrics_at = 0.0
         if self.plant.lifecycle is Lifecycle.UNCONFIGURED:
@@ -378,6 +380,7 @@ class Worker:
             "estop_at": self.estop_at,
             "pid": os.getpid(),
             "sched": self.sched,
+            "cpu": self.cpu,
             "link": getattr(self.plant, "link_stats", None),
             "q": None if s is None else np.asarray(s.q).round(6).tolist(),
             "loop": self.loop.stats.health(self.dt),
@@ -448,6 +451,8 @@ def main(conn: Connection, spec: SessionSpec, ring_name: str, n: int) -> None:
             # than the robot target's 10 ms watchdog (plant.link.realtime_priority)
             from plant.link import realtime_priority
 
+            if spec.rt_cpu is not None and pin({spec.rt_cpu}):
+                worker.cpu = spec.rt_cpu
             with realtime_priority() as granted:
                 worker.sched = "fifo" if granted else "other"
                 worker.run()

@@ -71,6 +71,7 @@ def _count_users(url: str) -> int:
 def _cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
+    from ..runtime.cpu import allowed_cpus, pin, resolve_rt_cpu
     from . import migrate
     from .app import create_app
     from .logs import configure_logging
@@ -79,6 +80,10 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     if settings is None:
         return 2
     migrate.upgrade(settings.database_url)
+    rt = resolve_rt_cpu(settings.rt_cpu)
+    if rt is not None and pin(allowed_cpus() - {rt}):
+        # the control processes are pinned to ``rt`` when they start (app.runtime.cpu)
+        print(f"exorehab: control loops on CPU {rt}, the server on the others")
     if _count_users(settings.database_url) == 0:
         print(
             "exorehab: no user exists yet; create the first admin with\n"

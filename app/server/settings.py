@@ -92,6 +92,11 @@ class Settings(BaseSettings):
         description="A session faults when one overrun of its control loop lasts this long "
         "(the arm was uncontrolled for that time).",
     )
+    rt_cpu: str = Field(
+        default="auto",
+        description="The CPU of the 1 kHz control loops: auto (the last one, the server "
+        "keeps to the others), off, or a CPU number (app.runtime.cpu).",
+    )
     content_security_policy: str = Field(
         default="",
         description="Overrides the Content-Security-Policy header (empty: the built-in one).",
@@ -102,6 +107,14 @@ class Settings(BaseSettings):
     def _split_origins(cls, value: Any) -> Any:
         if isinstance(value, str):
             return [o.strip() for o in value.split(",") if o.strip()]
+        return value
+
+    @field_validator("rt_cpu")
+    @classmethod
+    def _check_rt_cpu(cls, value: str) -> str:
+        from ..runtime.cpu import resolve_rt_cpu
+
+        resolve_rt_cpu(value)  # a clear error now, not at the first session
         return value
 
     @model_validator(mode="after")

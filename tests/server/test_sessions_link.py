@@ -11,6 +11,7 @@ import time
 import numpy as np
 import pytest
 
+from app.runtime.cpu import resolve_rt_cpu
 from app.server import Settings
 from tests.link.conftest import Emu
 
@@ -115,6 +116,8 @@ def test_a_whole_session_completes_over_the_link(client, team, emulator) -> None
     assert _act(client, alice, sid, "start")["state"] == "running"
     done = _wait(client, alice, sid, ("completed", "faulted", "stopped"), timeout=40)
     assert done["state"] == "completed", done["fault"]
+    # a real-time loop: pinned to the CPU the deployment setting names (auto: the last)
+    assert done["loop_health"]["cpu"] == resolve_rt_cpu("auto")
     m = client.get(f"/api/v1/sessions/{sid}/metrics", headers=alice.headers).json()
     assert m["range_of_motion_deg"]["max"][3] > 95.0  # the real (emulated) elbow got there
     assert sum(m["control"]["band_violations"]) == 0

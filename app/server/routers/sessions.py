@@ -32,6 +32,7 @@ from control.controllers import CONTROLLER_NAMES
 from control.gains import default_gains, with_overrides
 from control.trajectories import TrajectoryError
 
+from ...runtime.cpu import resolve_rt_cpu
 from ...runtime.manager import ACTIONS, RuntimeManager, RuntimeUnavailable
 from ...runtime.spec import PlanItem, SessionSpec
 from ...runtime.telemetry import GROUPS, read_telemetry
@@ -268,6 +269,7 @@ def _spec(
         assistance=float((row.loop_health or {}).get("assistance", 0.5)),
         max_missed_per_s=settings.deadline_max_missed_per_s,
         max_gap_s=settings.deadline_max_gap_ms / 1e3,
+        rt_cpu=resolve_rt_cpu(settings.rt_cpu),
     )
 
 
