@@ -33,6 +33,7 @@ from ..server.db import make_engine, make_sessionmaker
 from ..server.models import AuditEntry, TherapySession, utcnow
 from ..server.settings import Settings
 from . import worker
+from .cpu import resolve_rt_cpu
 from .spec import SessionSpec
 from .telemetry import FrameRing, TelemetryFile
 
@@ -200,6 +201,8 @@ class RuntimeManager:
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
+        # resolved once, before ``exorehab serve`` keeps itself off that CPU
+        self.rt_cpu = resolve_rt_cpu(settings.rt_cpu)
         self.sessions: dict[int, SessionProcess] = {}
         self._lock = threading.Lock()
         self._started = False

@@ -71,7 +71,7 @@ def _count_users(url: str) -> int:
 def _cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
-    from ..runtime.cpu import allowed_cpus, pin, resolve_rt_cpu
+    from ..runtime.cpu import allowed_cpus, pin
     from . import migrate
     from .app import create_app
     from .logs import configure_logging
@@ -80,10 +80,6 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     if settings is None:
         return 2
     migrate.upgrade(settings.database_url)
-    rt = resolve_rt_cpu(settings.rt_cpu)
-    if rt is not None and pin(allowed_cpus() - {rt}):
-        # the control processes are pinned to ``rt`` when they start (app.runtime.cpu)
-        print(f"exorehab: control loops on CPU {rt}, the server on the others")
     if _count_users(settings.database_url) == 0:
         print(
             "exorehab: no user exists yet; create the first admin with\n"
@@ -93,8 +89,13 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     print(f"exorehab: serving on http://{settings.host}:{settings.port} (API docs at /docs)")
     sys.stdout.flush()
     configure_logging()
+    app = create_app(settings)  # with the control runtime
+    rt = getattr(app.state.runtime, "rt_cpu", None)
+    if rt is not None and pin(allowed_cpus() - {rt}):
+        # the control processes pin themselves to ``rt`` when they start (app.runtime.cpu)
+        print(f"exorehab: control loops on CPU {rt}, the server on the others", flush=True)
     uvicorn.run(
-        create_app(settings),  # with the control runtime
+        app,
         host=settings.host,
         port=settings.port,
         workers=1,  # one robot loop: never more than one worker

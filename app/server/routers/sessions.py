@@ -10,6 +10,9 @@
 - ``GET /{id}``: state, fault (plain words), progress and loop health;
   ``GET /{id}/metrics``; ``GET /{id}/telemetry?format=csv|parquet`` (100 Hz);
   ``WS /{id}/stream?token=…``: live frames at ~30 Hz.
+
+WebSockets (this stream, and the 3D view's relay in ``app.viewer.relay``) are
+authorised by :func:`socket_session`.
 """
 
 from __future__ import annotations
@@ -20,8 +23,8 @@ import io
 import math
 from typing import Annotated, Any, Literal
 
-import jwt
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, WebSocket
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
@@ -32,7 +35,6 @@ from control.controllers import CONTROLLER_NAMES
 from control.gains import default_gains, with_overrides
 from control.trajectories import TrajectoryError
 
-from ...runtime.cpu import resolve_rt_cpu
 from ...runtime.manager import ACTIONS, RuntimeManager, RuntimeUnavailable
 from ...runtime.spec import PlanItem, SessionSpec
 from ...runtime.telemetry import GROUPS, read_telemetry
@@ -41,8 +43,7 @@ from .. import audit
 from .. import exercises as ex
 from ..models import Patient, TherapySession, User
 from ..schemas import MAX_ID, IdPath, Page
-from ..security import CurrentUser, SessionDep, decode_token
-from ..settings import Settings
+from ..security import CurrentUser, SessionDep, token_user
 
 router = APIRouter(prefix="/sessions", tags=["sessions"])
 
@@ -240,7 +241,7 @@ def get_session(row: OwnedSession, request: Request) -> SessionPublic:
 
 
 def _spec(
-    row: TherapySession, db: Any, user: User, settings: Settings, q0: Any = None
+    row: TherapySession, db: Any, user: User, rt: RuntimeManager, q0: Any = None
 ) -> SessionSpec:
     patient = db.get(Patient, row.patient_id)
     plan = []
@@ -267,9 +268,9 @@ def _spec(
         rom_upper_deg=tuple(patient.rom_upper_deg),
         q0=tuple(q0) if q0 is not None else None,
         assistance=float((row.loop_health or {}).get("assistance", 0.5)),
-        max_missed_per_s=settings.deadline_max_missed_per_s,
-        max_gap_s=settings.deadline_max_gap_ms / 1e3,
-        rt_cpu=resolve_rt_cpu(settings.rt_cpu),
+        max_missed_per_s=rt.settings.deadline_max_missed_per_s,
+        max_gap_s=rt.settings.deadline_max_gap_ms / 1e3,
+        rt_cpu=rt.rt_cpu,
     )
 
 
@@ -299,7 +300,7 @@ def act(
             pass  # nothing is moving: recorded, nothing to stop
         elif action in ("start", "rearm") and not live:
             last_q = (row.loop_health or {}).get("q")
-            rt.launch(_spec(row, db, user, rt.settings, last_q))
+            rt.launch(_spec(row, db, user, rt, last_q))
             if action == "start":
                 rt.command(row.id, "start", user.username)
         else:
@@ -391,35 +392,55 @@ def session_telemetry(
     )
 
 
+async def refuse_socket(websocket: WebSocket, code: int, reason: str) -> None:
+    """Accept, then close with ``code`` (no data): closing before the handshake would
+    reach a browser as a bare HTTP 403, without the code."""
+    offered = websocket.scope.get("subprotocols") or []
+    await websocket.accept(subprotocol=offered[0] if offered else None)
+    await websocket.close(code=code, reason=reason)
+
+
+def _socket_session(app: Any, session_id: int, token: str) -> tuple[int, Any]:
+    with app.state.sessionmaker() as db:
+        user = token_user(token, app.state.settings, db)
+        if user is None:
+            return 4401, None
+        row = db.get(TherapySession, session_id) if 1 <= session_id <= MAX_ID else None
+        if row is None or (user.role != "admin" and row.therapist_id != user.id):
+            return 4404, None
+        patient = db.get(Patient, row.patient_id)
+        db.expunge(row)
+        if patient is not None:
+            db.expunge(patient)
+        return 0, (row, patient)
+
+
+async def socket_session(
+    websocket: WebSocket, session_id: int, token: str
+) -> tuple[TherapySession, Patient | None] | None:
+    """The session (and its patient, detached from the database) a WebSocket's
+    ``?token=`` may see; otherwise the socket is closed, before any data, with 4401 (a
+    missing or invalid token, an unknown or deactivated user) or 4404 (no such session,
+    or another therapist's), and ``None`` is returned."""
+    code, found = await run_in_threadpool(_socket_session, websocket.app, session_id, token)
+    if found is None:
+        await refuse_socket(
+            websocket, code, "login required" if code == 4401 else "session not found"
+        )
+        return None
+    return found
+
+
 @router.websocket("/{session_id}/stream")
 async def stream(websocket: WebSocket, session_id: int, token: str = "") -> None:
     """Live frames at ~30 Hz: ``{state, fault, progress, loop, columns?, frames}``.
 
     Browsers cannot set headers on a WebSocket, so the bearer token comes as
     ``?token=``. A missing/invalid token or a session the user may not see closes
-    the socket with code 4401 / 4404 before any data.
+    the socket with code 4401 / 4404 before any data (:func:`socket_session`).
     """
     app = websocket.app
-    try:
-        claims = decode_token(token, app.state.settings)
-        uid = int(claims["sub"])
-    except (jwt.InvalidTokenError, KeyError, ValueError):
-        await websocket.close(code=4401, reason="login required")
-        return
-    if not (1 <= session_id <= MAX_ID and 1 <= uid <= MAX_ID):
-        await websocket.close(code=4404, reason="session not found")
-        return
-    with app.state.sessionmaker() as db:
-        user = db.get(User, uid)
-        row = db.get(TherapySession, session_id)
-        allowed = (
-            user is not None
-            and user.active
-            and row is not None
-            and (user.role == "admin" or row.therapist_id == user.id)
-        )
-    if not allowed:
-        await websocket.close(code=4404, reason="session not found")
+    if await socket_session(websocket, session_id, token) is None:
         return
     rt = app.state.runtime
     await websocket.accept()
