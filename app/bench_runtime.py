@@ -11,7 +11,9 @@ default), twice:
 
 The figures come from the control process itself (the whole run's lateness
 histogram): ``lateness_p50_us``, ``lateness_p99_us``, ``lateness_max_us``,
-``missed_deadlines``, ``cycles``, and ``seconds`` of wall time.
+``missed_deadlines``, ``cycles``, and ``seconds`` of wall time; ``sched`` (fifo |
+other) and ``cpu`` (the CPU the loop was pinned to). ``EXOREHAB_RT_CPU=off`` runs the
+same bench unpinned (app.runtime.cpu).
 """
 
 from __future__ import annotations
@@ -45,7 +47,15 @@ def _free_port() -> int:
 
 class _Server:
     def __init__(self, data: Path) -> None:
-        self.env = {k: v for k, v in os.environ.items() if not k.startswith("EXOREHAB_")}
+        # the machine's EXOREHAB_* stay out, except the real-time settings under study
+        keep = (
+            "EXOREHAB_RT_CPU",
+            "EXOREHAB_DEADLINE_MAX_MISSED_PER_S",
+            "EXOREHAB_DEADLINE_MAX_GAP_MS",
+        )
+        self.env = {
+            k: v for k, v in os.environ.items() if not k.startswith("EXOREHAB_") or k in keep
+        }
         self.env.update(EXOREHAB_DATA_DIR=str(data), EXOREHAB_ENV="development")
         self.port = _free_port()
         self.base = f"http://127.0.0.1:{self.port}"
