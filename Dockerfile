@@ -5,8 +5,9 @@
 #   build:   a virtual environment in /opt/venv with the project installed in it, by
 #            the README's install steps (tests/deploy/test_docker.py checks that the
 #            `python3 -m venv` and `pip install` lines below match the README's);
-#   runtime: the same base, with /opt/venv copied in and nothing else (no compilers,
-#            no source tree), run as an unprivileged user.
+#   runtime: the same base, with /opt/venv and the browser UI's files (static/, plain
+#            HTML/CSS/JS, no build step) copied in and nothing else (no compilers, no
+#            source tree), run as an unprivileged user.
 # The venv lives at the same path in both stages: its scripts name their interpreter
 # by absolute path. The install is not editable here (the README's `-e` points back at
 # a source tree that the runtime stage does not have).
@@ -33,6 +34,8 @@ RUN groupadd --system --gid 10001 exorehab \
     && chown exorehab:exorehab /data \
     && chmod 0700 /data
 COPY --from=build /opt/venv /opt/venv
+# The therapist's UI, served at / (app/server/ui.py finds it by EXOREHAB_STATIC_DIR).
+COPY static /opt/exorehab/static
 # Configuration is by environment (EXOREHAB_*, see app/server/settings.py). Production
 # is the default here: the server refuses to start without a real token key, given
 # as EXOREHAB_SECRET_KEY or, better, a secret file named by EXOREHAB_SECRET_KEY_FILE.
@@ -41,6 +44,7 @@ ENV PATH="/opt/venv/bin:${PATH}" \
     PYTHONDONTWRITEBYTECODE=1 \
     EXOREHAB_ENV=production \
     EXOREHAB_DATA_DIR=/data \
+    EXOREHAB_STATIC_DIR=/opt/exorehab/static \
     NUMBA_CACHE_DIR=/tmp/numba-cache \
     MPLCONFIGDIR=/tmp/matplotlib
 USER 10001:10001

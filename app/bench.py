@@ -119,6 +119,13 @@ def _bench_runtime() -> dict[str, object]:
     return bench_runtime()
 
 
+def _bench_viewer() -> dict[str, object]:
+    """See :func:`app.bench_runtime.bench_viewer` (2 × 30 s: without / with a 3D viewer)."""
+    from .bench_runtime import bench_viewer
+
+    return bench_viewer()
+
+
 def _bench_link() -> dict[str, object]:
     """See :mod:`plant.link.bench` (RTT, packet rate, IAE over the link vs in-process)."""
     from plant.link.bench import bench_link
@@ -131,6 +138,7 @@ SECTIONS: dict[str, Callable[[], dict[str, object]]] = {
     "control": bench_control,
     "runtime": _bench_runtime,
     "link": _bench_link,
+    "viewer": _bench_viewer,
 }
 
 

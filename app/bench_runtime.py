@@ -9,6 +9,13 @@ default), twice:
   requests a second (``GET /sessions/{id}``), 3 WebSocket stream subscribers, and a
   viser server in this process updating the arm at 30 Hz.
 
+``exorehab bench --only viewer`` (:func:`bench_viewer`) runs the same realtime session
+twice more, ``without`` and ``with_viewer``: one client watching the session's 3D view
+through the dashboard's relay (``WS /api/v1/sessions/{id}/viser``), so the server
+process runs the view's viser server and its ~30 Hz scene updates; it reports the
+frames and bytes the client received, and ``scene_update_us``, the median cost of one
+``ArmScene.update`` (arm + ghost + trail + markers) measured in this process.
+
 The figures come from the control process itself (the whole run's lateness
 histogram): ``lateness_p50_us``, ``lateness_p99_us``, ``lateness_max_us``,
 ``missed_deadlines``, ``cycles``, and ``seconds`` of wall time; ``sched`` (fifo |
@@ -34,7 +41,7 @@ from typing import Any
 import httpx
 import numpy as np
 
-__all__ = ["bench_runtime"]
+__all__ = ["bench_runtime", "bench_viewer"]
 
 PASSWORD = "bench admin password, long enough"
 
@@ -192,13 +199,35 @@ def _load(server: _Server, sid: int, seconds: float, stop: threading.Event) -> d
     return counts
 
 
-def _run(server: _Server, seconds: float, loaded: bool) -> dict[str, Any]:
+def _watch(server: _Server, sid: int, seconds: float) -> dict[str, int]:
+    """One viser client on the session's relayed 3D view for ``seconds`` (bounded)."""
+    import websockets.sync.client as wsc
+
+    from .viewer.client import subprotocol
+
+    counts = {"viewer_frames": 0, "viewer_bytes": 0}
+    url = f"ws://127.0.0.1:{server.port}/api/v1/sessions/{sid}/viser?token={server.token}"
+    deadline = time.monotonic() + seconds
+    with wsc.connect(url, subprotocols=[subprotocol()], max_size=2**26, open_timeout=30) as ws:  # type: ignore[list-item]
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                frame = ws.recv(timeout=left)
+            except TimeoutError:
+                break
+            counts["viewer_frames"] += 1
+            counts["viewer_bytes"] += len(frame)
+    return counts
+
+
+def _run(server: _Server, seconds: float, loaded: bool, viewer: bool = False) -> dict[str, Any]:
     sid = server.session(seconds)
     server.act(sid, "start")
     t0 = time.monotonic()
     stop = threading.Event()
     counts: dict[str, int] = {}
-    if loaded:
+    if viewer:
+        counts = _watch(server, sid, seconds)
+    elif loaded:
         timer = threading.Timer(seconds, stop.set)
         timer.start()
         counts = _load(server, sid, seconds, stop)
@@ -234,5 +263,45 @@ def bench_runtime(seconds: float = 60.0) -> dict[str, Any]:
         server = _Server(Path(d))
         try:
             return {"idle": _run(server, seconds, False), "loaded": _run(server, seconds, True)}
+        finally:
+            server.close()
+
+
+def _scene_update_us(n: int = 300) -> float:
+    """Median cost [µs] of one ``ArmScene.update`` (arm + ghost + a trail point + markers)."""
+    import viser
+
+    from plant import load_robot
+
+    from .viewer.scene import ArmScene
+
+    with contextlib.redirect_stdout(sys.stderr):  # viser prints a banner; stdout is JSON
+        vs = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        robot = load_robot("ets-marse")
+        scene = ArmScene(vs, robot, robot.lower, robot.upper)
+        q = np.radians([0.0, 20.0, 0.0, 60.0, 0.0, 0.0, 0.0])
+        times = []
+        for k in range(n):
+            qk = q + 0.3 * np.sin(k / 30)
+            t = time.perf_counter()
+            scene.update(qk, q)
+            times.append(time.perf_counter() - t)
+        return round(float(np.median(times)) * 1e6, 1)
+    finally:
+        with contextlib.redirect_stdout(sys.stderr):
+            vs.stop()
+
+
+def bench_viewer(seconds: float = 30.0) -> dict[str, Any]:
+    """The realtime loop without and with one relayed 3D-view client (see above)."""
+    with tempfile.TemporaryDirectory() as d:
+        server = _Server(Path(d))
+        try:
+            return {
+                "without": _run(server, seconds, False),
+                "with_viewer": _run(server, seconds, False, viewer=True),
+                "scene_update_us": _scene_update_us(),
+            }
         finally:
             server.close()

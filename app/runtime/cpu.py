@@ -1,15 +1,16 @@
 """Which CPU the 1 kHz control loops run on (``EXOREHAB_RT_CPU``).
 
-Measured on this 2-core VM (``exorehab bench --only runtime``, README): the loop's
-worst cycles come from sharing a core with the server's threads and with disk syncs
-(a bare ``SCHED_FIFO`` loop: 6 ms worst idle, 24 ms beside a 2 Hz fsync, 8 ms with the
-fsync on the other core). So by default the control processes get the last CPU the
-server may use, and ``exorehab serve`` moves itself (uvicorn, viser, the telemetry
-writers, and every thread they start) onto the others: the usual ``isolcpus``-style
-split of a real-time host, done with ``sched_setaffinity`` and no kernel options.
+With ``auto`` the control processes get the last CPU the server may use, and
+``exorehab serve`` moves itself (uvicorn, viser, the telemetry writers, and every thread
+they start) onto the others: the usual split of a real-time host, done with
+``sched_setaffinity``. It pays on a host whose real-time CPU is also kept free of other
+work (``isolcpus``/``nohz_full``, IRQ affinity). On this 2-core VM it did not: the same
+``exorehab bench --only runtime`` with ``off`` and ``auto`` back to back gave an idle
+worst cycle of 6.4 vs 6.1 ms and, loaded, 17.4 vs 9.8 ms, both runs tripping the
+deadline policy (README) — the hypervisor's stalls dominate. So ``off`` is the default.
 
-- ``auto`` (default): the last allowed CPU, when at least two are allowed; else none.
-- ``off``: no pinning (the scheduler decides).
+- ``off`` (default): no pinning (the scheduler decides).
+- ``auto``: the last allowed CPU, when at least two are allowed; else none.
 - an integer: that CPU (it must be one the server is allowed to use).
 
 Several sessions share the real-time CPU: each loop works ~0.1 ms per 1 ms period.

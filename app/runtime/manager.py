@@ -290,6 +290,7 @@ class RuntimeManager:
                     "t": status.get("t"),
                     "sched": status.get("sched"),  # fifo | other
                     "cpu": status.get("cpu"),  # the pinned CPU, or None
+                    "latched": bool(status.get("latched")),
                 }
             if status.get("metrics") is not None:
                 row.metrics = status["metrics"]

@@ -34,4 +34,5 @@ class SessionSpec:
     # the deployment's real-time policy (Settings.deadline_*), see app.safety.SafetyConfig
     max_missed_per_s: int = 50
     max_gap_s: float = 0.02
+    braked_linger_s: float = 120.0  # stopped/faulted: braked and recorded, then exit
     rt_cpu: int | None = None  # the CPU the real-time loop is pinned to (app.runtime.cpu)

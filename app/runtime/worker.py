@@ -11,7 +11,9 @@ Session states (the server checks legality before sending a command):
 ``stopped`` | ``faulted``. ``stop`` holds the reference for ``HOLD_S`` then turns
 torque off; ``estop`` turns torque off within the period and latches; a safety fault
 holds, then turns torque off (``faulted``). ``rearm`` clears the latch and returns to
-``armed``: nothing moves until ``start``.
+``armed``: nothing moves until ``start``. A session left ``stopped`` or ``faulted``
+stays braked and recorded for ``braked_linger_s`` (``EXOREHAB_BRAKED_LINGER_S``), then
+its process ends; a later ``rearm`` starts a new one where the arm is.
 
 Heartbeat: the server sends ``hb`` every 100 ms. If none arrives for
 ``heartbeat_timeout_s``, or the pipe breaks (the server died), the process turns
@@ -239,6 +241,7 @@ class Worker:
         self._last_hb = time.monotonic()
         self._last_status = 0.0
         self._exit = False
+        self._braked_since: float | None = None  # monotonic [s]: stopped/faulted since
         self.sched = "other"
         self.cpu: int | None = None  # the CPU the loop is pinned to, if it is
         self._metrics: dict[str, Any] | None = None
@@ -356,6 +359,17 @@ class Worker:
             time.sleep(self.dt)
         if self.state == "completed":
             self._exit = True
+        elif self.state in ("stopped", "faulted"):
+            # braked and recorded for ``braked_linger_s``, then the process ends (a
+            # re-arm starts a new one where the arm was): stopped sessions must not
+            # keep a real-time process each for as long as the server runs
+            now = time.monotonic()
+            if self._braked_since is None:
+                self._braked_since = now
+            elif now - self._braked_since >= self.spec.braked_linger_s:
+                self._exit = True
+        else:
+            self._braked_since = None
 
     def status(self) -> dict[str, Any]:
         frac, idx, rep = self.ref.progress() if self.ref.segments else (0.0, 0, 0)

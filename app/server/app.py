@@ -5,6 +5,9 @@ The lifespan, in order:
 1. applies the Alembic migrations (``migrate.upgrade``, idempotent at head);
 2. opens the engine and the session factory (``app.state.engine``/``.sessionmaker``);
 3. starts the control runtime, if one was given (``_start_runtime``, see below);
+4. starts the 3D viewer hub (``app.state.viewer``, ``app.viewer``), whose viser
+   servers (127.0.0.1 only) are made when someone watches, through the relays
+   ``WS /api/v1/{sessions|exercises}/{id}/viser`` and the client page at ``/viser/``;
 
 and undoes them in reverse at shutdown. Routers, one per domain, are mounted under
 ``/api/v1``; ``/healthz`` and ``/readyz`` sit at the root for probes; OpenAPI docs are
@@ -37,6 +40,7 @@ from .ratelimit import LoginLimiter
 from .routers import api_router
 from .schemas import Readiness
 from .settings import Settings
+from .ui import mount_ui
 
 __all__ = ["API_PREFIX", "Runtime", "create_app"]
 
@@ -62,10 +66,12 @@ def _start_runtime(app: FastAPI) -> None:
     runtime: Runtime | None = app.state.runtime
     if runtime is not None:
         runtime.start()
+    app.state.viewer.start()  # the 3D views (app.viewer): none exists until watched
 
 
 def _stop_runtime(app: FastAPI) -> None:
     """HOOK: stop the runtime first at shutdown (protective stop before the DB closes)."""
+    app.state.viewer.stop()  # the views only read the runtime: stop them first
     runtime: Runtime | None = app.state.runtime
     if runtime is not None:
         runtime.stop()
@@ -119,7 +125,14 @@ def create_app(
     )
     app.state.metrics = Metrics(app.state)
     app.add_middleware(RequestIdMiddleware, observe=app.state.metrics.observe)
-    app.add_middleware(SecurityHeadersMiddleware, csp=settings.content_security_policy)
+    from ..viewer import ViewerHub, relay, viser_csp_of_client
+
+    app.state.viewer = ViewerHub(runtime)
+    app.add_middleware(
+        SecurityHeadersMiddleware,
+        csp=settings.content_security_policy,
+        viser_csp=viser_csp_of_client,
+    )
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware,
@@ -129,8 +142,13 @@ def create_app(
             expose_headers=[REQUEST_ID_HEADER],
         )
     errors.install(app)
+    # the 3D views first: POST /sessions/{id}/view-token is not one of the sessions
+    # router's /{id}/{action} routes
+    app.include_router(relay.api_router, prefix=API_PREFIX)  # …/view-token, WS …/viser
     app.include_router(api_router, prefix=API_PREFIX)
     app.include_router(_probes)
+    app.include_router(relay.page_router)  # /viser/: viser's client page
+    mount_ui(app, settings.static_dir)  # the browser UI at /: what no route answers, not /api
     return app
 
 

@@ -12,6 +12,14 @@
 
 Patient data stays out of logs: nothing here logs a body, a query string or an
 exception's message.
+
+Tokens stay out of logs too. WebSockets carry the bearer token in their query string
+(``?token=``, browsers cannot set headers on them), and uvicorn logs every WebSocket
+handshake with the raw path and query (``"WebSocket /api/v1/sessions/1/stream?token=…"
+[accepted]``, on ``uvicorn.error``, which the access-log switch does not silence).
+``RedactTokenFilter``, on the handler ``configure_logging`` installs, rewrites any
+``token=…`` in a line to ``token=[redacted]`` (also inside an escaped
+``?websocket=…token%3D…`` URL).
 """
 
 from __future__ import annotations
@@ -30,10 +38,12 @@ from typing import Any
 __all__ = [
     "REQUEST_ID_HEADER",
     "JsonFormatter",
+    "RedactTokenFilter",
     "RequestIdFilter",
     "RequestIdMiddleware",
     "configure_logging",
     "current_request_id",
+    "redact",
     "route_template",
 ]
 
@@ -148,6 +158,26 @@ class RequestIdFilter(logging.Filter):
         return True
 
 
+_TOKEN = re.compile(r"(token(?:=|%3D))[^&\s\"'%]+", re.I)
+REDACTED = "[redacted]"
+
+
+def redact(text: str) -> str:
+    """``text`` with the value of every ``token=`` (or ``token%3D``) replaced."""
+    return _TOKEN.sub(lambda m: m.group(1) + REDACTED, text)
+
+
+class RedactTokenFilter(logging.Filter):
+    """Rewrites a record's message without the values of ``token=`` query parameters."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        message = record.getMessage()
+        clean = redact(message)
+        if clean != message:
+            record.msg, record.args = clean, None
+        return True
+
+
 class JsonFormatter(logging.Formatter):
     """One JSON object per line: t, level, logger, msg, request_id, and extra fields."""
 
@@ -174,6 +204,7 @@ def configure_logging(level: int = logging.INFO) -> None:
     handler = logging.StreamHandler()
     handler.setFormatter(JsonFormatter())
     handler.addFilter(RequestIdFilter())
+    handler.addFilter(RedactTokenFilter())
     root = logging.getLogger()
     root.handlers[:] = [handler]
     root.setLevel(level)

@@ -9,6 +9,8 @@
 - ``CurrentUser``: any active user with a valid token; ``AdminUser``: an admin.
   Missing, malformed or expired tokens are 401; a valid non-admin on an admin
   endpoint is 403.
+- ``token_user``: the same check for WebSockets, whose token comes as ``?token=``
+  (browsers cannot set headers on a WebSocket): the active user, or ``None``.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ __all__ = [
     "decode_token",
     "hash_password",
     "needs_rehash",
+    "token_user",
     "verify_password",
 ]
 
@@ -98,6 +101,27 @@ def create_access_token(
     return jwt.encode(claims, settings.secret, algorithm=ALGORITHM)
 
 
+VIEW_SCOPE = "view"
+"""The ``scope`` claim of a viewing token: it opens one 3D view (its ``target``, e.g.
+``sessions/12``) and nothing else. viser's client shows its server URL in its panel and
+prints it to the console, so the URL must not carry the user's full bearer token."""
+
+
+def create_view_token(user: User, settings: Settings, target: str) -> str:
+    """A token that opens only the 3D view ``target`` (``sessions/<id>`` or
+    ``exercises/<id>``), for as long as a login token lasts."""
+    issued = utcnow()
+    claims: dict[str, Any] = {
+        "sub": str(user.id),
+        "role": user.role,
+        "iat": issued,
+        "exp": issued + timedelta(minutes=settings.token_minutes),
+        "scope": VIEW_SCOPE,
+        "target": target,
+    }
+    return jwt.encode(claims, settings.secret, algorithm=ALGORITHM)
+
+
 def decode_token(token: str, settings: Settings) -> dict[str, Any]:
     """The claims of a valid, unexpired token; ``jwt.InvalidTokenError`` otherwise."""
     return jwt.decode(
@@ -120,6 +144,34 @@ def get_settings(request: Request) -> Settings:
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 
 
+def _user_id(claims: dict[str, Any]) -> int | None:
+    sub = claims.get("sub")
+    if not (isinstance(sub, str) and sub.isascii() and sub.isdigit() and int(sub) <= MAX_ID):
+        return None
+    return int(sub)
+
+
+def token_user(
+    token: str, settings: Settings, session: Any, view_of: str | None = None
+) -> User | None:
+    """The active user a bearer ``token`` belongs to; ``None`` if the token is missing,
+    malformed, expired, or its user is unknown or deactivated (``session``: a database
+    session). A viewing token (:func:`create_view_token`) counts only for the 3D view
+    ``view_of`` it was made for."""
+    try:
+        claims = decode_token(token, settings)
+    except jwt.InvalidTokenError:
+        return None
+    scope = claims.get("scope")
+    if scope is not None and (
+        scope != VIEW_SCOPE or view_of is None or claims.get("target") != view_of
+    ):
+        return None
+    uid = _user_id(claims)
+    user = session.get(User, uid) if uid is not None else None
+    return user if user is not None and user.active else None
+
+
 def get_current_user(
     token: Annotated[str, Depends(oauth2_scheme)], session: SessionDep, settings: SettingsDep
 ) -> User:
@@ -129,10 +181,10 @@ def get_current_user(
         raise _unauthorized("token expired: log in again") from None
     except jwt.InvalidTokenError:
         raise _unauthorized("invalid token") from None
-    sub = claims.get("sub")
-    if not (isinstance(sub, str) and sub.isascii() and sub.isdigit() and int(sub) <= MAX_ID):
+    uid = _user_id(claims)
+    if uid is None or claims.get("scope") is not None:  # a viewing token opens no API
         raise _unauthorized("invalid token")
-    user = session.get(User, int(sub))
+    user = session.get(User, uid)
     if user is None or not user.active:
         raise _unauthorized("user unknown or deactivated")
     return user

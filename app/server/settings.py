@@ -92,14 +92,26 @@ class Settings(BaseSettings):
         description="A session faults when one overrun of its control loop lasts this long "
         "(the arm was uncontrolled for that time).",
     )
+    braked_linger_s: float = Field(
+        default=120.0,
+        ge=1.0,
+        le=24 * 3600,
+        description="A stopped or faulted session's control process keeps the arm braked "
+        "and recorded this long, then ends (re-arming starts a new one).",
+    )
     rt_cpu: str = Field(
-        default="auto",
-        description="The CPU of the 1 kHz control loops: auto (the last one, the server "
-        "keeps to the others), off, or a CPU number (app.runtime.cpu).",
+        default="off",
+        description="The CPU of the 1 kHz control loops: off (the scheduler decides), auto "
+        "(the last one; the server keeps to the others), or a CPU number (app.runtime.cpu).",
     )
     content_security_policy: str = Field(
         default="",
         description="Overrides the Content-Security-Policy header (empty: the built-in one).",
+    )
+    static_dir: Path | None = Field(
+        default=None,
+        description="The browser UI's folder (index.html and its assets); unset: the "
+        "static/ folder of the source tree, if there is one (app.server.ui).",
     )
 
     @field_validator("cors_origins", mode="before")
@@ -107,6 +119,16 @@ class Settings(BaseSettings):
     def _split_origins(cls, value: Any) -> Any:
         if isinstance(value, str):
             return [o.strip() for o in value.split(",") if o.strip()]
+        return value
+
+    @field_validator("static_dir")
+    @classmethod
+    def _check_static_dir(cls, value: Path | None) -> Path | None:
+        if value is None:
+            return None
+        value = value.expanduser().resolve()
+        if not (value / "index.html").is_file():
+            raise ValueError(f"EXOREHAB_STATIC_DIR={str(value)!r} holds no index.html")
         return value
 
     @field_validator("rt_cpu")

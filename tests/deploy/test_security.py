@@ -140,6 +140,47 @@ def test_the_docs_page_gets_the_csp_its_cdn_assets_need(client):
     assert "cdn.jsdelivr.net/npm/swagger-ui-dist" in r.text  # what FastAPI's page loads
 
 
+@pytest.mark.parametrize("path", ["/viser/", "/viser/anything"])
+def test_the_viser_page_gets_a_narrow_csp_of_its_own_and_may_be_framed_by_the_origin(client, path):
+    r = client.get(path)
+    assert r.headers["x-frame-options"] == "SAMEORIGIN"
+    csp = r.headers["content-security-policy"]
+    directives = dict(d.strip().split(" ", 1) for d in csp.split(";"))
+    assert directives["frame-ancestors"] == "'self'"
+    script = directives["script-src"].split()
+    assert script[0] == "'self'" and "'unsafe-inline'" not in script
+    assert "'unsafe-eval'" not in script and "'wasm-unsafe-eval'" in script
+    hashes = [s for s in script if s.startswith("'sha256-")]
+    assert len(hashes) == 2  # viser's loader, and the app script it inserts
+    assert "http" not in csp and "*" not in csp  # nothing from another host
+    assert r.headers["x-content-type-options"] == "nosniff"
+
+
+def test_the_viser_page_is_the_installed_client_with_its_loader_hash_in_the_csp(client):
+    import base64
+    import hashlib
+    import re
+    from pathlib import Path
+
+    import viser
+
+    r = client.get("/viser/")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
+    shipped = Path(viser.__file__).parent / "client" / "build" / "index.html"
+    assert r.content == shipped.read_bytes()
+    loader = re.search(r"<script[^>]*>(.*?)</script>", r.text, re.S)
+    assert loader is not None
+    digest = base64.b64encode(hashlib.sha256(loader.group(1).encode()).digest()).decode()
+    assert f"'sha256-{digest}'" in r.headers["content-security-policy"]
+    assert client.get("/viser", follow_redirects=False).headers["location"] == "/viser/"
+
+
+def test_the_rest_stays_unframeable_next_to_the_viser_page(client):
+    r = client.get("/viserx")
+    assert r.headers["x-frame-options"] == "DENY"
+    assert "frame-ancestors 'none'" in r.headers["content-security-policy"]
+
+
 def test_the_csp_can_be_replaced_by_setting(tmp_path):
     app = create_app(Settings(data_dir=tmp_path, content_security_policy="default-src 'none'"))
     with TestClient(app) as c:

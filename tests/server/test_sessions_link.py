@@ -32,6 +32,7 @@ def settings(tmp_path, database_url: str) -> Settings:
         database_url=database_url,
         deadline_max_missed_per_s=500,
         deadline_max_gap_ms=50.0,  # = the link's stale limit below
+        rt_cpu="auto",  # checked below: the loop is pinned to the last CPU
     )
 
 

@@ -21,6 +21,7 @@ import asyncio
 import dataclasses
 import io
 import math
+from datetime import datetime
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, WebSocket
@@ -94,8 +95,11 @@ class SessionPublic(BaseModel):
     exercise_index: int
     repetition: int
     loop_health: dict[str, Any] | None
+    created_at: datetime
+    started_at: datetime | None
+    ended_at: datetime | None
     live: bool = False
-    latched: bool = False
+    latched: bool = False  # e-stopped: only an explicit re-arm clears it
     control_pid: int | None = None  # the session's control process, while it lives
 
 
@@ -121,6 +125,7 @@ OwnedSession = Annotated[TherapySession, Depends(owned_session)]
 
 def _public(row: TherapySession, rt: RuntimeManager | None) -> SessionPublic:
     out = SessionPublic.model_validate(row)
+    out.latched = bool((row.loop_health or {}).get("latched", False))  # the last one known
     proc = rt.get(row.id) if rt is not None else None
     if proc is not None and proc.proc.is_alive():
         st = proc.status
@@ -271,6 +276,7 @@ def _spec(
         max_missed_per_s=rt.settings.deadline_max_missed_per_s,
         max_gap_s=rt.settings.deadline_max_gap_ms / 1e3,
         rt_cpu=rt.rt_cpu,
+        braked_linger_s=rt.settings.braked_linger_s,
     )
 
 
@@ -400,9 +406,10 @@ async def refuse_socket(websocket: WebSocket, code: int, reason: str) -> None:
     await websocket.close(code=code, reason=reason)
 
 
-def _socket_session(app: Any, session_id: int, token: str) -> tuple[int, Any]:
+def _socket_session(app: Any, session_id: int, token: str, view: bool) -> tuple[int, Any]:
     with app.state.sessionmaker() as db:
-        user = token_user(token, app.state.settings, db)
+        view_of = f"sessions/{session_id}" if view else None
+        user = token_user(token, app.state.settings, db, view_of=view_of)
         if user is None:
             return 4401, None
         row = db.get(TherapySession, session_id) if 1 <= session_id <= MAX_ID else None
@@ -416,13 +423,16 @@ def _socket_session(app: Any, session_id: int, token: str) -> tuple[int, Any]:
 
 
 async def socket_session(
-    websocket: WebSocket, session_id: int, token: str
+    websocket: WebSocket, session_id: int, token: str, view: bool = False
 ) -> tuple[TherapySession, Patient | None] | None:
     """The session (and its patient, detached from the database) a WebSocket's
-    ``?token=`` may see; otherwise the socket is closed, before any data, with 4401 (a
-    missing or invalid token, an unknown or deactivated user) or 4404 (no such session,
-    or another therapist's), and ``None`` is returned."""
-    code, found = await run_in_threadpool(_socket_session, websocket.app, session_id, token)
+    ``?token=`` may see (``view``: the 3D view, which also takes the session's viewing
+    token, ``app.server.security.create_view_token``); otherwise the socket is closed,
+    before any data, with 4401 (a missing or invalid token, an unknown or deactivated
+    user) or 4404 (no such session, or another therapist's), and ``None`` is returned."""
+    code, found = await run_in_threadpool(
+        _socket_session, websocket.app, session_id, token, view
+    )
     if found is None:
         await refuse_socket(
             websocket, code, "login required" if code == 4401 else "session not found"

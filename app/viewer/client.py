@@ -1,0 +1,123 @@
+"""viser's browser client, served under the dashboard's origin at ``/viser/``.
+
+The installed viser package ships its client as one self-contained
+``viser/client/build/index.html`` (its version must match the server's: the WebSocket
+subprotocol is ``viser-v<version>``). That page is a small inline *loader* script
+that carries the whole app zstd-compressed in a ``data-p`` attribute (base-88 text,
+``data-ss``/``data-cs`` bytes of CSS and JS): it inflates a WASM zstd decoder with
+``DecompressionStream``, instantiates it (``WebAssembly.instantiate``), decodes the app
+and inserts it as an inline ``<style>`` and an inline ``<script type="module">``.
+
+So the page needs, and its Content-Security-Policy (``app.server.headers.viser_csp``)
+allows, exactly:
+
+- the two inline scripts, by their SHA-256 (:func:`script_hashes`): the loader as it is
+  written in the file, and the app script it inserts (decoded here, once, with
+  ``zstandard``, which viser itself depends on). No ``'unsafe-inline'`` for scripts;
+- ``'wasm-unsafe-eval'`` for the zstd decoder;
+- inline styles, ``blob:`` workers (its WebSocket runs in a worker), ``data:``/``blob:``
+  images and fonts;
+- nothing from another host: the page loads no URL (its favicon is a ``data:`` URL),
+  and HDRI environment maps, when used, come from the package's ``_assets/hdri`` over
+  the WebSocket. The share button (an outside tunnel) is hidden by the hub.
+
+The page reads its server from ``?websocket=``: see ``app.viewer.relay`` for the URL.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import re
+from functools import cache
+from pathlib import Path
+
+import viser
+import zstandard
+
+__all__ = ["CLIENT_PATH", "client_html", "script_hashes", "subprotocol", "viser_version"]
+
+CLIENT_PATH = Path(viser.__file__).resolve().parent / "client" / "build" / "index.html"
+
+# The base-88 alphabet of viser's vite-plugin-compress-html: printable ASCII minus
+# the characters that need escaping in a double-quoted attribute or a JS string.
+_B88 = "".join(chr(c) for c in range(0x21, 0x7F) if chr(c) not in "\"&<>'`")
+_B88_VALUE = {ch: i for i, ch in enumerate(_B88)}
+_SCRIPT = re.compile(r"<script([^>]*)>(.*?)</script>", re.S)
+_ATTR = re.compile(r'data-(p|ss|cs)="([^"]*)"')
+
+
+class ClientUnavailable(RuntimeError):
+    """The installed viser client is missing or not in the expected format."""
+
+
+def viser_version() -> str:
+    return str(viser.__version__)
+
+
+def subprotocol() -> str:
+    """The WebSocket subprotocol viser's client and server speak: ``viser-v<version>``."""
+    return f"viser-v{viser_version()}"
+
+
+@cache
+def client_html() -> bytes:
+    """The page, as shipped (read once)."""
+    try:
+        return CLIENT_PATH.read_bytes()
+    except OSError as exc:
+        raise ClientUnavailable(
+            f"viser's client is not installed at {CLIENT_PATH}: {exc}"
+        ) from None
+
+
+def _from_base88(text: str) -> bytes:
+    """Inverse of the plugin's ``toBase88``: 5 characters → 4 bytes, a final group of
+    ``r`` characters → ``r − 1`` bytes."""
+    out = bytearray()
+    n_full = len(text) // 5 * 5
+    for i in range(0, n_full, 5):
+        v = 0
+        for ch in text[i : i + 5]:
+            v = v * 88 + _B88_VALUE[ch]
+        out += v.to_bytes(4, "big")
+    rest = text[n_full:]
+    if rest:
+        v = 0
+        for ch in rest:
+            v = v * 88 + _B88_VALUE[ch]
+        out += v.to_bytes(len(rest) - 1, "big")
+    return bytes(out)
+
+
+def _sha256(text: bytes) -> str:
+    return "'sha256-" + base64.b64encode(hashlib.sha256(text).digest()).decode() + "'"
+
+
+@cache
+def script_hashes() -> tuple[str, ...]:
+    """CSP hash sources (``'sha256-…'``) of every inline script the page runs: the
+    loader(s) as written, and the app script the loader inserts."""
+    html = client_html().decode("utf-8")
+    hashes: list[str] = []
+    for attrs, body in _SCRIPT.findall(html):
+        hashes.append(_sha256(body.encode("utf-8")))
+        data = dict(_ATTR.findall(attrs))
+        if "p" not in data:
+            continue
+        try:
+            ss, cs = int(data.get("ss", "0")), int(data.get("cs", "0"))
+            raw = zstandard.ZstdDecompressor().decompress(
+                _from_base88(data["p"]), max_output_size=ss + cs
+            )
+        except (KeyError, ValueError, zstandard.ZstdError) as exc:
+            raise ClientUnavailable(
+                f"viser's client page has an unexpected format: {exc}"
+            ) from None
+        if len(raw) != ss + cs:
+            raise ClientUnavailable("viser's client page decodes to the wrong size")
+        if cs:
+            hashes.append(_sha256(raw[ss:]))
+    if not hashes:
+        raise ClientUnavailable("viser's client page has no script")
+    return tuple(dict.fromkeys(hashes))

@@ -1,0 +1,230 @@
+"""The browser's only way to the 3D views: viser's page at ``/viser/`` and WebSocket
+relays to the hub's local viser servers, behind the dashboard's login.
+
+**The URL contract** (what ``static/js/viewer.js`` puts in the iframe)::
+
+    /viser/?websocket=<ws-url, percent-encoded>
+    ws-url = ws[s]://<dashboard host>/api/v1/sessions/<id>/viser?token=<view token>
+           | ws[s]://<dashboard host>/api/v1/exercises/<exercise id>/viser?token=<view token>
+
+The view token comes from ``POST /api/v1/{sessions|exercises}/<id>/view-token`` (with
+the login's bearer): it opens that one view and nothing else — no REST call, no other
+view (``app.server.security.create_view_token``). viser's client shows its server URL
+in its panel and prints it to the console, so the login token must not be in it. (The
+login token itself is accepted too, for scripts.)
+
+viser's client reads ``?websocket=`` and then rewrites its own URL *unescaped*
+(``SearchParamsUtils.ts``: ``?websocket=ws://host/api/v1/sessions/1/viser?token=…``).
+That still parses back to the same value on a reload because the nested URL has one
+query parameter only and a bearer token is a JWT (base64url and dots: no ``&``, ``#``,
+``+`` or ``%``). The URL must be absolute: the client opens the socket in a worker
+(a ``blob:`` URL), where a relative URL would not resolve to the dashboard. The token
+never leaves the origin (``Referrer-Policy: no-referrer``) and never reaches a log (the
+access log names route templates; ``app.server.logs.redact`` scrubs uvicorn's
+WebSocket lines). A one-time ticket was considered: viser's client reconnects on its own
+with the same URL, which a one-time ticket would break; the view token is reusable
+until it expires (as long as a login).
+
+**Authorisation** is the stream's: ``socket_session`` (4401 without a valid token,
+4404 for another therapist's session, before any data); an exercise the user may not
+see is 4404 too. Then the view is made (or reused) by ``app.state.viewer`` and the
+socket is relayed, frame for frame (viser's frames are binary), both ways, with the
+``viser-v<version>`` subprotocol the browser offered passed through and the one the
+viser server chose answered. A view that cannot start closes with 1011.
+
+**Why the ``websockets`` library** for the upstream side: it is already installed (it
+is viser's own server and uvicorn's WebSocket backend), it is asyncio-native, so the
+relay runs in the endpoint's event loop with no thread per connection, and it speaks
+subprotocols and binary frames; httpx has no WebSocket client and nothing else
+suitable is installed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import logging
+from typing import Any
+
+import websockets
+from fastapi import APIRouter, WebSocket
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import HTMLResponse, RedirectResponse, Response
+from pydantic import BaseModel
+from starlette.websockets import WebSocketDisconnect, WebSocketState
+from websockets.asyncio.client import ClientConnection, connect
+from websockets.typing import Subprotocol
+
+from ..server import exercises as ex
+from ..server.models import User
+from ..server.routers.exercises import VisibleExercise
+from ..server.routers.sessions import OwnedSession, refuse_socket, socket_session
+from ..server.security import CurrentUser, SettingsDep, create_view_token, token_user
+from ..server.settings import Settings
+from .client import client_html
+from .hub import SessionSetup, View, ViewerError, ViewerHub
+
+__all__ = ["api_router", "page_router", "relay"]
+
+log = logging.getLogger("exorehab.viewer")
+
+MAX_FRAME = 50 * 1024 * 1024  # viser's own limit (a mesh or a render can be large)
+OPEN_TIMEOUT_S = 10.0
+
+page_router = APIRouter(tags=["viewer"])
+api_router = APIRouter(tags=["viewer"])
+
+
+@page_router.get("/viser/", response_class=HTMLResponse, include_in_schema=False)
+def viser_page() -> Response:
+    """viser's client page, as installed (the CSP of ``/viser/`` is ``headers.viser_csp``)."""
+    return HTMLResponse(client_html(), headers={"Cache-Control": "no-cache"})
+
+
+@page_router.get("/viser", include_in_schema=False)
+def viser_page_slash() -> Response:
+    return RedirectResponse("/viser/", status_code=308)
+
+
+def _hub(websocket: WebSocket) -> ViewerHub | None:
+    hub = getattr(websocket.app.state, "viewer", None)
+    return hub if isinstance(hub, ViewerHub) else None
+
+
+async def relay(websocket: WebSocket, port: int) -> None:
+    """Relay ``websocket`` (not yet accepted) to the viser server on 127.0.0.1:``port``
+    until either side closes."""
+    offered = list(websocket.scope.get("subprotocols") or [])
+    try:
+        upstream = await connect(
+            f"ws://127.0.0.1:{port}",
+            subprotocols=[Subprotocol(p) for p in offered] or None,
+            max_size=MAX_FRAME,
+            compression=None,
+            open_timeout=OPEN_TIMEOUT_S,
+            ping_interval=None,  # the browser's side keeps the connection alive
+        )
+    except (OSError, TimeoutError, websockets.exceptions.WebSocketException) as exc:
+        log.error("3D view relay: cannot reach the view (%s)", type(exc).__name__)
+        await refuse_socket(websocket, 1011, "the 3D view is not available")
+        return
+    async with upstream:
+        await websocket.accept(subprotocol=upstream.subprotocol)
+        down = asyncio.create_task(_to_browser(upstream, websocket))
+        up = asyncio.create_task(_to_viser(websocket, upstream))
+        _done, pending = await asyncio.wait({down, up}, return_when=asyncio.FIRST_COMPLETED)
+        for task in pending:
+            task.cancel()
+        for task in pending:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+    if websocket.client_state == WebSocketState.CONNECTED:
+        with contextlib.suppress(RuntimeError, WebSocketDisconnect):
+            await websocket.close(code=1000, reason="the 3D view ended")
+
+
+async def _to_browser(upstream: ClientConnection, websocket: WebSocket) -> None:
+    with contextlib.suppress(websockets.exceptions.ConnectionClosed, WebSocketDisconnect):
+        async for message in upstream:
+            if isinstance(message, bytes):
+                await websocket.send_bytes(message)
+            else:
+                await websocket.send_text(message)
+
+
+async def _to_viser(websocket: WebSocket, upstream: ClientConnection) -> None:
+    with contextlib.suppress(websockets.exceptions.ConnectionClosed, WebSocketDisconnect):
+        while True:
+            message = await websocket.receive()
+            if message["type"] == "websocket.disconnect":
+                return
+            if message.get("bytes") is not None:
+                await upstream.send(message["bytes"])
+            elif message.get("text") is not None:
+                await upstream.send(message["text"])
+
+
+async def _open(websocket: WebSocket, make: Any, *args: Any) -> View | None:
+    try:
+        view: View = await run_in_threadpool(make, *args)
+    except ViewerError as exc:
+        await refuse_socket(websocket, 1011, str(exc)[:120])
+        return None
+    return view
+
+
+@api_router.websocket("/sessions/{session_id}/viser")
+async def session_viser(websocket: WebSocket, session_id: int, token: str = "") -> None:
+    """The live session's 3D view (arm, ghost at the reference, handle trail, limits)."""
+    found = await socket_session(websocket, session_id, token, view=True)
+    if found is None:
+        return
+    row, patient = found
+    hub = _hub(websocket)
+    if hub is None:
+        await refuse_socket(websocket, 1011, "the 3D view is not configured on this server")
+        return
+    setup = SessionSetup(
+        patient=dataclasses.asdict(ex.patient_profile(patient)) if patient is not None else {},
+        rom_lower_deg=tuple(patient.rom_lower_deg) if patient is not None else None,
+        rom_upper_deg=tuple(patient.rom_upper_deg) if patient is not None else None,
+        q0=tuple((row.loop_health or {}).get("q") or ()) or None,
+    )
+    view = await _open(websocket, hub.session_view, row.id, setup)
+    if view is not None:
+        await relay(websocket, view.port)
+
+
+def _exercise_preview(app: Any, exercise_id: str, token: str) -> tuple[int, Any]:
+    with app.state.sessionmaker() as db:
+        user = token_user(token, app.state.settings, db, view_of=f"exercises/{exercise_id}")
+        if user is None:
+            return 4401, None
+        entry = ex.find(db, user, exercise_id) if len(exercise_id) <= 64 else None
+        if entry is None:
+            return 4404, None
+        return 0, ex.detail(entry).preview
+
+
+class ViewToken(BaseModel):
+    token: str  # opens only this 3D view (app.server.security.create_view_token)
+    expires_in_s: int
+
+
+def _view_token(user: User, settings: Settings, target: str) -> ViewToken:
+    return ViewToken(
+        token=create_view_token(user, settings, target), expires_in_s=60 * settings.token_minutes
+    )
+
+
+@api_router.post("/sessions/{session_id}/view-token", response_model=ViewToken)
+def session_view_token(row: OwnedSession, user: CurrentUser, settings: SettingsDep) -> ViewToken:
+    """A token for this session's 3D view only: the iframe's URL carries it, not the
+    login token (viser's client shows and logs its URL)."""
+    return _view_token(user, settings, f"sessions/{row.id}")
+
+
+@api_router.post("/exercises/{exercise_id}/view-token", response_model=ViewToken)
+def exercise_view_token(
+    entry: VisibleExercise, user: CurrentUser, settings: SettingsDep
+) -> ViewToken:
+    """A token for this exercise's 3D preview only."""
+    return _view_token(user, settings, f"exercises/{entry.id}")
+
+
+@api_router.websocket("/exercises/{exercise_id}/viser")
+async def exercise_viser(websocket: WebSocket, exercise_id: str, token: str = "") -> None:
+    """An exercise's reference, looped in 3D; 4401 / 4404 as for the sessions."""
+    code, preview = await run_in_threadpool(_exercise_preview, websocket.app, exercise_id, token)
+    if preview is None:
+        reason = "login required" if code == 4401 else "exercise not found"
+        await refuse_socket(websocket, code, reason)
+        return
+    hub = _hub(websocket)
+    if hub is None:
+        await refuse_socket(websocket, 1011, "the 3D view is not configured on this server")
+        return
+    view = await _open(websocket, hub.exercise_view, exercise_id, preview.t, preview.q)
+    if view is not None:
+        await relay(websocket, view.port)

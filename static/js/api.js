@@ -1,0 +1,204 @@
+// The REST client: bearer token from sessionStorage, JSON in and out, and the API's
+// errors turned into plain words (FastAPI 422 lists, 409/404 strings, 401/429).
+
+export const API = "/api/v1";
+const TOKEN_KEY = "exorehab.token";
+const USER_KEY = "exorehab.user";
+
+export function token() {
+  return sessionStorage.getItem(TOKEN_KEY);
+}
+
+export function currentUser() {
+  try {
+    return JSON.parse(sessionStorage.getItem(USER_KEY) || "null");
+  } catch {
+    return null;
+  }
+}
+
+export function setSession(accessToken, user) {
+  sessionStorage.setItem(TOKEN_KEY, accessToken);
+  sessionStorage.setItem(USER_KEY, JSON.stringify(user));
+}
+
+export function clearSession() {
+  sessionStorage.removeItem(TOKEN_KEY);
+  sessionStorage.removeItem(USER_KEY);
+}
+
+// Called with the error when a request answers 401 (the app sends the user to login).
+let onUnauthorized = () => {};
+export function setUnauthorizedHandler(fn) {
+  onUnauthorized = fn;
+}
+
+// An error answer: `message` is one sentence for the user; `fields` maps a field path
+// ("code", "rom_lower_deg.3", "exercises.0.speed") to its messages.
+export class ApiError extends Error {
+  constructor(status, message, fields = {}, retryAfter = null) {
+    super(message);
+    this.name = "ApiError";
+    this.status = status;
+    this.fields = fields;
+    this.retryAfter = retryAfter;
+  }
+}
+
+const PLAIN = {
+  missing: "is required",
+  float_parsing: "must be a number",
+  float_type: "must be a number",
+  int_parsing: "must be a whole number",
+  int_type: "must be a whole number",
+  int_from_float: "must be a whole number",
+  finite_number: "must be a finite number",
+  bool_parsing: "must be yes or no",
+  literal_error: "is not one of the choices",
+  extra_forbidden: "is not a field of this form",
+};
+
+// One pydantic error in plain words ("Input should be greater than 0" → "must be greater than 0").
+export function plainMessage(err) {
+  if (PLAIN[err.type]) return PLAIN[err.type];
+  let msg = String(err.msg || "is not valid");
+  msg = msg.replace(/^Value error, /, "");
+  msg = msg.replace(/^Input should be /, "must be ");
+  msg = msg.replace(/^String should have /, "must have ");
+  msg = msg.replace(/^List should have /, "must have ");
+  if (err.type === "string_pattern_mismatch") msg = "has characters that are not allowed";
+  return msg;
+}
+
+// {detail: [...]} | {detail: "text"} → ApiError fields and message.
+export function parseError(status, body, retryAfter = null) {
+  const detail = body && typeof body === "object" ? body.detail : body;
+  if (Array.isArray(detail)) {
+    const fields = {};
+    const lines = [];
+    for (const err of detail) {
+      const loc = (err.loc || []).filter((p, i) => !(i === 0 && (p === "body" || p === "query")));
+      const key = loc.join(".");
+      const text = plainMessage(err);
+      (fields[key] ||= []).push(text);
+      lines.push(key ? `${key}: ${text}` : text);
+    }
+    const message =
+      lines.length === 1
+        ? `Please check the form: ${lines[0]}.`
+        : `Please check the form (${lines.length} problems).`;
+    return new ApiError(status, message, fields, retryAfter);
+  }
+  if (typeof detail === "string" && detail) {
+    const text = detail.charAt(0).toUpperCase() + detail.slice(1);
+    return new ApiError(status, /[.!?]$/.test(text) ? text : `${text}.`, {}, retryAfter);
+  }
+  const generic = {
+    400: "The request was not understood.",
+    401: "Please sign in again.",
+    403: "You are not allowed to do that.",
+    404: "Not found.",
+    409: "That is not possible right now.",
+    413: "The file is too large.",
+    422: "Please check the form.",
+    429: "Too many attempts: please wait and try again.",
+    503: "The server is not ready (the control runtime is unavailable).",
+  };
+  return new ApiError(status, generic[status] || `The server answered with an error (${status}).`);
+}
+
+async function readBody(response) {
+  const type = response.headers.get("content-type") || "";
+  if (response.status === 204) return null;
+  if (type.includes("application/json")) {
+    try {
+      return await response.json();
+    } catch {
+      return null;
+    }
+  }
+  return await response.text();
+}
+
+// fetch with the token; resolves to the parsed body (or the Response when raw) and
+// rejects with an ApiError. `body` objects are sent as JSON; URLSearchParams as a form.
+export async function request(method, path, { body, raw = false, auth = true, signal } = {}) {
+  const headers = { Accept: "application/json" };
+  const tok = token();
+  if (auth && tok) headers.Authorization = `Bearer ${tok}`;
+  let payload;
+  if (body instanceof URLSearchParams || body instanceof FormData) {
+    payload = body;
+  } else if (body !== undefined) {
+    headers["Content-Type"] = "application/json";
+    payload = JSON.stringify(body);
+  }
+  let response;
+  try {
+    response = await fetch(API + path, { method, headers, body: payload, signal });
+  } catch (e) {
+    if (e && e.name === "AbortError") throw e;
+    throw new ApiError(0, "The server cannot be reached: check the network and try again.");
+  }
+  if (!response.ok) {
+    const retry = response.headers.get("retry-after");
+    const err = parseError(response.status, await readBody(response), retry);
+    if (response.status === 401 && auth) onUnauthorized(err);
+    throw err;
+  }
+  return raw ? response : readBody(response);
+}
+
+export const get = (path, opts) => request("GET", path, opts);
+export const post = (path, body, opts = {}) => request("POST", path, { ...opts, body });
+export const patch = (path, body, opts = {}) => request("PATCH", path, { ...opts, body });
+
+export async function login(username, password) {
+  const form = new URLSearchParams({ username, password });
+  const tok = await request("POST", "/auth/token", { body: form, auth: false });
+  sessionStorage.setItem(TOKEN_KEY, tok.access_token);
+  try {
+    const me = await get("/users/me");
+    setSession(tok.access_token, me);
+    return me;
+  } catch (e) {
+    clearSession();
+    throw e;
+  }
+}
+
+// Every item of a paged list (`limit` per page, bounded by `max` items).
+export async function getAll(path, { limit = 200, max = 5000 } = {}) {
+  const items = [];
+  const sep = path.includes("?") ? "&" : "?";
+  for (let offset = 0; offset < max; offset += limit) {
+    const page = await get(`${path}${sep}limit=${limit}&offset=${offset}`);
+    items.push(...page.items);
+    if (items.length >= page.total || page.items.length === 0) break;
+  }
+  return items;
+}
+
+// Download an authorised file (the API wants a bearer header, so no plain link).
+export async function download(path, fallbackName) {
+  const response = await request("GET", path, { raw: true });
+  const blob = await response.blob();
+  const disposition = response.headers.get("content-disposition") || "";
+  const match = /filename="?([^";]+)"?/.exec(disposition);
+  const url = URL.createObjectURL(blob);
+  const a = document.createElement("a");
+  a.href = url;
+  a.download = match ? match[1] : fallbackName;
+  document.body.append(a);
+  a.click();
+  a.remove();
+  setTimeout(() => URL.revokeObjectURL(url), 10_000);
+  return a.download;
+}
+
+// The live stream's URL (browsers cannot send headers on a WebSocket).
+export function streamUrl(sessionId) {
+  const scheme = location.protocol === "https:" ? "wss:" : "ws:";
+  const tok = encodeURIComponent(token() || "");
+  return `${scheme}//${location.host}${API}/sessions/${sessionId}/stream?token=${tok}`;
+}

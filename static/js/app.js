@@ -1,0 +1,134 @@
+// The single-page app: hash routes, the signed-in frame, and the test hook.
+//
+//   #/login                    sign in (every route shows it while signed out)
+//   #/patients                 list          #/patients/new, #/patients/{id}   form
+//   #/exercises                library       #/exercises/{id}                  detail
+//   #/sessions/new             set up a session
+//   #/sessions/{id}            the live view (STOP, Start/Pause/Resume/Stop, plots)
+//   #/history                  past sessions #/history/{id}, #/history/{id}/report
+//
+// Each page module exports render(main, params, query) and may return a cleanup
+// function, called when the user leaves the page (it closes streams and timers).
+
+import { clearSession, currentUser, setUnauthorizedHandler, token } from "./api.js";
+import { clear, failure, h, pageTitle } from "./dom.js";
+import { installEstop, placeEstop } from "./estop.js";
+
+// The end-to-end tests' hook: frames received from live streams, plot redraws.
+window.exorehab = { frames: 0, plotUpdates: 0 };
+
+const ROUTES = [
+  [/^\/login$/, "login", () => import("./pages/login.js"), []],
+  [/^\/patients$/, "patients", () => import("./pages/patients.js"), []],
+  [/^\/patients\/new$/, "patients", () => import("./pages/patient_form.js"), []],
+  [/^\/patients\/(\d+)$/, "patients", () => import("./pages/patient_form.js"), ["id"]],
+  [/^\/exercises$/, "exercises", () => import("./pages/exercises.js"), []],
+  [/^\/exercises\/([a-z0-9][a-z0-9-]*)$/, "exercises", () => import("./pages/exercise.js"), ["id"]],
+  [/^\/sessions\/new$/, "sessions", () => import("./pages/session_new.js"), []],
+  [/^\/sessions\/(\d+)$/, "live", () => import("./pages/session_live.js"), ["id"]],
+  [/^\/history$/, "history", () => import("./pages/history.js"), []],
+  [/^\/history\/(\d+)$/, "history", () => import("./pages/history_session.js"), ["id"]],
+  [/^\/history\/(\d+)\/report$/, "report", () => import("./pages/report.js"), ["id"]],
+];
+
+let cleanup = null;
+let generation = 0;
+
+function parseHash() {
+  const raw = location.hash.replace(/^#/, "") || "/";
+  const [path, qs = ""] = raw.split("?");
+  return { path, query: new URLSearchParams(qs) };
+}
+
+export function go(hash) {
+  if (location.hash === hash) route();
+  else location.hash = hash;
+}
+
+function signedIn() {
+  return Boolean(token() && currentUser());
+}
+
+function frame(on, section) {
+  document.getElementById("top").hidden = !on;
+  const user = currentUser();
+  document.getElementById("who").textContent = user ? `${user.username} (${user.role})` : "";
+  for (const a of document.querySelectorAll("[data-nav]")) {
+    if (a.dataset.nav === section) a.setAttribute("aria-current", "page");
+    else a.removeAttribute("aria-current");
+  }
+  document.body.dataset.page = section || "";
+}
+
+async function route() {
+  const mine = ++generation;
+  if (cleanup) {
+    try {
+      cleanup();
+    } catch (e) {
+      console.error(e);
+    }
+    cleanup = null;
+  }
+  const main = document.getElementById("main");
+  let { path, query } = parseHash();
+  if (!signedIn()) {
+    if (path !== "/login") {
+      const next = location.hash && path !== "/" ? location.hash : "";
+      history.replaceState(null, "", next ? `#/login?next=${encodeURIComponent(next)}` : "#/login");
+      ({ path, query } = parseHash());
+    }
+  } else if (path === "/" || path === "/login") {
+    history.replaceState(null, "", "#/patients");
+    ({ path, query } = parseHash());
+  }
+  const found = ROUTES.find(([re]) => re.test(path));
+  if (!found) {
+    frame(signedIn(), "");
+    placeEstop(null);
+    pageTitle("Not found");
+    clear(main, h("h1", {}, "Page not found"), h("p", {}, h("a", { href: "#/patients" }, "Go to the start page")));
+    return;
+  }
+  const [re, section, load, names] = found;
+  const match = re.exec(path);
+  const params = Object.fromEntries(names.map((n, i) => [n, match[i + 1]]));
+  frame(section !== "login" && signedIn(), section);
+  placeEstop(section === "live" ? Number(params.id) : null);
+  try {
+    const page = await load();
+    if (mine !== generation) return; // the user has moved on
+    const result = await page.render(main, params, query);
+    if (mine !== generation) {
+      if (typeof result === "function") result();
+      return;
+    }
+    cleanup = typeof result === "function" ? result : null;
+  } catch (e) {
+    if (mine !== generation) return;
+    console.error(e);
+    failure(main, e);
+  }
+}
+
+// Signing out keeps the note of a live session: whoever signs in next sees its STOP
+// (if the session is theirs to see).
+function signOut(message) {
+  const back = parseHash().path;
+  clearSession();
+  if (message) {
+    sessionStorage.setItem("exorehab.flash", message);
+    go(`#/login?next=${encodeURIComponent(`#${back}`)}`);
+  } else {
+    go("#/login");
+  }
+}
+
+setUnauthorizedHandler(() => {
+  if (signedIn()) signOut("Your sign-in has expired: please sign in again.");
+});
+
+document.getElementById("sign-out").addEventListener("click", () => signOut(""));
+installEstop();
+window.addEventListener("hashchange", route);
+route();

@@ -1,0 +1,186 @@
+// #/exercises/{id}: one exercise: θd(t) per joint (from the API's preview), its peak
+// figures, the 3D preview, and a check against one patient's limits.
+
+import { get, getAll, post, token } from "../api.js";
+import {
+  clear,
+  DEG,
+  failure,
+  field,
+  h,
+  JOINT_COLOURS,
+  JOINT_SHORT,
+  JOINTS,
+  num,
+  options,
+  pageTitle,
+} from "../dom.js";
+import { linesOptions, makePlot } from "../plots.js";
+import { mount3d } from "../view3d.js";
+
+export async function render(main, params) {
+  pageTitle("Exercise");
+  clear(main, h("p", { class: "loading" }, "Loading the exercise…"));
+  let x;
+  try {
+    x = await get(`/exercises/${encodeURIComponent(params.id)}`);
+  } catch (e) {
+    failure(main, e);
+    return;
+  }
+  pageTitle(x.name);
+  const plotBox = h("div", { class: "plot-box plot-lg", id: "preview-plot" });
+  const viewerBox = h("div", { class: "viewer-box", id: "viewer-box" });
+  const figures = h(
+    "table",
+    { class: "figures" },
+    h("caption", {}, "Peak figures at speed 1 (robot alone)"),
+    h(
+      "thead",
+      {},
+      h(
+        "tr",
+        {},
+        h("th", { scope: "col" }, "Joint"),
+        h("th", { scope: "col", class: "num" }, "Speed (°/s)"),
+        h("th", { scope: "col", class: "num" }, "Acceleration (°/s²)"),
+        h("th", { scope: "col", class: "num" }, "Torque (N·m)"),
+      ),
+    ),
+    h(
+      "tbody",
+      {},
+      JOINTS.map((name, i) =>
+        h(
+          "tr",
+          {},
+          h("th", { scope: "row" }, name),
+          h("td", { class: "num" }, num(x.peak_speed_rad_s[i] * DEG, 1)),
+          h("td", { class: "num" }, num(x.peak_acceleration_rad_s2[i] * DEG, 1)),
+          h("td", { class: "num" }, num(x.peak_torque_nm[i], 2)),
+        ),
+      ),
+    ),
+  );
+  clear(
+    main,
+    h(
+      "div",
+      { class: "page-head" },
+      h("h1", {}, x.name),
+      h("a", { class: "button secondary", href: "#/exercises" }, "Back to the library"),
+    ),
+    h("p", { class: "lede" }, x.description),
+    h(
+      "p",
+      { class: "facts" },
+      `${x.kind === "builtin" ? "Library exercise" : "Custom exercise"} · one repetition ${num(
+        x.duration_s,
+        1,
+      )} s at speed 1 · ${x.repeatable ? "repeatable" : "single pass only"}`,
+    ),
+    h(
+      "div",
+      { class: "two-col" },
+      h(
+        "section",
+        { "aria-labelledby": "ref-h" },
+        h("h2", { id: "ref-h" }, "Reference θd(t) per joint"),
+        plotBox,
+      ),
+      h("section", { "aria-labelledby": "v3d-h" }, h("h2", { id: "v3d-h" }, "3D preview"), viewerBox),
+    ),
+    figures,
+    checkForm(x),
+  );
+  const t = x.preview.t;
+  const data = [t, ...JOINT_SHORT.map((_, j) => x.preview.q.map((row) => row[j] * DEG))];
+  const chart = makePlot(
+    plotBox,
+    linesOptions({
+      title: "θd (degrees) against time",
+      labels: JOINT_SHORT,
+      colours: JOINT_COLOURS,
+      unit: "°",
+      height: 260,
+    }),
+    data,
+  );
+  mount3d(viewerBox, "exercise", x.id, token());
+  return () => chart.destroy();
+}
+
+function checkForm(x) {
+  const patient = h("select", { name: "patient" });
+  const speed = h("input", { name: "speed", type: "text", inputmode: "decimal", value: "1" });
+  const reps = h("input", {
+    name: "repetitions",
+    type: "number",
+    min: "1",
+    max: "100",
+    step: "1",
+    value: "1",
+    disabled: !x.repeatable,
+  });
+  const out = h("div", { class: "check-result", role: "status" });
+  const button = h("button", { type: "submit" }, "Check for this patient");
+  const form = h(
+    "form",
+    { class: "check", novalidate: true },
+    h("h2", {}, "Check against a patient"),
+    h(
+      "div",
+      { class: "grid" },
+      field("Patient", patient).wrap,
+      field("Speed", speed, { hint: "1 = as designed; 2 plays twice as fast (max 4)." }).wrap,
+      field("Repetitions", reps).wrap,
+    ),
+    h("div", { class: "actions" }, button),
+    out,
+  );
+  getAll("/patients")
+    .then((list) => {
+      if (!list.length) {
+        patient.append(h("option", { value: "" }, "No patients yet"));
+        button.disabled = true;
+      }
+      options(
+        patient,
+        list.map((p) => [String(p.id), p.code]),
+      );
+    })
+    .catch((e) => clear(out, h("p", { class: "alert" }, e.message)));
+  form.addEventListener("submit", async (event) => {
+    event.preventDefault();
+    if (!patient.value) return;
+    button.disabled = true;
+    clear(out, "Checking…");
+    const qs = new URLSearchParams({
+      patient_id: patient.value,
+      speed: speed.value.trim().replace(",", ".") || "1",
+      repetitions: reps.value || "1",
+    });
+    try {
+      const r = await post(`/exercises/${encodeURIComponent(x.id)}/validate?${qs}`);
+      clear(
+        out,
+        h(
+          "p",
+          { class: r.ok ? "ok" : "alert" },
+          r.ok
+            ? `Fits this patient: ${num(r.duration_s, 1)} s in all, peak torque ${num(
+                Math.max(...r.peak_torque_nm.map(Math.abs)),
+                1,
+              )} N·m.`
+            : `Does not fit this patient (${r.violations.length} problem${r.violations.length === 1 ? "" : "s"}):`,
+        ),
+        r.ok ? null : h("ul", {}, r.violations.map((v) => h("li", {}, v.message))),
+      );
+    } catch (e) {
+      clear(out, h("p", { class: "alert" }, e.message));
+    } finally {
+      button.disabled = false;
+    }
+  });
+  return form;
+}

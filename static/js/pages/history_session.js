@@ -1,0 +1,69 @@
+// #/history/{id}: one past session: outcome, metrics, plots from its telemetry,
+// CSV export (an authorised download) and the printable report.
+
+import { download } from "../api.js";
+import { clear, failure, h, pageTitle } from "../dom.js";
+import { describePlan, loadRecord, metricsTable, recordPlots, summary } from "../record.js";
+
+export async function render(main, params) {
+  const id = Number(params.id);
+  pageTitle(`Session ${id}`);
+  clear(main, h("p", { class: "loading" }, "Loading the record…"));
+  let record;
+  try {
+    record = await loadRecord(id);
+  } catch (e) {
+    failure(main, e);
+    return;
+  }
+  const { session, patient, names, telemetry, telemetryError } = record;
+  const code = patient ? patient.code : `#${session.patient_id}`;
+  pageTitle(`Session ${id} · ${code}`);
+  const note = h("p", { class: "saved", role: "status" });
+  const exportButton = h("button", { type: "button", class: "secondary", disabled: !telemetry }, "Export CSV");
+  exportButton.addEventListener("click", async () => {
+    exportButton.disabled = true;
+    note.textContent = "Preparing the CSV…";
+    try {
+      const name = await download(`/sessions/${id}/telemetry?format=csv`, `session-${id}-telemetry.csv`);
+      note.textContent = `Downloaded ${name}.`;
+    } catch (e) {
+      note.textContent = `Could not export: ${e.message}`;
+    } finally {
+      exportButton.disabled = false;
+    }
+  });
+  const plots = h("section", { class: "record", "aria-label": "Telemetry plots" });
+  clear(
+    main,
+    h(
+      "div",
+      { class: "page-head" },
+      h("h1", {}, `Session ${id} · patient ${code}`),
+      h(
+        "div",
+        { class: "actions" },
+        exportButton,
+        h("a", { class: "button secondary", href: `#/history/${id}/report` }, "Printable report"),
+        session.live ? h("a", { class: "button", href: `#/sessions/${id}` }, "Live view") : null,
+      ),
+    ),
+    note,
+    h("p", { class: "facts plan-text" }, `Plan: ${describePlan(session, names)}`),
+    summary(record),
+    h("h2", {}, "Metrics"),
+    metricsTable(record.metrics),
+    h("h2", {}, "Telemetry"),
+    telemetry
+      ? h(
+          "p",
+          { class: "hint" },
+          `${telemetry.rows} samples at 100 Hz${telemetry.step > 1 ? ` (every ${telemetry.step}th plotted)` : ""}. Drag across a plot to zoom; double-click to reset.`,
+        )
+      : h("p", { class: "empty" }, telemetryError || "No telemetry."),
+    plots,
+  );
+  const destroy = recordPlots(plots, telemetry);
+  window.exorehab.plotUpdates += 1;
+  return destroy;
+}

@@ -1,0 +1,468 @@
+// #/sessions/{id}: the live view. State, progress, loop health and faults; per-joint
+// tracking error e = q − q_ref inside its ±φ(t) band and the torques, over the last
+// 10 s of the ~30 Hz stream; the 3D view; Start/Pause/Resume/Stop and, when a stop
+// is latched, Re-arm (confirmed; it never starts motion). STOP is estop.js's.
+
+import { clearSession, get, post, streamUrl, token } from "../api.js";
+import {
+  clear,
+  DEG,
+  failure,
+  h,
+  JOINT_COLOURS,
+  JOINT_SHORT,
+  JOINT_TITLES,
+  JOINTS,
+  num,
+  pageTitle,
+  STATE_WORDS,
+} from "../dom.js";
+import { noteState, setLatched, watchFrame } from "../estop.js";
+import { bandOptions, linesOptions, makePlot, Ring } from "../plots.js";
+import { mount3d } from "../view3d.js";
+
+const WINDOW_S = 10;
+const CAPACITY = 1500; // frames kept: 15 s at the stream's 100 Hz
+const N = 7;
+const ACTIONS = {
+  start: ["idle", "armed"],
+  pause: ["running"],
+  resume: ["paused"],
+  stop: ["armed", "running", "paused"],
+};
+const LIVE = new Set(["armed", "running", "paused"]);
+const DONE = new Set(["completed", "stopped", "faulted", "aborted"]);
+
+export async function render(main, params) {
+  const id = Number(params.id);
+  pageTitle(`Session ${id}`);
+  clear(main, h("p", { class: "loading" }, "Loading the session…"));
+  let session;
+  let patientCode = "";
+  let names = new Map();
+  try {
+    session = await get(`/sessions/${id}`);
+    const [patient, exercises] = await Promise.all([
+      get(`/patients/${session.patient_id}`).catch(() => null),
+      get("/exercises?limit=500").catch(() => ({ items: [] })),
+    ]);
+    patientCode = patient ? patient.code : `#${session.patient_id}`;
+    names = new Map(exercises.items.map((x) => [x.id, x.name]));
+  } catch (e) {
+    failure(main, e);
+    return;
+  }
+  pageTitle(`Session ${id} · ${patientCode}`);
+
+  // ---------------------------------------------------------------- the page
+  const el = {
+    state: h("strong", { id: "session-state", class: "state" }, session.state),
+    stateWords: h("span", { class: "state-words" }),
+    progress: h("progress", { id: "progress", max: "1", value: "0", "aria-label": "Progress" }),
+    percent: h("span", { class: "percent num" }, "0 %"),
+    progressText: h("span", { class: "progress-text" }),
+    fault: h("div", { id: "fault", class: "fault", role: "alert" }),
+    health: h("dl", { id: "loop-health", class: "health", "aria-label": "Control loop health" }),
+    link: h("span", { class: "link-state" }, "Live data: connecting…"),
+    actionError: h("p", { class: "alert action-error", role: "alert", hidden: true }),
+    done: h("p", { class: "done-note", hidden: true }),
+  };
+  const hv = {};
+  for (const [key, label] of [
+    ["rate", "Loop rate"],
+    ["p99", "Lateness p99"],
+    ["max", "Lateness max"],
+    ["missed", "Missed deadlines"],
+  ]) {
+    hv[key] = h("dd", { class: "num" }, "—");
+    el.health.append(h("div", {}, h("dt", {}, label), hv[key]));
+  }
+  const buttons = {
+    start: h("button", { type: "button", "data-action": "start" }, "Start"),
+    pause: h("button", { type: "button", "data-action": "pause", class: "secondary" }, "Pause"),
+    resume: h("button", { type: "button", "data-action": "resume", class: "secondary" }, "Resume"),
+    stop: h("button", { type: "button", "data-action": "stop", class: "secondary" }, "Stop"),
+  };
+  const rearm = h("button", { type: "button", class: "rearm", hidden: true }, "Re-arm");
+  const dialog = h(
+    "dialog",
+    { class: "confirm", "aria-labelledby": "rearm-title", "aria-describedby": "rearm-text" },
+    h("h2", { id: "rearm-title" }, `Re-arm session ${id}?`),
+    h(
+      "p",
+      { id: "rearm-text" },
+      "Re-arming clears the stop and holds the arm still (armed). Nothing moves until you " +
+        "press Start. Check the patient and the robot first.",
+    ),
+    h(
+      "form",
+      { method: "dialog", class: "actions" },
+      h("button", { value: "cancel", class: "secondary", autofocus: true }, "Cancel"),
+      h("button", { value: "confirm", class: "rearm" }, "Confirm"),
+    ),
+  );
+
+  const errorBoxes = JOINTS.map((name, j) =>
+    h("div", { class: "plot-box plot-err", "data-joint": String(j + 1), title: name }),
+  );
+  const errorPlots = h(
+    "div",
+    { id: "error-plots", class: "error-plots", role: "img", "aria-label": "Tracking error per joint" },
+    errorBoxes,
+  );
+  const torqueBox = h("div", { id: "torque-plot", class: "plot-box plot-torque", role: "img", "aria-label": "Joint torques" });
+  const viewerBox = h("div", { id: "viewer-box", class: "viewer-box" });
+  const plan = session.exercises
+    .map((x) => `${names.get(x.exercise_id) || x.exercise_id} × ${x.repetitions} at ${x.speed}`)
+    .join(", then ");
+
+  clear(
+    main,
+    h(
+      "div",
+      { class: "page-head" },
+      h("h1", {}, `Session ${id}`),
+      h(
+        "p",
+        { class: "facts" },
+        `Patient ${patientCode} · ${session.mode} · ${session.controller} · clock ${session.clock} · ${
+          session.plant.kind === "hardware" ? `robot ${session.plant.host}:${session.plant.port}` : "simulated arm"
+        }`,
+      ),
+    ),
+    h("p", { class: "facts plan-text" }, `Plan: ${plan}`),
+    h(
+      "section",
+      { class: "live-status", "aria-label": "Session status" },
+      h("div", { class: "status-cell" }, h("span", { class: "label" }, "State"), h("span", { role: "status" }, el.state), el.stateWords),
+      h(
+        "div",
+        { class: "status-cell" },
+        h("span", { class: "label" }, "Progress"),
+        el.progress,
+        el.percent,
+        el.progressText,
+      ),
+      h("div", { class: "status-cell wide" }, h("span", { class: "label" }, "Fault"), el.fault),
+      h("div", { class: "status-cell wide" }, el.health, el.link),
+    ),
+    h(
+      "div",
+      { class: "controls", role: "group", "aria-label": "Session actions" },
+      buttons.start,
+      buttons.pause,
+      buttons.resume,
+      buttons.stop,
+      rearm,
+      el.done,
+    ),
+    el.actionError,
+    h(
+      "div",
+      { class: "live-grid" },
+      h(
+        "section",
+        { "aria-labelledby": "err-h", class: "errors" },
+        h("h2", { id: "err-h" }, "Tracking error e = q − q_ref (degrees), inside ±φ(t)"),
+        errorPlots,
+      ),
+      h(
+        "section",
+        { "aria-labelledby": "v-h", class: "side" },
+        h("h2", { id: "v-h" }, "3D view"),
+        viewerBox,
+        h("h2", {}, "Torques (N·m)"),
+        torqueBox,
+        h(
+          "ul",
+          { class: "legend", "aria-label": "Torque colours" },
+          JOINT_SHORT.map((j, i) => h("li", {}, h("span", { class: "swatch", style: { background: JOINT_COLOURS[i] } }), j)),
+        ),
+      ),
+    ),
+    dialog,
+  );
+
+  // ---------------------------------------------------------------- plots
+  const empty = () => [[], [], [], []];
+  const errCharts = errorBoxes.map((box, j) =>
+    makePlot(box, bandOptions({ title: JOINT_TITLES[j], colour: JOINT_COLOURS[j], live: WINDOW_S, height: 150 }), empty()),
+  );
+  const torqueChart = makePlot(
+    torqueBox,
+    linesOptions({ title: "", labels: JOINT_SHORT, colours: JOINT_COLOURS, unit: "", live: WINDOW_S, height: 210 }),
+    [[], ...JOINT_SHORT.map(() => [])],
+  );
+  let alive = true;
+  const ring = new Ring(37, CAPACITY);
+  let cols = defaultColumns();
+  // Frames come from the server in bursts (~10 a second); they are released to the
+  // plots smoothly, at the pace the session's clock runs (estimated from the bursts),
+  // ~150 ms behind the newest, so the window slides at the redraw rate (~30 Hz).
+  const pending = [];
+  let shownT = null;
+  let pace = 1; // session seconds per wall second: 1 in real time, more with clock=fast
+  let lastBurst = null;
+  let lastTick = performance.now();
+  let lastT = -Infinity;
+
+  function receive(frames) {
+    const now = performance.now();
+    const newest = frames[frames.length - 1][cols.t];
+    if (session.clock !== "realtime") {
+      // clock=fast: the pace over the last second or two of bursts
+      if (!lastBurst || newest < lastBurst.t || now - lastBurst.at > 2000) {
+        lastBurst = { t: newest, at: now };
+      } else if (now - lastBurst.at > 300) {
+        const r = (newest - lastBurst.t) / ((now - lastBurst.at) / 1000);
+        pace = Math.min(1000, Math.max(1, r));
+      }
+    }
+    for (const f of frames) {
+      if (f[cols.t] < lastT - 1e-9) restart(); // a new run restarts the clock
+      lastT = f[cols.t];
+      pending.push(f);
+    }
+  }
+
+  function restart() {
+    ring.clear();
+    pending.length = 0;
+    shownT = null;
+    lastBurst = null;
+    lastT = -Infinity;
+  }
+
+  function tick() {
+    const now = performance.now();
+    const dt = (now - lastTick) / 1000;
+    lastTick = now;
+    if (!alive || !pending.length) return;
+    const newest = pending[pending.length - 1][cols.t];
+    const lag = 0.15 * Math.max(1, pace);
+    shownT = shownT === null ? newest - lag : shownT + dt * pace;
+    shownT = Math.min(newest, Math.max(newest - 3 * lag, shownT));
+    let k = 0;
+    while (k < pending.length && pending[k][cols.t] <= shownT) ring.push(pending[k++]);
+    if (!k) return;
+    pending.splice(0, k);
+    draw();
+  }
+
+  function draw() {
+    const t = ring.column(cols.t);
+    for (let j = 0; j < N; j++) {
+      const q = ring.column(cols.q[j]);
+      const r = ring.column(cols.q_ref[j]);
+      const p = ring.column(cols.phi[j], (v) => v * DEG);
+      const e = q.map((v, k) => (v === null || r[k] === null ? null : (v - r[k]) * DEG));
+      errCharts[j].plot.setData([t, e, p, p.map((v) => (v === null ? null : -v))]);
+    }
+    torqueChart.plot.setData([t, ...cols.tau.map((c) => ring.column(c))]);
+    window.exorehab.plotUpdates += 1;
+  }
+  const ticker = setInterval(tick, 30);
+
+  // ---------------------------------------------------------------- state
+  let busy = false;
+  const view = {
+    state: session.state,
+    fault: session.fault,
+    latched: session.latched,
+    progress: session.progress,
+    exerciseIndex: session.exercise_index,
+    repetition: session.repetition,
+    loop: session.loop_health,
+  };
+  let rate = { cycles: null, at: 0, hz: null };
+
+  function apply(s) {
+    if (!s) return;
+    if (typeof s.state === "string" && s.state !== "unavailable") view.state = s.state;
+    if ("fault" in s && s.state) view.fault = s.fault;
+    if (typeof s.latched === "boolean") view.latched = s.latched;
+    if (typeof s.progress === "number") view.progress = s.progress;
+    if (typeof s.exercise_index === "number") view.exerciseIndex = s.exercise_index;
+    if (typeof s.repetition === "number") view.repetition = s.repetition;
+    const loop = s.loop || s.loop_health;
+    if (loop && typeof loop.cycles === "number") view.loop = loop;
+    if (!LIVE.has(view.state) && view.state !== "stopped" && view.state !== "faulted") view.latched = false;
+    show();
+  }
+
+  function show() {
+    const st = view.state;
+    if (el.state.textContent !== st) {
+      el.state.textContent = st;
+      el.state.dataset.state = st;
+      document.body.dataset.sessionState = st;
+    }
+    el.stateWords.textContent = STATE_WORDS[st] || "";
+    noteState(id, st);
+    const fault = view.fault || "";
+    if (el.fault.textContent !== fault) el.fault.textContent = fault;
+    const latched = Boolean(view.latched) || st === "faulted" || st === "aborted";
+    setLatched(latched, st === "faulted" ? "fault" : st === "aborted" ? "aborted" : "estop");
+    rearm.hidden = !(latched || st === "stopped"); // a stopped session restarts only after a re-arm
+    for (const [action, allowed] of Object.entries(ACTIONS)) {
+      buttons[action].disabled = busy || !allowed.includes(st) || (action === "start" && latched);
+    }
+    rearm.disabled = busy;
+    const frac = Math.min(1, Math.max(0, view.progress || 0));
+    el.progress.value = frac;
+    const item = session.exercises[Math.min(view.exerciseIndex || 0, session.exercises.length - 1)];
+    const itemName = item ? names.get(item.exercise_id) || item.exercise_id : "";
+    el.percent.textContent = `${(frac * 100).toFixed(0)} %`;
+    el.progressText.textContent = `Exercise ${
+      (view.exerciseIndex || 0) + 1
+    } of ${session.exercises.length} (${itemName}), repetition ${(view.repetition || 0) + 1} of ${
+      item ? item.repetitions : 1
+    }`;
+    showHealth();
+    el.done.hidden = !DONE.has(st);
+    if (DONE.has(st)) {
+      clear(el.done, "The session has ended: ", h("a", { href: `#/history/${id}` }, "see its record and report"), ".");
+    }
+  }
+
+  function showHealth() {
+    const loop = view.loop;
+    if (!loop || typeof loop.cycles !== "number") return;
+    const now = performance.now();
+    if (rate.cycles === null || loop.cycles < rate.cycles) {
+      rate = { cycles: loop.cycles, at: now, hz: rate.hz };
+    } else if (now - rate.at >= 1000) {
+      rate.hz = ((loop.cycles - rate.cycles) * 1000) / (now - rate.at);
+      rate.cycles = loop.cycles;
+      rate.at = now;
+    }
+    const running = view.state === "running" || view.state === "paused";
+    hv.rate.textContent = running && rate.hz !== null ? `${rate.hz.toFixed(0)} Hz` : `${num(1000 / (loop.period_ms || 1), 0)} Hz set`;
+    hv.p99.textContent = `${num(loop.lateness_p99_us, 0)} µs`;
+    hv.max.textContent = `${num(loop.lateness_max_us / 1000, 1)} ms`;
+    hv.missed.textContent = `${loop.missed_deadlines} of ${loop.cycles}`;
+    el.health.classList.toggle("warn", loop.lateness_max_us > 5000 || loop.missed_deadlines > 0);
+  }
+
+  // ---------------------------------------------------------------- actions
+  async function act(action) {
+    busy = true;
+    show();
+    el.actionError.hidden = true;
+    try {
+      apply(await post(`/sessions/${id}/${action}`));
+      if (action === "start" || action === "rearm") restart();
+    } catch (e) {
+      el.actionError.textContent = `Could not ${action === "rearm" ? "re-arm" : action}: ${e.message}`;
+      el.actionError.hidden = false;
+    } finally {
+      busy = false;
+      show();
+    }
+  }
+  for (const [action, b] of Object.entries(buttons)) b.addEventListener("click", () => act(action));
+  rearm.addEventListener("click", () => {
+    dialog.returnValue = "";
+    dialog.showModal();
+  });
+  dialog.addEventListener("close", () => {
+    if (dialog.returnValue === "confirm") act("rearm");
+    else rearm.focus();
+  });
+  const onEstop = (event) => {
+    if (event.detail && event.detail.id === id) apply(event.detail);
+  };
+  document.addEventListener("exorehab:estop", onEstop);
+
+  // ---------------------------------------------------------------- stream
+  let ws = null;
+  let retry = 0;
+  let retryTimer = null;
+
+  function connect() {
+    if (!alive) return;
+    ws = new WebSocket(streamUrl(id));
+    ws.addEventListener("open", () => {
+      retry = 0;
+      el.link.textContent = "Live data: connected";
+      el.link.classList.remove("warn");
+    });
+    ws.addEventListener("message", (event) => {
+      let msg;
+      try {
+        msg = JSON.parse(event.data);
+      } catch {
+        return;
+      }
+      if (Array.isArray(msg.columns)) {
+        cols = columnIndex(msg.columns);
+        return;
+      }
+      if (msg.state === "unavailable") {
+        el.link.textContent = "Live data: the control runtime is not configured on this server";
+        return;
+      }
+      if (msg.state) apply(msg);
+      const frames = Array.isArray(msg.frames) ? msg.frames : [];
+      if (frames.length) {
+        window.exorehab.frames += frames.length;
+        receive(frames);
+      }
+    });
+    ws.addEventListener("close", (event) => {
+      if (!alive) return;
+      if (event.code === 4401) {
+        clearSession();
+        location.hash = `#/login?next=${encodeURIComponent(`#/sessions/${id}`)}`;
+        return;
+      }
+      if (event.code === 4404) {
+        el.link.textContent = "Live data: this session cannot be streamed";
+        return;
+      }
+      retry = Math.min(retry + 1, 5);
+      el.link.textContent = "Live data: reconnecting…";
+      el.link.classList.add("warn");
+      retryTimer = setTimeout(connect, 500 * retry);
+    });
+  }
+  connect();
+
+  // The REST status once a second: exercise and repetition, and the state when no
+  // control process is running (the stream then has none to tell).
+  const poll = setInterval(async () => {
+    if (busy) return;
+    try {
+      apply(await get(`/sessions/${id}`));
+    } catch {
+      // a lost request: the next one will do
+    }
+  }, 1000);
+
+  show();
+  mount3d(viewerBox, "session", id, token()).then(watchFrame);
+
+  return () => {
+    alive = false;
+    clearInterval(poll);
+    clearInterval(ticker);
+    clearTimeout(retryTimer);
+    document.removeEventListener("exorehab:estop", onEstop);
+    if (ws) ws.close(1000, "page left");
+    for (const c of errCharts) c.destroy();
+    torqueChart.destroy();
+    if (dialog.open) dialog.close();
+  };
+}
+
+function defaultColumns() {
+  const names = ["t", "state"];
+  for (const g of ["q", "q_ref", "phi", "tau", "s"]) for (let j = 1; j <= 7; j++) names.push(`${g}${j}`);
+  return columnIndex(names);
+}
+
+function columnIndex(names) {
+  const at = (name) => names.indexOf(name);
+  const group = (g) => Array.from({ length: 7 }, (_, j) => at(`${g}${j + 1}`));
+  return { t: at("t"), q: group("q"), q_ref: group("q_ref"), phi: group("phi"), tau: group("tau") };
+}

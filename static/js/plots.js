@@ -1,0 +1,144 @@
+// uPlot charts of the UI: a joint's tracking error inside its ±φ(t) band, and lines
+// (torques, references). Plot boxes have fixed heights and only change width when
+// their container does, so streaming data never moves the page.
+
+import uPlot from "../vendor/uplot/uPlot.esm.js";
+
+const AXIS = { stroke: "#334155", grid: { stroke: "#e2e8f0", width: 1 }, ticks: { size: 4 } };
+const FONT = "12px system-ui, sans-serif";
+
+function axes(yUnit, ySize) {
+  return [
+    { ...AXIS, font: FONT, size: 30, values: (u, ticks) => ticks.map((t) => `${t} s`) },
+    {
+      ...AXIS,
+      font: FONT,
+      size: ySize,
+      space: 18,
+      values: (u, ticks) => ticks.map((t) => `${fmtTick(t)}${yUnit}`),
+    },
+  ];
+}
+
+function fmtTick(t) {
+  const a = Math.abs(t);
+  if (a === 0) return "0";
+  if (a >= 100) return t.toFixed(0);
+  if (a >= 1) return t.toFixed(1);
+  if (a >= 0.01) return t.toFixed(2);
+  return t.toExponential(0);
+}
+
+// A live window: the x range is the last `seconds` of data (or the first `seconds`).
+function windowRange(seconds) {
+  return (u, min, max) => {
+    if (min === null || max === null) return [0, seconds];
+    const end = Math.max(max, min + seconds);
+    return [end - seconds, end];
+  };
+}
+
+// Symmetric about 0, covering the band and the error (never a zero-height range).
+function symmetric(u, min, max) {
+  const m = Math.max(Math.abs(min ?? 0), Math.abs(max ?? 0), 1e-4) * 1.15;
+  return [-m, m];
+}
+
+// Series: x, e, +φ, −φ; the band between +φ and −φ is filled.
+export function bandOptions({ title, colour = "#1f5fbf", unit = "°", live = 0, height = 150 }) {
+  return {
+    title,
+    width: 300,
+    height,
+    legend: { show: false },
+    cursor: live ? { show: false, drag: { x: false, y: false } } : { drag: { x: true, y: false } },
+    scales: {
+      x: { time: false, ...(live ? { range: windowRange(live) } : {}) },
+      y: { range: symmetric },
+    },
+    axes: axes(unit, 56),
+    series: [
+      {},
+      { label: "e", stroke: colour, width: 1.5, spanGaps: false },
+      { label: "+φ", stroke: "rgba(100,116,139,0.9)", width: 1, dash: [4, 3] },
+      { label: "−φ", stroke: "rgba(100,116,139,0.9)", width: 1, dash: [4, 3] },
+    ],
+    bands: [{ series: [2, 3], fill: "rgba(100,116,139,0.16)" }],
+  };
+}
+
+export function linesOptions({ title, labels, colours, unit = "", live = 0, height = 200 }) {
+  return {
+    title,
+    width: 300,
+    height,
+    legend: { show: !live, live: false },
+    cursor: live ? { show: false, drag: { x: false, y: false } } : { drag: { x: true, y: false } },
+    scales: { x: { time: false, ...(live ? { range: windowRange(live) } : {}) } },
+    axes: axes(unit, 60),
+    series: [
+      {},
+      ...labels.map((label, i) => ({ label, stroke: colours[i % colours.length], width: 1.5 })),
+    ],
+  };
+}
+
+// Make a uPlot in `box`, as wide as the box (re-sized only when the box's width
+// changes). Returns {plot, destroy}.
+export function makePlot(box, opts, data) {
+  const width = Math.max(200, Math.floor(box.clientWidth || 300));
+  const plot = new uPlot({ ...opts, width }, data, box);
+  let last = width;
+  const observer = new ResizeObserver(() => {
+    const w = Math.max(200, Math.floor(box.clientWidth));
+    if (w !== last) {
+      last = w;
+      plot.setSize({ width: w, height: opts.height });
+    }
+  });
+  observer.observe(box);
+  return {
+    plot,
+    destroy() {
+      observer.disconnect();
+      plot.destroy();
+    },
+  };
+}
+
+// A fixed-size ring of rows for a live plot: push(row) keeps the last `capacity`.
+export class Ring {
+  constructor(width, capacity) {
+    this.width = width;
+    this.capacity = capacity;
+    this.cols = Array.from({ length: width }, () => new Float64Array(capacity));
+    this.start = 0;
+    this.size = 0;
+  }
+
+  push(values) {
+    const i = (this.start + this.size) % this.capacity;
+    for (let c = 0; c < this.width; c++) {
+      const v = values[c];
+      this.cols[c][i] = v === null || v === undefined ? Number.NaN : v;
+    }
+    if (this.size < this.capacity) this.size += 1;
+    else this.start = (this.start + 1) % this.capacity;
+  }
+
+  clear() {
+    this.start = 0;
+    this.size = 0;
+  }
+
+  // Column c in time order, as a plain array (NaN → null, which uPlot draws as a gap).
+  column(c, map = null) {
+    const out = new Array(this.size);
+    const col = this.cols[c];
+    for (let k = 0; k < this.size; k++) {
+      const v = col[(this.start + k) % this.capacity];
+      out[k] = Number.isNaN(v) ? null : map ? map(v) : v;
+    }
+    return out;
+  }
+}

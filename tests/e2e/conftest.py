@@ -1,0 +1,537 @@
+"""End-to-end fixtures: a real ``exorehab serve``, headless Chromium, screenshots.
+
+- ``server`` (one for the package): ``exorehab serve`` on a free 127.0.0.1 port with its
+  own temporary data directory (SQLite, ``env=development``) and a therapist created
+  with ``exorehab admin create --role therapist``; ready when ``/readyz`` answers 200
+  (within ``READY_S``); terminated by its PID after the last e2e test. Its log is kept
+  in the artifacts. Each test's sessions are e-stopped at its end (``Api.close``).
+- ``browser`` (one per module: launching costs time): Debian's headless Chromium driven
+  by the playwright wheel (``executable_path``, never ``playwright install``).
+- ``open_page(viewport)`` / ``ui`` (1280×800) / ``tablet`` (800×1280): a fresh context
+  per test that records every request and WebSocket the page opens (``Tab.urls``), the
+  console and page errors and failed loads, and saves a screenshot (and those lists)
+  into the artifacts directory when the test fails (``pytest_runtest_makereport``).
+
+The browser is looked for at ``$EXOREHAB_CHROMIUM``, then Debian's paths. Without it
+(or without the playwright wheel) the tests skip saying how to install it, unless
+``EXOREHAB_E2E_REQUIRED=1`` (set by ``.ci/run``): then they fail.
+
+Artifacts go to ``$EXOREHAB_ARTIFACTS/e2e`` (default ``artifacts/e2e``, git-ignored).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, NoReturn
+from urllib.parse import urlsplit
+
+import httpx
+import pytest
+
+if TYPE_CHECKING:
+    from playwright.sync_api import Browser, BrowserContext, FloatRect, Page, Playwright
+
+ROOT = Path(__file__).resolve().parents[2]
+ARTIFACTS = Path(os.environ.get("EXOREHAB_ARTIFACTS") or ROOT / "artifacts") / "e2e"
+CHROMIUM_PATHS = (
+    "/usr/lib/chromium/chromium-headless-shell",  # Debian's chromium-headless-shell
+    "/usr/bin/chromium-headless-shell",
+    "/usr/bin/chromium",  # Debian's full chromium
+)
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--no-first-run",
+]
+INSTALL_HINT = (
+    "the end-to-end tests need headless Chromium and the playwright wheel: "
+    "`sudo apt-get install chromium-headless-shell` (Debian) and "
+    "`.venv/bin/pip install -e '.[dev]'` (never `playwright install`); "
+    "EXOREHAB_CHROMIUM=/path/to/chromium picks another build"
+)
+REQUIRED = os.environ.get("EXOREHAB_E2E_REQUIRED") == "1"
+DESKTOP = (1280, 800)
+TABLET = (800, 1280)
+# Sessions run on the fast clock (the same 1 kHz loop, unpaced) with the most repetitions
+# the API allows: 15 min of exercise, which an idle 2-core machine runs in tens of wall
+# seconds, so a test always has a motion to stop (each is e-stopped at its end).
+REPETITIONS = 100
+READY_S = 60.0  # [s] for `exorehab serve` to answer /readyz
+TIMEOUT_MS = 15_000  # default Playwright timeout of every action and expectation
+USERNAME = "therapist-e2e"
+PASSWORD = "a long enough therapist password"
+_codes = itertools.count(1)
+
+
+# -- what is missing -----------------------------------------------------------------
+
+
+def _missing(reason: str) -> NoReturn:
+    """Skip (a developer machine) or fail (CI: ``EXOREHAB_E2E_REQUIRED=1``)."""
+    message = f"{reason}; {INSTALL_HINT}"
+    if REQUIRED:
+        pytest.fail(message, pytrace=False)
+    pytest.skip(message)
+
+
+def _what_is_missing() -> str | None:
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        return "the playwright wheel is not installed"
+    if chromium_path() is None:
+        return (
+            f"no Chromium at {os.environ.get('EXOREHAB_CHROMIUM') or ' or '.join(CHROMIUM_PATHS)}"
+        )
+    return None
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """On a machine without the browser, skip the e2e tests at once (no server started);
+    with ``EXOREHAB_E2E_REQUIRED=1`` they run, and their fixtures fail."""
+    reason = _what_is_missing()
+    if reason is None or REQUIRED:
+        return
+    here = Path(__file__).resolve().parent
+    for item in items:
+        if here in Path(item.path).resolve().parents:
+            item.add_marker(pytest.mark.skip(reason=f"{reason}; {INSTALL_HINT}"))
+
+
+def chromium_path() -> str | None:
+    explicit = os.environ.get("EXOREHAB_CHROMIUM")
+    candidates = [explicit] if explicit else list(CHROMIUM_PATHS)
+    for path in candidates:
+        if path and os.access(path, os.X_OK):
+            return path
+    return None
+
+
+# -- the server ----------------------------------------------------------------------
+
+
+@dataclass
+class Server:
+    proc: subprocess.Popen[bytes]
+    port: int
+    data_dir: Path
+    log: Path
+
+    @property
+    def origin(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    @property
+    def host(self) -> str:
+        return f"127.0.0.1:{self.port}"
+
+    @property
+    def api(self) -> str:
+        return f"{self.origin}/api/v1"
+
+    def log_tail(self, n: int = 3000) -> str:
+        return self.log.read_text(errors="replace")[-n:]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _env(data_dir: Path) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("EXOREHAB_")}
+    env.update(EXOREHAB_DATA_DIR=str(data_dir), EXOREHAB_ENV="development")
+    return env
+
+
+@pytest.fixture(scope="package")
+def server() -> Iterator[Server]:
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    data_dir = Path(tempfile.mkdtemp(prefix="e2e_exorehab_"))
+    env = _env(data_dir)
+    exe = [sys.executable, "-m", "app.cli"]
+    create = ["admin", "create", "--username", USERNAME, "--role", "therapist", "--password-stdin"]
+    made = subprocess.run(
+        [*exe, *create],
+        input=PASSWORD.encode() + b"\n",
+        env=env,
+        capture_output=True,
+        timeout=60,
+        cwd=ROOT,
+    )
+    assert made.returncode == 0, made.stderr.decode()
+    port = _free_port()
+    log = ARTIFACTS / "server.log"
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(
+            [*exe, "serve", "--host", "127.0.0.1", "--port", str(port)],
+            env=env,
+            cwd=ROOT,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
+    srv = Server(proc, port, data_dir, log)
+    try:
+        deadline = time.monotonic() + READY_S
+        while True:
+            with contextlib.suppress(httpx.HTTPError):
+                if httpx.get(f"{srv.origin}/readyz", timeout=1).status_code == 200:
+                    break
+            assert proc.poll() is None, "exorehab serve exited:\n" + srv.log_tail()
+            assert time.monotonic() < deadline, (
+                f"exorehab serve not ready within {READY_S:.0f} s:\n" + srv.log_tail()
+            )
+            time.sleep(0.2)
+        yield srv
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)  # by its PID: only the process we started
+            try:
+                proc.wait(20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(10)
+        shutil.rmtree(data_dir, ignore_errors=True)
+
+
+# -- the API, for seeding and checking -----------------------------------------------
+
+
+class Api:
+    """The server's HTTP API as the therapist (a token from ``/auth/token``)."""
+
+    def __init__(self, server: Server) -> None:
+        self.server = server
+        r = httpx.post(
+            f"{server.api}/auth/token",
+            data={"username": USERNAME, "password": PASSWORD},
+            timeout=30,
+        )
+        assert r.status_code == 200, r.text
+        self.token: str = r.json()["access_token"]
+        self.client = httpx.Client(
+            base_url=server.api, headers={"Authorization": f"Bearer {self.token}"}, timeout=90
+        )
+        self.started: list[int] = []
+
+    def get(self, path: str, **kw: Any) -> httpx.Response:
+        return self.client.get(path, **kw)
+
+    def post(self, path: str, **kw: Any) -> httpx.Response:
+        return self.client.post(path, **kw)
+
+    def ok(self, method: str, path: str, **kw: Any) -> Any:
+        r = self.client.request(method, path, **kw)
+        assert r.is_success, f"{method} {path}: {r.status_code} {r.text}"
+        return r.json()
+
+    def patient(self, code: str | None = None) -> dict[str, Any]:
+        code = code or new_code("API")
+        return dict(self.ok("POST", "/patients", json=patient_body(code)))
+
+    def session(self, patient_id: int, repetitions: int = REPETITIONS, clock: str = "fast") -> int:
+        body = {
+            "patient_id": patient_id,
+            "mode": "passive",
+            "exercises": [{"exercise_id": "elbow-flexion", "repetitions": repetitions}],
+            "clock": clock,
+        }
+        sid = int(self.ok("POST", "/sessions", json=body)["id"])
+        self.started.append(sid)  # e-stopped at the end of the test, whatever happened
+        return sid
+
+    def close(self) -> None:
+        for sid in self.started:
+            with contextlib.suppress(httpx.HTTPError):
+                self.client.post(f"/sessions/{sid}/estop", timeout=30)
+        self.client.close()
+
+
+def new_code(prefix: str = "E2E") -> str:
+    return f"{prefix}-{os.getpid() % 10000}-{next(_codes)}"
+
+
+def patient_body(code: str) -> dict[str, Any]:
+    return {"code": code, "height_m": 1.75, "mass_kg": 75, "arm_side": "right", "mas_level": 0}
+
+
+@pytest.fixture
+def api(server: Server) -> Iterator[Api]:
+    a = Api(server)
+    try:
+        yield a
+    finally:
+        a.close()
+
+
+# -- the browser ---------------------------------------------------------------------
+
+
+@pytest.fixture(scope="package")
+def playwright() -> Iterator[Playwright]:
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        _missing("the playwright wheel is not installed")
+    with sync_playwright() as p:
+        yield p
+
+
+@pytest.fixture(scope="module")
+def browser(playwright: Playwright) -> Iterator[Browser]:
+    path = chromium_path()
+    if path is None:
+        _missing(_what_is_missing() or "no Chromium")
+    b = playwright.chromium.launch(executable_path=path, args=CHROMIUM_ARGS, timeout=60_000)
+    try:
+        yield b
+    finally:
+        b.close()
+
+
+@dataclass(repr=False)
+class Tab:
+    """One browser context and page, with everything they asked the network for."""
+
+    page: Page
+    context: BrowserContext
+    server: Server
+    name: str
+    urls: list[str] = field(default_factory=list)  # every request and WebSocket, in order
+    console_errors: list[str] = field(default_factory=list)
+    page_errors: list[str] = field(default_factory=list)  # uncaught, in any frame
+    failed: list[tuple[int, str]] = field(default_factory=list)  # ≥ 400; 0: no answer (why)
+
+    def __repr__(self) -> str:
+        return f"Tab({self.name}, {self.page.url})"
+
+    def goto(self, route: str) -> None:
+        """``route`` is a hash route of the SPA (``#/patients``) or a path (``/readyz``)."""
+        target = f"{self.server.origin}/{route}" if route.startswith("#") else route
+        if not target.startswith("http"):
+            target = self.server.origin + target
+        self.page.goto(target)
+
+    def screenshot(self, name: str) -> Path:
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        path = ARTIFACTS / f"{self.name}-{name}.png"
+        self.page.screenshot(path=str(path))
+        return path
+
+    def outside_urls(self) -> list[str]:
+        """Requests to anything but this server (data:/blob:/about: stay in the page)."""
+        out = []
+        for url in self.urls:
+            parts = urlsplit(url)
+            if parts.scheme in ("data", "blob", "about"):
+                continue
+            if parts.scheme not in ("http", "https", "ws", "wss") or parts.netloc != (
+                self.server.host
+            ):
+                out.append(url)
+        return out
+
+
+def _safe(nodeid: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", nodeid.split("::", 1)[-1])[:120]
+
+
+@pytest.hookimpl(wrapper=True, tryfirst=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Any:
+    rep = yield
+    item.stash.setdefault(_REPORTS, {})[rep.when] = rep
+    return rep
+
+
+_REPORTS = pytest.StashKey[dict[str, pytest.TestReport]]()
+
+
+@pytest.fixture
+def open_page(
+    browser: Browser, server: Server, request: pytest.FixtureRequest
+) -> Iterator[Callable[[tuple[int, int]], Tab]]:
+    tabs: list[Tab] = []
+
+    def make(viewport: tuple[int, int] = DESKTOP) -> Tab:
+        context = browser.new_context(
+            viewport={"width": viewport[0], "height": viewport[1]},
+            base_url=server.origin,
+        )
+        context.set_default_timeout(TIMEOUT_MS)
+        page = context.new_page()
+        name = _safe(request.node.nodeid) + (f"-{len(tabs)}" if tabs else "")
+        tab = Tab(page, context, server, name)
+        context.on("request", lambda r: tab.urls.append(r.url))
+        page.on("websocket", lambda ws: tab.urls.append(ws.url))
+        page.on(
+            "console",
+            lambda m: tab.console_errors.append(m.text) if m.type == "error" else None,
+        )
+        page.on("pageerror", lambda e: tab.page_errors.append(str(e)))
+        context.on(
+            "response", lambda r: tab.failed.append((r.status, r.url)) if r.status >= 400 else None
+        )
+        context.on("requestfailed", lambda r: tab.failed.append((0, f"{r.url} {r.failure}")))
+        tabs.append(tab)
+        return tab
+
+    try:
+        yield make
+    finally:
+        reports = request.node.stash.get(_REPORTS, {})
+        failed = any(r.failed for r in reports.values())
+        for tab in tabs:
+            if failed:
+                with contextlib.suppress(Exception):
+                    tab.screenshot("failure")
+                    (ARTIFACTS / f"{tab.name}-failure.txt").write_text(
+                        "console errors:\n"
+                        + "\n".join(tab.console_errors)
+                        + "\n\npage errors:\n"
+                        + "\n".join(tab.page_errors)
+                        + "\n\nfailed requests:\n"
+                        + "\n".join(f"{c} {u}" for c, u in tab.failed)
+                        + "\n\nrequests:\n"
+                        + "\n".join(tab.urls)
+                    )
+            with contextlib.suppress(Exception):
+                tab.context.close()
+
+
+@pytest.fixture
+def ui(open_page: Callable[[tuple[int, int]], Tab]) -> Tab:
+    return open_page(DESKTOP)
+
+
+@pytest.fixture
+def tablet(open_page: Callable[[tuple[int, int]], Tab]) -> Tab:
+    return open_page(TABLET)
+
+
+# -- flows through the UI (the contract's labels and ids) ----------------------------
+
+try:  # the test modules take `expect` from here: collecting them needs no playwright
+    from playwright.sync_api import expect
+except ImportError:  # pragma: no cover - the fixtures skip or fail first
+    expect = None  # type: ignore[assignment]
+
+START_S = 90.0  # [s] a session's control process starts (spawn, imports) on a loaded VM
+ARM_NODE = "/arm/"  # app/viewer/scene.py: /arm/sphere, /arm/cylinder, /arm/box
+
+
+def login(tab: Tab, username: str = USERNAME, password: str = PASSWORD) -> None:
+    """Sign in through the login page; returns once the signed-in frame shows."""
+    page = tab.page
+    tab.goto("#/login")
+    page.get_by_label("Username", exact=True).fill(username)
+    page.get_by_label("Password", exact=True).fill(password)
+    page.get_by_role("button", name="Sign in", exact=True).click()
+    expect(page.get_by_role("button", name="Sign out", exact=True)).to_be_visible()
+
+
+def state(tab: Tab) -> Any:
+    return tab.page.locator("#session-state")
+
+
+def start(tab: Tab) -> None:
+    """Press Start on the live view; returns once ``#session-state`` reads ``running``."""
+    tab.page.get_by_role("button", name="Start", exact=True).click()
+    expect(state(tab)).to_have_text("running", timeout=START_S * 1000)
+
+
+def open_live(tab: Tab, session_id: int) -> None:
+    tab.goto(f"#/sessions/{session_id}")
+    expect(tab.page.locator("#session-state")).to_be_visible()
+
+
+def hook(tab: Tab) -> dict[str, int]:
+    """``window.exorehab``: frames received, plot redraws."""
+    got = tab.page.evaluate(
+        "() => window.exorehab && {frames: window.exorehab.frames,"
+        " plotUpdates: window.exorehab.plotUpdates}"
+    )
+    assert got, "window.exorehab is not defined"
+    return {"frames": int(got["frames"]), "plotUpdates": int(got["plotUpdates"])}
+
+
+def wait_streaming(tab: Tab, more: int = 3, timeout_ms: int = TIMEOUT_MS) -> dict[str, int]:
+    """Wait until frames and plot redraws both grew by ``more``; the new counts."""
+    before = hook(tab)
+    tab.page.wait_for_function(
+        "([f, p]) => window.exorehab.frames >= f && window.exorehab.plotUpdates >= p",
+        arg=[before["frames"] + more, before["plotUpdates"] + more],
+        timeout=timeout_ms,
+    )
+    return hook(tab)
+
+
+def viewer_iframe(tab: Tab) -> Any:
+    """The 3D view's iframe: ``#viewer-box`` > ``iframe#viewer``, titled "3D view"."""
+    iframe = tab.page.locator("#viewer-box iframe#viewer")
+    expect(iframe).to_have_attribute("title", "3D view")
+    return iframe
+
+
+VIEWER_NODES = """(prefix) => {
+  const f = document.querySelector("#viewer-box iframe#viewer");
+  const m = f && f.contentWindow && f.contentWindow.__viserMutable;
+  if (!m) return null;
+  const names = Object.keys(m.nodeRefFromName)
+    .filter((n) => n.startsWith(prefix) && m.nodeRefFromName[n]);
+  return names.length ? names : null;
+}"""
+
+
+def arm_nodes(tab: Tab, timeout_ms: int = 60_000) -> list[str]:
+    """Wait for the arm's scene nodes in the viser client; their names.
+
+    Polled from the dashboard's page through the iframe's ``contentWindow`` (same
+    origin), so a frame that navigates or is re-created meanwhile is still followed.
+    """
+    viewer_iframe(tab)
+    handle = tab.page.wait_for_function(VIEWER_NODES, arg=ARM_NODE, timeout=timeout_ms)
+    return [str(n) for n in handle.json_value()]
+
+
+def in_viewer(tab: Tab, function: str, arg: Any = None) -> Any:
+    """Evaluate ``function(win, arg)`` on the 3D view's window (``win``: the iframe's
+    ``contentWindow``, same origin), from the dashboard's page."""
+    return tab.page.evaluate(
+        "(arg) => { const f = document.querySelector('#viewer-box iframe#viewer');"
+        " if (!f || !f.contentWindow) throw new Error('no 3D view iframe');"
+        f" return ({function})(f.contentWindow, arg); }}",
+        arg,
+    )
+
+
+def dismiss_viewer_notices(tab: Tab) -> None:
+    """Close viser's notices in the 3D view (here: "Software WebGL rendering detected",
+    which SwiftShader causes and a tablet with a GPU never shows)."""
+    in_viewer(
+        tab,
+        "(win) => win.document.querySelectorAll('.mantine-Notification-root button')"
+        ".forEach((b) => b.click())",
+    )
+    tab.page.wait_for_timeout(400)  # the notice's exit transition
+
+
+def box(tab: Tab, selector: str) -> FloatRect:
+    b = tab.page.locator(selector).bounding_box()
+    assert b is not None, f"{selector} is not displayed"
+    return b

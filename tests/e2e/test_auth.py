@@ -1,0 +1,130 @@
+"""A browser without a login: every page is the login, no data, no socket.
+
+The WebSockets are opened from the page itself (``new WebSocket`` in the browser), as
+the viser client and the live view do: without a token, or with a bad one, the server
+accepts and closes at once with 4401 (4404 for a session the user may not see),
+before any data (``app.server.routers.sessions.refuse_socket``). A valid token on the
+same URL opens and receives data: the refusals are not an unreachable URL.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Any
+
+import pytest
+
+from .conftest import Api, Tab, expect, login
+
+pytestmark = pytest.mark.e2e
+
+ROUTES = [
+    "#/login",
+    "#/patients",
+    "#/patients/new",
+    "#/patients/{pid}",
+    "#/exercises",
+    "#/sessions/new",
+    "#/sessions/{sid}",
+    "#/history",
+    "#/history/{sid}",
+]
+
+OPEN_WS = """async ([url, protocols]) => await new Promise((resolve) => {
+  const ws = protocols.length ? new WebSocket(url, protocols) : new WebSocket(url);
+  ws.binaryType = "arraybuffer";
+  const got = {opened: false, messages: 0, code: null, reason: null};
+  ws.onopen = () => { got.opened = true; };
+  ws.onmessage = () => { got.messages += 1; if (protocols.length || got.messages > 1) ws.close(); };
+  ws.onclose = (e) => { got.code = e.code; got.reason = e.reason; resolve(got); };
+  setTimeout(() => { got.timeout = true; ws.close(); resolve(got); }, 10000);
+})"""
+
+
+def _ws(tab: Tab, path: str, protocols: list[str] | None = None) -> dict[str, Any]:
+    url = f"ws://{tab.server.host}{path}"
+    return dict(tab.page.evaluate(OPEN_WS, [url, protocols or []]))
+
+
+def _viser_protocol() -> list[str]:
+    import viser
+
+    return [f"viser-v{viser.__version__}"]
+
+
+def test_every_page_without_login_shows_the_login_and_no_data(ui: Tab, api: Api) -> None:
+    patient = api.patient()
+    sid = api.session(patient["id"])
+    api_answers: list[tuple[int, str]] = []
+    ui.page.on(
+        "response",
+        lambda r: api_answers.append((r.status, r.url)) if "/api/v1/" in r.url else None,
+    )
+    page = ui.page
+    for route in ROUTES:
+        ui.goto(route.format(pid=patient["id"], sid=sid))
+        expect(page).to_have_url(re.compile(r"#/login"))
+        expect(page.get_by_label("Username", exact=True)).to_be_visible()
+        expect(page.get_by_label("Password", exact=True)).to_be_visible()
+        expect(page.get_by_role("button", name="Sign in", exact=True)).to_be_visible()
+        expect(page.get_by_role("button", name="Sign out", exact=True)).to_be_hidden()
+        expect(page.get_by_role("link", name="Patients", exact=True)).to_be_hidden()
+        expect(page.locator("#session-state")).to_have_count(0)
+        expect(page.locator("#viewer-box iframe")).to_have_count(0)
+        assert patient["code"] not in page.content(), route
+    data = [(s, u) for s, u in api_answers if 200 <= s < 300]
+    assert not data, f"API data without a login: {data}"
+    assert not ui.outside_urls(), ui.outside_urls()
+
+
+def test_wrong_password_is_an_alert_and_signs_nobody_in(ui: Tab) -> None:
+    page = ui.page
+    ui.goto("#/login")
+    page.get_by_label("Username", exact=True).fill("therapist-e2e")
+    page.get_by_label("Password", exact=True).fill("not the password at all")
+    page.get_by_role("button", name="Sign in", exact=True).click()
+    alert = page.get_by_role("alert").filter(visible=True)
+    expect(alert.first).to_be_visible()
+    expect(alert.first).not_to_have_text("")
+    expect(page.get_by_role("button", name="Sign out", exact=True)).to_be_hidden()
+    assert page.evaluate("() => sessionStorage.length") == 0
+
+
+@pytest.mark.parametrize("kind", ["viser", "stream"])
+def test_sockets_without_a_valid_token_are_refused_before_any_data(
+    ui: Tab, api: Api, kind: str
+) -> None:
+    sid = api.session(api.patient()["id"])
+    ui.goto("/readyz")  # a page of the server's origin, signed out
+    protocols = _viser_protocol() if kind == "viser" else []
+    path = f"/api/v1/sessions/{sid}/{kind}"
+    for query in ("", "?token=", "?token=not-a-token", "?token=" + api.token[:-4] + "AAAA"):
+        got = _ws(ui, path + query, protocols)
+        assert not got.get("timeout"), (query, got)
+        assert got["messages"] == 0, (query, got)
+        assert got["code"] == 4401, (query, got)
+    # signed in, but no such session: 4404, no data
+    got = _ws(ui, f"/api/v1/sessions/2147483647/{kind}?token={api.token}", protocols)
+    assert got["messages"] == 0 and got["code"] == 4404, got
+    # the control: the same URL with the therapist's token opens and sends data
+    got = _ws(ui, f"{path}?token={api.token}", protocols)
+    assert got["opened"] and got["messages"] >= 1, got
+    assert not ui.outside_urls(), ui.outside_urls()
+
+
+JWT_IN_STORAGE = """() => Object.keys(sessionStorage).some((k) =>
+  /^[A-Za-z0-9_-]+\\.[A-Za-z0-9_-]+\\.[A-Za-z0-9_-]+$/.test(sessionStorage.getItem(k) || ""))"""
+
+
+def test_signing_out_returns_to_the_login_and_forgets_the_token(ui: Tab) -> None:
+    page = ui.page
+    login(ui)
+    assert page.evaluate(JWT_IN_STORAGE), "no bearer token kept in sessionStorage"
+    assert page.evaluate("() => localStorage.length") == 0, "data left in localStorage"
+    page.get_by_role("button", name="Sign out", exact=True).click()
+    expect(page).to_have_url(re.compile(r"#/login"))
+    expect(page.get_by_label("Username", exact=True)).to_be_visible()
+    assert not page.evaluate(JWT_IN_STORAGE), "the token outlived the sign-out"
+    ui.goto("#/patients")
+    expect(page).to_have_url(re.compile(r"#/login"))
+    expect(page.get_by_role("button", name="Sign out", exact=True)).to_be_hidden()

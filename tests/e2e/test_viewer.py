@@ -1,0 +1,89 @@
+"""The 3D view in the live page: the arm can be seen, and nothing on screen hands out
+the therapist's login.
+
+The viser client runs in ``#viewer-box`` > ``iframe#viewer`` (same origin, ``/viser/``);
+the tests read its scene through ``window.__viserMutable`` (``nodeRefFromName``, the
+camera, the canvas), as viser's own end-to-end tests do. Node names are
+``app/viewer/scene.py``'s: ``/arm/sphere``, ``/arm/cylinder``, ``/arm/box``.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from .conftest import Api, Tab, arm_nodes, dismiss_viewer_notices, in_viewer, login, open_live
+
+pytestmark = pytest.mark.e2e
+
+SHOWN_TEXT = """(win) => {
+  const doc = win.document;
+  const shown = (e) => e.checkVisibility ? e.checkVisibility() : !!e.offsetParent;
+  const values = [...doc.querySelectorAll("input, textarea")].filter(shown).map((e) => e.value);
+  return values.concat([doc.body ? doc.body.innerText : ""]);
+}"""
+
+
+def test_the_bearer_token_is_not_displayed(ui: Tab, api: Api) -> None:
+    """No visible text or field holds the bearer token, the 3D view's panel included
+    (viser shows its server URL in an input: a click there reveals the whole URL): a
+    screenshot or a look over the shoulder must not hand out the therapist's login."""
+    sid = api.session(api.patient()["id"])
+    login(ui)
+    token = ui.page.evaluate(
+        "() => Object.values(sessionStorage).find((v) => /^[\\w-]+\\.[\\w-]+\\.[\\w-]+$/.test(v))"
+    )
+    assert token, "no bearer token in sessionStorage"
+    open_live(ui, sid)
+    arm_nodes(ui)  # the 3D view is up, its panel drawn
+    ui.page.wait_for_timeout(500)
+    page_text = ui.page.evaluate(f"() => ({SHOWN_TEXT})(window)")
+    shown = {"page": page_text, "3D view": in_viewer(ui, SHOWN_TEXT)}
+    for where, texts in shown.items():
+        leaks = [t[:80] for t in texts if token[-16:] in t]
+        assert not leaks, f"a visible field or text of the {where} holds the token: {leaks}"
+
+
+# Where each part of the arm is drawn: its bounding box's centre, projected by the
+# viser camera onto the WebGL canvas, and the element on top at that point.
+ARM_ON_SCREEN = """(win, prefix) => {
+  const m = win.__viserMutable, doc = win.document;
+  const canvas = m.canvas, rect = canvas.getBoundingClientRect();
+  const parts = [];
+  for (const [name, node] of Object.entries(m.nodeRefFromName)) {
+    if (!name.startsWith(prefix) || !node) continue;
+    node.traverse((o) => {
+      if (!o.isMesh || (o.isInstancedMesh && o.count === 0)) return;
+      if (o.isInstancedMesh) o.computeBoundingBox(); else o.geometry.computeBoundingBox();
+      const local = o.isInstancedMesh ? o.boundingBox : o.geometry.boundingBox;
+      const centre = local.clone().applyMatrix4(o.matrixWorld)
+        .getCenter(new node.position.constructor()).project(m.camera);
+      const x = rect.left + (centre.x + 1) / 2 * rect.width;
+      const y = rect.top + (1 - centre.y) / 2 * rect.height;
+      const top = doc.elementFromPoint(x, y);
+      parts.push({
+        name, x: Math.round(x), y: Math.round(y),
+        inView: Math.abs(centre.x) <= 1 && Math.abs(centre.y) <= 1 && Math.abs(centre.z) <= 1,
+        canvasOnTop: !!top && top.contains(canvas),
+        top: top ? `${top.tagName} ${(top.innerText || "").slice(0, 30)}` : null,
+      });
+    });
+  }
+  return {canvas: [canvas.width, canvas.height], parts};
+}"""
+
+
+def test_the_3d_arm_is_in_view_and_not_covered(ui: Tab, api: Api) -> None:
+    """The arm's parts project inside the viser camera's view, onto a drawn canvas, with
+    nothing of viser's own over them (its control panel; its software-WebGL notice is
+    closed first: only this machine's SwiftShader causes it)."""
+    sid = api.session(api.patient()["id"])
+    login(ui)
+    open_live(ui, sid)
+    arm_nodes(ui)
+    ui.page.wait_for_timeout(500)  # the panel and notices are drawn
+    dismiss_viewer_notices(ui)  # SwiftShader's "software WebGL" notice: a test artefact
+    got = in_viewer(ui, ARM_ON_SCREEN, "/arm/")
+    assert got["canvas"][0] > 0 and got["canvas"][1] > 0, got
+    assert got["parts"], f"no mesh under /arm/: {got}"
+    hidden = [p for p in got["parts"] if not (p["inView"] and p["canvasOnTop"])]
+    assert not hidden, f"parts of the arm out of view or covered: {hidden}"
