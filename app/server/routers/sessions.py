@@ -430,9 +430,7 @@ async def socket_session(
     token, ``app.server.security.create_view_token``); otherwise the socket is closed,
     before any data, with 4401 (a missing or invalid token, an unknown or deactivated
     user) or 4404 (no such session, or another therapist's), and ``None`` is returned."""
-    code, found = await run_in_threadpool(
-        _socket_session, websocket.app, session_id, token, view
-    )
+    code, found = await run_in_threadpool(_socket_session, websocket.app, session_id, token, view)
     if found is None:
         await refuse_socket(
             websocket, code, "login required" if code == 4401 else "session not found"
