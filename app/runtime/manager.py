@@ -10,8 +10,9 @@
   to 100 Hz into the telemetry file (to the OS every 0.5 s, fsync every 5 s: disk
   syncs stall the real-time loop on this VM), and kept in a short buffer
   for the ~30 Hz WebSocket stream;
-- the heartbeat (every 100 ms), and the watch on the process: if it dies, the
-  session is ``faulted`` with the reason.
+- the heartbeat (every 100 ms, its own thread, so no database commit or disk sync
+  can delay it), and the watch on the process: if it dies, the session is
+  ``faulted`` with the reason.
 
 State changes are written to the database as they happen, with an audit entry.
 At start-up, sessions the database still shows as live (the server died under them)
@@ -93,6 +94,11 @@ class SessionProcess:
             target=self._supervise, name=f"supervise-{self.id}", daemon=True
         )
         self.thread.start()
+        # the heartbeat has a thread of its own: the supervisor's database commits and
+        # telemetry syncs can block for hundreds of ms on a loaded disk (a CI run lost a
+        # session to "heartbeat lost" while they shared one thread)
+        self.beat = threading.Thread(target=self._beat, name=f"heartbeat-{self.id}", daemon=True)
+        self.beat.start()
 
     # ---------------------------------------------------------------- commands
     def send(self, cmd: str, **kw: Any) -> None:
@@ -111,16 +117,19 @@ class SessionProcess:
         return self.state
 
     # ---------------------------------------------------------------- supervision
+    def _beat(self) -> None:
+        """Every 100 ms, while the process lives: it brakes and exits without them."""
+        while not self._stop.is_set() and self.proc.is_alive():
+            with contextlib.suppress(OSError, BrokenPipeError):
+                self.send("hb")
+            self._stop.wait(0.1)
+
     def _supervise(self) -> None:
-        last_hb = last_flush = 0.0
+        last_flush = 0.0
         last_sync = time.monotonic()
         try:
             while not self._stop.is_set():
                 now = time.monotonic()
-                if now - last_hb >= 0.1:
-                    with contextlib.suppress(OSError, BrokenPipeError):
-                        self.send("hb")
-                    last_hb = now
                 with contextlib.suppress(EOFError, OSError):
                     while self.conn.poll():
                         self._on_message(self.conn.recv())
@@ -193,6 +202,7 @@ class SessionProcess:
             self.proc.join(1.0)
         self._stop.set()
         self.thread.join(timeout)
+        self.beat.join(timeout)
         self.ring.close()
 
 

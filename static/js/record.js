@@ -2,13 +2,26 @@
 // the telemetry CSV parsed for plots, the metrics table and the plots themselves.
 
 import { get, request } from "./api.js";
-import { DEG, h, JOINT_COLOURS, JOINT_SHORT, JOINT_TITLES, JOINTS, num } from "./dom.js";
+import { clear, DEG, failure, h, JOINT_COLOURS, JOINT_SHORT, JOINT_TITLES, JOINTS, num, pageTitle } from "./dom.js";
 import { bandOptions, linesOptions, makePlot } from "./plots.js";
 
 const MAX_POINTS = 20000;
 
 // Everything about session `id`: {session, patient, metrics, exercises, telemetry}
 // (telemetry null, with `telemetryError`, when the session has none).
+// A page of one record: titled, "Loading…" until it comes, the failure in its place
+// if it does not (then null).
+export async function recordPage(main, id, title) {
+  pageTitle(title);
+  clear(main, h("p", { class: "loading" }, "Loading the record…"));
+  try {
+    return await loadRecord(id);
+  } catch (e) {
+    failure(main, e);
+    return null;
+  }
+}
+
 export async function loadRecord(id) {
   const session = await get(`/sessions/${id}`);
   const [patient, metrics, exercises] = await Promise.all([

@@ -2,20 +2,13 @@
 // CSV export (an authorised download) and the printable report.
 
 import { download } from "../api.js";
-import { clear, failure, h, pageTitle } from "../dom.js";
-import { describePlan, loadRecord, metricsTable, recordPlots, summary } from "../record.js";
+import { clear, h, pageTitle } from "../dom.js";
+import { describePlan, metricsTable, recordPage, recordPlots, summary } from "../record.js";
 
 export async function render(main, params) {
   const id = Number(params.id);
-  pageTitle(`Session ${id}`);
-  clear(main, h("p", { class: "loading" }, "Loading the record…"));
-  let record;
-  try {
-    record = await loadRecord(id);
-  } catch (e) {
-    failure(main, e);
-    return;
-  }
+  const record = await recordPage(main, id, `Session ${id}`);
+  if (record === null) return;
   const { session, patient, names, telemetry, telemetryError } = record;
   const code = patient ? patient.code : `#${session.patient_id}`;
   pageTitle(`Session ${id} · ${code}`);

@@ -2,20 +2,13 @@
 // navigation; plots are sized to the page).
 
 import { currentUser } from "../api.js";
-import { clear, failure, h, pageTitle } from "../dom.js";
-import { describePlan, loadRecord, metricsTable, recordPlots, summary } from "../record.js";
+import { clear, h } from "../dom.js";
+import { describePlan, metricsTable, recordPage, recordPlots, summary } from "../record.js";
 
 export async function render(main, params) {
   const id = Number(params.id);
-  pageTitle(`Report, session ${id}`);
-  clear(main, h("p", { class: "loading" }, "Loading the record…"));
-  let record;
-  try {
-    record = await loadRecord(id);
-  } catch (e) {
-    failure(main, e);
-    return;
-  }
+  const record = await recordPage(main, id, `Report, session ${id}`);
+  if (record === null) return;
   const { session, patient, names, telemetry, telemetryError } = record;
   const code = patient ? patient.code : `#${session.patient_id}`;
   const user = currentUser();
