@@ -218,6 +218,7 @@ def test_access_rules(client, team) -> None:
         ({"plant": {"kind": "hardware"}}, 422, "host"),
         ({"plant": {"kind": "hardware", "host": "127.0.0.1", "port": 9}}, 422, "real time"),
         ({"patient_id": 999999}, 404, "patient"),
+        ({"patient_id": 2**110}, 422, "less than or equal"),  # overflowed SQLite (a 500)
     ],
 )
 def test_bad_session_input_is_a_clear_4xx(client, team, change, status, words) -> None:

@@ -108,7 +108,10 @@ def test_a_whole_session_completes_over_the_link(client, team, emulator) -> None
         "patient_id": pid,
         "controller": "rbf-ftsmc-pp",
         "clock": "realtime",
-        "exercises": [{"exercise_id": "elbow-flexion", "repetitions": 1, "speed": 2.0}],
+        # speed 1: at speed 2 the elbow's measured speed reached 88-96°/s in four runs
+        # over the link (100 Hz telemetry), at the device's 90°/s limit: a CI run faulted
+        # on it. This test is about completing over the link, not the velocity limit.
+        "exercises": [{"exercise_id": "elbow-flexion", "repetitions": 1, "speed": 1.0}],
         "plant": {"kind": "hardware", "host": "127.0.0.1", "port": emulator.port, "stale_ms": 50},
     }
     r = client.post("/api/v1/sessions", json=body, headers=alice.headers)

@@ -43,7 +43,7 @@ from ...runtime.worker import STATES
 from .. import audit
 from .. import exercises as ex
 from ..models import Patient, TherapySession, User
-from ..schemas import MAX_ID, IdPath, Page
+from ..schemas import MAX_ID, Id, IdPath, Page
 from ..security import CurrentUser, SessionDep, token_user
 
 router = APIRouter(prefix="/sessions", tags=["sessions"])
@@ -65,7 +65,7 @@ class PlantSpec(BaseModel):
 
 
 class SessionCreate(BaseModel):
-    patient_id: int = Field(ge=1)
+    patient_id: Id  # bounded: a huge id overflowed SQLite's integer (schemathesis found it)
     mode: Literal["passive", "active", "assistive"] = "passive"
     exercises: list[PlanEntry] = Field(min_length=1, max_length=20)
     controller: str = "rbf-ftsmc-pp"
