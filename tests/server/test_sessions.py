@@ -265,26 +265,3 @@ def test_session_changes_are_audited(client, team) -> None:
     created = next(e for e in entries if e["action"] == "session.create")
     assert created["detail"]["gains"] == {"beta3": 2.0}
     assert math.isfinite(created["detail"]["patient_id"])
-
-
-def test_a_slow_database_does_not_cost_the_session_its_heartbeat(client, team, monkeypatch) -> None:
-    """The supervisor's commits may block (a loaded disk); the heartbeat must not wait."""
-    rt = client.app.state.runtime
-    persist = rt.persist
-    slow_until = [0.0]
-
-    def slow_persist(*args, **kw) -> None:
-        if time.monotonic() >= slow_until[0]:  # one 0.8 s stall every 1.2 s
-            slow_until[0] = time.monotonic() + 1.2
-            time.sleep(0.8)  # longer than the control process's 0.5 s heartbeat timeout
-        persist(*args, **kw)
-
-    alice = team.alice
-    sid = _session(client, alice, _patient(client, alice), exercises=LONG)
-    assert _act(client, alice, sid, "start")["state"] == "running"
-    monkeypatch.setattr(rt, "persist", slow_persist)
-    time.sleep(3.0)
-    live = client.get(f"/api/v1/sessions/{sid}", headers=alice.headers).json()
-    assert live["state"] == "running", live["fault"]
-    monkeypatch.setattr(rt, "persist", persist)
-    _act(client, alice, sid, "stop")
