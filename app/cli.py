@@ -94,7 +94,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     b = sub.add_parser("bench", help="performance figures measured on this machine")
-    b.add_argument("--only", action="append", help="section(s), comma-separated: plant")
+    from .bench import SECTIONS
+
+    b.add_argument(
+        "--only", action="append", help=f"section(s), comma-separated: {', '.join(SECTIONS)}"
+    )
     b.add_argument("--json", action="store_true", help="print the figures as JSON")
     b.add_argument("--quiet", action="store_true", help="no progress on stderr")
     b.set_defaults(func=_cmd_bench)

@@ -38,7 +38,7 @@ from .cpu import resolve_rt_cpu
 from .spec import SessionSpec
 from .telemetry import FrameRing, TelemetryFile
 
-__all__ = ["ACTIONS", "IllegalTransition", "RuntimeManager", "SessionProcess"]
+__all__ = ["ACTIONS", "IllegalTransition", "RuntimeManager", "SessionProcess", "loop_health"]
 
 log = logging.getLogger("exorehab.runtime")
 
@@ -54,6 +54,20 @@ ACTIONS: dict[str, tuple[str, ...]] = {
 }
 N = 7
 DECIMATE = 10  # 1 kHz → 100 Hz in the file and the stream
+
+
+def loop_health(old: dict[str, Any] | None, status: dict[str, Any]) -> dict[str, Any]:
+    """A session's ``loop_health`` record (stored, and answered by the API) updated
+    with a control-process status that carries ``loop`` statistics."""
+    return {
+        **(old or {}),
+        **status["loop"],
+        "q": status.get("q"),
+        "t": status.get("t"),
+        "sched": status.get("sched"),  # fifo | other
+        "cpu": status.get("cpu"),  # the pinned CPU, or None
+        "latched": bool(status.get("latched")),
+    }
 
 
 class IllegalTransition(Exception):
@@ -293,15 +307,7 @@ class RuntimeManager:
                 if status.get(key) is not None:
                     setattr(row, key, status[key])
             if status.get("loop") is not None:
-                row.loop_health = {
-                    **(row.loop_health or {}),
-                    **status["loop"],
-                    "q": status.get("q"),
-                    "t": status.get("t"),
-                    "sched": status.get("sched"),  # fifo | other
-                    "cpu": status.get("cpu"),  # the pinned CPU, or None
-                    "latched": bool(status.get("latched")),
-                }
+                row.loop_health = loop_health(row.loop_health, status)
             if status.get("metrics") is not None:
                 row.metrics = status["metrics"]
             if transition is not None:

@@ -49,11 +49,14 @@ import os
 import sys
 import tarfile
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path, PurePosixPath
-from typing import IO, Any, cast
+from typing import IO, TYPE_CHECKING, Any, cast
+
+if TYPE_CHECKING:
+    from .settings import Settings
 
 __all__ = [
     "FORMAT",
@@ -529,7 +532,8 @@ def _report(verb: str, s: Summary) -> None:
     )
 
 
-def _cmd_backup(args: argparse.Namespace) -> int:
+def _run(what: str, done: str, act: Callable[[Settings], Summary]) -> int:
+    """Run ``act`` on the configured database and data directory; report in words."""
     from sqlalchemy.exc import SQLAlchemyError
 
     from .cli import _settings
@@ -538,39 +542,27 @@ def _cmd_backup(args: argparse.Namespace) -> int:
     if settings is None:
         return 2
     try:
-        summary = backup(settings.database_url, settings.data_dir, args.out)
+        summary = act(settings)
     except BackupError as e:
-        print(f"exorehab: backup refused: {e}", file=sys.stderr)
+        print(f"exorehab: {what} refused: {e}", file=sys.stderr)
         return 1
     except SQLAlchemyError as e:  # the type only: a message may quote row data
-        print(f"exorehab: backup failed: database error ({type(e).__name__})", file=sys.stderr)
+        print(f"exorehab: {what} failed: database error ({type(e).__name__})", file=sys.stderr)
         return 1
-    _report("wrote", summary)
+    _report(done, summary)
     return 0
+
+
+def _cmd_backup(args: argparse.Namespace) -> int:
+    return _run("backup", "wrote", lambda st: backup(st.database_url, st.data_dir, args.out))
 
 
 def _cmd_restore(args: argparse.Namespace) -> int:
-    from sqlalchemy.exc import SQLAlchemyError
-
-    from .cli import _settings
-
-    settings = _settings()
-    if settings is None:
-        return 2
-    try:
-        summary = restore(args.file, settings.database_url, settings.data_dir)
-    except BackupError as e:
-        print(f"exorehab: restore refused: {e}", file=sys.stderr)
-        return 1
-    except SQLAlchemyError as e:  # the type only: a message may quote row data
-        print(f"exorehab: restore failed: database error ({type(e).__name__})", file=sys.stderr)
-        return 1
-    _report("restored", summary)
-    return 0
+    return _run("restore", "restored", lambda st: restore(args.file, st.database_url, st.data_dir))
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m app.server.backup backup|restore ...`` (until app/cli.py wires it)."""
+    """``python -m app.server.backup backup|restore ...`` (``exorehab backup`` is the same)."""
     parser = argparse.ArgumentParser(prog="exorehab", description="backup and restore")
     register(parser.add_subparsers(dest="command", required=True, metavar="COMMAND"))
     args = parser.parse_args(argv)

@@ -460,6 +460,15 @@ def open_live(tab: Tab, session_id: int) -> None:
     expect(tab.page.locator("#session-state")).to_be_visible()
 
 
+def live_running(tab: Tab, api: Api) -> int:
+    """A seeded session (API), opened in the live view after signing in, and started."""
+    sid = api.session(api.patient()["id"])
+    login(tab)
+    open_live(tab, sid)
+    start(tab)
+    return sid
+
+
 def hook(tab: Tab) -> dict[str, int]:
     """``window.exorehab``: frames received, plot redraws."""
     got = tab.page.evaluate(

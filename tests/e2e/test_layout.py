@@ -15,9 +15,8 @@ from .conftest import (
     Tab,
     box,
     expect,
+    live_running,
     login,
-    open_live,
-    start,
     state,
     wait_streaming,
 )
@@ -50,14 +49,6 @@ UNLABELLED = """(els) => els.filter((e) => {
 }).map((e) => e.outerHTML.slice(0, 120))"""
 
 
-def _running(tab: Tab, api: Api) -> int:
-    sid = api.session(api.patient()["id"])
-    login(tab)
-    open_live(tab, sid)
-    start(tab)
-    return sid
-
-
 def _inside(inner: FloatRect, width: int, height: int | None = None) -> bool:
     ok = inner["x"] >= 0 and inner["x"] + inner["width"] <= width + 0.5
     if height is not None:
@@ -88,7 +79,7 @@ def test_tablet_stop_in_view_plots_fit_and_no_layout_shift(tablet: Tab, api: Api
     page = tablet.page
     width, height = TABLET
     page.add_init_script(script=f"({LAYOUT_SHIFTS})()")
-    _running(tablet, api)
+    live_running(tablet, api)
     _assert_no_shift_while_streaming(tablet)
     page.evaluate("() => window.scrollTo(0, 0)")
     stop = page.locator("#estop")
@@ -114,13 +105,13 @@ def test_tablet_stop_in_view_plots_fit_and_no_layout_shift(tablet: Tab, api: Api
 
 def test_desktop_streaming_causes_no_layout_shift(ui: Tab, api: Api) -> None:
     ui.page.add_init_script(script=f"({LAYOUT_SHIFTS})()")
-    _running(ui, api)
+    live_running(ui, api)
     _assert_no_shift_while_streaming(ui)
 
 
 def test_tab_from_the_top_of_the_live_page_reaches_stop_first(ui: Tab, api: Api) -> None:
     page = ui.page
-    _running(ui, api)
+    live_running(ui, api)
     page.reload()  # the live page, freshly loaded: focus at the top of the document
     expect(state(ui)).to_have_text("running", timeout=30_000)
     expect(page.locator("#estop")).to_be_visible()

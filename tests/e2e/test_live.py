@@ -29,9 +29,9 @@ from .conftest import (
     arm_nodes,
     dismiss_viewer_notices,
     expect,
+    live_running,
     login,
     new_code,
-    open_live,
     start,
     state,
     wait_streaming,
@@ -166,17 +166,8 @@ def test_main_flow_login_patient_session_viewer_plots_stop(ui: Tab, api: Api) ->
     assert not ui.outside_urls(), ui.outside_urls()
 
 
-def _live_running(ui: Tab, api: Api) -> int:
-    """A seeded session (API), opened in the live view after signing in, and started."""
-    sid = api.session(api.patient()["id"])
-    login(ui)
-    open_live(ui, sid)
-    start(ui)
-    return sid
-
-
 def test_escape_key_is_the_emergency_stop(ui: Tab, api: Api) -> None:
-    sid = _live_running(ui, api)
+    sid = live_running(ui, api)
     wait_streaming(ui)
     ui.page.locator("body").press("Escape")  # focus anywhere on the page, not on STOP
     expect(state(ui)).to_have_text("stopped", timeout=10_000)
@@ -187,7 +178,7 @@ def test_escape_key_is_the_emergency_stop(ui: Tab, api: Api) -> None:
 
 def test_rearm_after_stop_does_not_start_motion(ui: Tab, api: Api) -> None:
     page = ui.page
-    sid = _live_running(ui, api)
+    sid = live_running(ui, api)
     page.locator("#estop").click()
     expect(state(ui)).to_have_text("stopped", timeout=10_000)
     rearm = page.get_by_role("button", name="Re-arm", exact=True)

@@ -36,7 +36,7 @@ from control.controllers import CONTROLLER_NAMES
 from control.gains import default_gains, with_overrides
 from control.trajectories import TrajectoryError
 
-from ...runtime.manager import ACTIONS, RuntimeManager, RuntimeUnavailable
+from ...runtime.manager import ACTIONS, RuntimeManager, RuntimeUnavailable, loop_health
 from ...runtime.spec import PlanItem, SessionSpec
 from ...runtime.telemetry import GROUPS, read_telemetry
 from ...runtime.worker import STATES
@@ -138,12 +138,7 @@ def _public(row: TherapySession, rt: RuntimeManager | None) -> SessionPublic:
         out.exercise_index = int(st.get("exercise_index", out.exercise_index))
         out.repetition = int(st.get("repetition", out.repetition))
         if st.get("loop") is not None:
-            out.loop_health = {
-                **(out.loop_health or {}),
-                **st["loop"],
-                "q": st.get("q"),
-                "t": st.get("t"),
-            }
+            out.loop_health = loop_health(out.loop_health, st)
     return out
 
 
