@@ -1,7 +1,8 @@
 """Database tables (SQLAlchemy 2 typed declarative). The API's schemas live in ``schemas``.
 
 Tables: ``users``, ``patients``, ``exercises``, ``sessions`` (therapy sessions; the class
-is ``TherapySession`` so it never reads as an ORM session) and ``audit``.
+is ``TherapySession`` so it never reads as an ORM session), ``session_events`` (each
+session's timeline: ``SessionEvent``) and ``audit``.
 
 - Times are timezone-aware UTC on both SQLite and PostgreSQL (``UTCDateTime``).
 - Enumerated text columns carry a CHECK constraint with the valid values.
@@ -20,6 +21,7 @@ from typing import Any, ClassVar
 
 from sqlalchemy import (
     JSON,
+    BigInteger,
     CheckConstraint,
     DateTime,
     Dialect,
@@ -46,6 +48,7 @@ from sqlalchemy.types import TypeDecorator
 __all__ = [
     "ARM_SIDES",
     "CLOCKS",
+    "EVENT_KINDS",
     "EXERCISE_KINDS",
     "MODES",
     "NAMING",
@@ -56,6 +59,7 @@ __all__ = [
     "Base",
     "Exercise",
     "Patient",
+    "SessionEvent",
     "TherapySession",
     "UTCDateTime",
     "User",
@@ -79,6 +83,8 @@ SESSION_STATES = (
     "aborted",
 )
 """``idle → armed → running ⇄ paused → completed | stopped | faulted | aborted``."""
+EVENT_KINDS = ("start", "pause", "resume", "fault", "estop", "rearm", "stop", "complete", "abort")
+"""What happened to a session (``SessionEvent.kind``); the state it entered is separate."""
 
 NAMING = {
     "ix": "ix_%(column_0_label)s",
@@ -229,6 +235,41 @@ class TherapySession(Base):
     ended_at: Mapped[datetime | None] = mapped_column()
     metrics: Mapped[dict[str, Any] | None] = mapped_column()
     telemetry_path: Mapped[str | None] = mapped_column(String(512))
+
+
+class SessionEvent(Base):
+    """One event of a session's timeline: what happened, the state it led to, and why.
+
+    The timeline is the session's whole history: a re-arm adds an event, it never
+    erases the fault before it (the ``sessions`` row keeps only the latest outcome).
+    Most events come from the runtime's journal (``events.ingest``): ``seq`` is the
+    journal's sequence number, unique, so ingesting an entry twice adds nothing.
+    Events the web side records itself (``events.record``, e.g. the start-up recovery
+    that aborts sessions a crash left live) have no ``seq``.
+
+    - ``at``: when it happened (UTC); ``session_t``: the session's clock then [s]
+      (``None`` before the loop ran, or for web-side events);
+    - ``reason``: plain words (the fault's message), ``who``: the username, if a person
+      did it.
+    """
+
+    __tablename__ = "session_events"
+    __table_args__ = (
+        one_of("kind", EVENT_KINDS),
+        one_of("state", SESSION_STATES),
+        one_of("from_state", SESSION_STATES),  # NULL passes: not every event has one
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("sessions.id"), index=True)
+    seq: Mapped[int | None] = mapped_column(BigInteger, unique=True)
+    at: Mapped[datetime] = mapped_column(default=utcnow)
+    kind: Mapped[str] = mapped_column(String(16))
+    state: Mapped[str] = mapped_column(String(16))
+    from_state: Mapped[str | None] = mapped_column(String(16))
+    reason: Mapped[str | None] = mapped_column(Text)
+    who: Mapped[str | None] = mapped_column(String(64))
+    session_t: Mapped[float | None] = mapped_column(Float)  # [s]
 
 
 class AuditEntry(Base):

@@ -1,11 +1,14 @@
 """Upgrade safety: a database made by the first schema, holding data, goes up to head
 and back down one revision at a time, and its data survives every step.
 
-Generic over the revision list (``REVISIONS``, read from the shipped migrations): with
-only ``0001`` today the walk is short, and the moment a second revision lands it runs
-that revision's upgrade and downgrade over real rows. A revision that drops or renames
+Generic over the revision list (``REVISIONS``, read from the shipped migrations): every
+revision's upgrade and downgrade runs over real rows. A revision that drops or renames
 a seeded column, or that loses rows, fails here; ``test_the_walk_bites`` shows it on a
 deliberately lossy revision.
+
+Tables a later revision adds are seeded right after that revision's upgrade
+(``LATER_SEED``), and their rows are checked at every step after it, up to head and
+back down to it.
 """
 
 from __future__ import annotations
@@ -19,9 +22,9 @@ from alembic.config import Config
 from alembic.script import ScriptDirectory
 from sqlalchemy import MetaData, insert, select
 
-from app.server import migrate
+from app.server import events, migrate
 from app.server.db import make_engine, make_sessionmaker
-from app.server.models import AuditEntry, Patient, TherapySession, User
+from app.server.models import AuditEntry, Patient, SessionEvent, TherapySession, User
 
 T = datetime(2026, 1, 2, 3, 4, 5, 678901, tzinfo=UTC)
 # Rows as the first schema (0001) defines them. They must stay written against 0001.
@@ -112,6 +115,40 @@ SEED: dict[str, list[dict]] = {
 }
 
 
+# Rows of tables that later revisions add, inserted right after upgrading to that
+# revision, each written against the revision that adds it.
+LATER_SEED: dict[str, dict[str, list[dict]]] = {
+    "0002": {
+        "session_events": [
+            {
+                "id": 1,
+                "session_id": 9,
+                "seq": 2**40,  # beyond 32 bits: the journal's seq is a BIGINT
+                "at": T,
+                "kind": "fault",
+                "state": "faulted",
+                "from_state": "running",
+                "reason": "the elbow moved at 117°/s, over its 90°/s limit",
+                "who": None,
+                "session_t": 12.345,
+            },
+            {
+                "id": 2,
+                "session_id": 9,
+                "seq": None,  # recorded by the web side
+                "at": T,
+                "kind": "rearm",
+                "state": "armed",
+                "from_state": "faulted",
+                "reason": None,
+                "who": "alice",
+                "session_t": None,
+            },
+        ],
+    },
+}
+
+
 def _revisions(script: ScriptDirectory) -> list[str]:
     return [r.revision for r in reversed(list(script.walk_revisions()))]
 
@@ -129,12 +166,12 @@ def _migrate(url: str, cfg: Config, action: str, revision: str) -> None:
         engine.dispose()
 
 
-def _read(url: str) -> dict[str, list[dict]]:
+def _read(url: str, seed: dict[str, list[dict]] = SEED) -> dict[str, list[dict]]:
     """Every seeded table as it is now (reflected: whatever the current revision says)."""
     engine = make_engine(url)
     try:
         meta = MetaData()
-        meta.reflect(engine, only=list(SEED))
+        meta.reflect(engine, only=list(seed))
         with engine.connect() as conn:
             return {
                 name: [
@@ -143,20 +180,32 @@ def _read(url: str) -> dict[str, list[dict]]:
                         select(meta.tables[name]).order_by(meta.tables[name].c.id)
                     ).mappings()
                 ]
-                for name in SEED
+                for name in seed
             }
     finally:
         engine.dispose()
 
 
-def _seeded_columns_intact(now: dict, first: dict) -> list[str]:
+def _insert(url: str, seed: dict[str, list[dict]]) -> None:
+    engine = make_engine(url)
+    try:
+        meta = MetaData()
+        meta.reflect(engine)
+        with engine.begin() as conn:
+            for name, rows in seed.items():
+                conn.execute(insert(meta.tables[name]), rows)
+    finally:
+        engine.dispose()
+
+
+def _seeded_columns_intact(now: dict, first: dict, seed: dict[str, list[dict]] = SEED) -> list[str]:
     problems = []
     for name, rows in first.items():
         if len(now[name]) != len(rows):
             problems.append(f"{name}: {len(rows)} rows became {len(now[name])}")
             continue
         for old, new in zip(rows, now[name], strict=True):
-            for column in SEED[name][0]:
+            for column in seed[name][0]:
                 if column not in new:
                     problems.append(f"{name}.{column}: the column is gone")
                 elif new[column] != old[column]:
@@ -164,30 +213,41 @@ def _seeded_columns_intact(now: dict, first: dict) -> list[str]:
     return problems
 
 
-def walk(url: str, cfg: Config, revisions: list[str]) -> list[str]:
+def walk(
+    url: str,
+    cfg: Config,
+    revisions: list[str],
+    later: dict[str, dict[str, list[dict]]] = LATER_SEED,
+) -> list[str]:
     """Seed at the first revision, go up one step at a time, then down to the first.
 
-    Returns the problems found (empty: the data survived every step).
+    ``later`` rows are inserted right after their revision's upgrade and checked at
+    every step while the database is at that revision or above. Returns the problems
+    found (empty: the data survived every step).
     """
     _migrate(url, cfg, "upgrade", revisions[0])
-    engine = make_engine(url)
-    try:
-        meta = MetaData()
-        meta.reflect(engine)
-        with engine.begin() as conn:
-            for name, rows in SEED.items():
-                conn.execute(insert(meta.tables[name]), rows)
-    finally:
-        engine.dispose()
+    _insert(url, SEED)
     first = _read(url)
+    added: dict[str, dict[str, list[dict]]] = {}  # revision → its later rows as read
+
+    def check(step: str, at: int) -> list[str]:
+        out = [f"{step}: {p}" for p in _seeded_columns_intact(_read(url), first)]
+        for rev, rows in added.items():
+            if revisions.index(rev) <= at:
+                now = _read(url, later[rev])
+                out += [f"{step}: {p}" for p in _seeded_columns_intact(now, rows, later[rev])]
+        return out
+
     problems = []
-    for rev in revisions[1:]:
+    for i, rev in enumerate(revisions[1:], start=1):
         _migrate(url, cfg, "upgrade", rev)
-        problems += [f"up to {rev}: {p}" for p in _seeded_columns_intact(_read(url), first)]
-    for rev in reversed(revisions[:-1]):
-        _migrate(url, cfg, "downgrade", rev)
-        now = _read(url)
-        problems += [f"down to {rev}: {p}" for p in _seeded_columns_intact(now, first)]
+        problems += check(f"up to {rev}", i)
+        if rev in later:
+            _insert(url, later[rev])
+            added[rev] = _read(url, later[rev])
+    for i in reversed(range(len(revisions) - 1)):
+        _migrate(url, cfg, "downgrade", revisions[i])
+        problems += check(f"down to {revisions[i]}", i)
     if _read(url) != first:  # back at the first revision: every column exactly as seeded
         problems.append(f"back at {revisions[0]}: the rows differ from the seeded ones")
     return problems
@@ -195,6 +255,7 @@ def walk(url: str, cfg: Config, revisions: list[str]) -> list[str]:
 
 def test_the_revision_list_starts_at_the_first_schema():
     assert REVISIONS[0] == "0001" and REVISIONS[-1] == migrate.head()
+    assert set(LATER_SEED) <= set(REVISIONS)  # no seed for a revision that is not shipped
 
 
 def test_a_first_schema_database_with_data_goes_up_to_head_and_down_intact(
@@ -216,8 +277,33 @@ def test_a_first_schema_database_with_data_goes_up_to_head_and_down_intact(
             session = s.get(TherapySession, 9)
             assert session is not None and session.started_at == T  # aware UTC, exact
             assert s.get(AuditEntry, 1) is not None
+            # the walk ended at the first schema, which has no timelines: up again, the
+            # table is back, empty, and takes both kinds of events
+            assert s.scalars(select(SessionEvent)).all() == []
+            events.record(s, 9, "abort", from_state="running", reason="server restarted")
+            assert events.ingest(s, [JOURNAL_ENTRY, JOURNAL_ENTRY]) == 1
+            s.commit()
+            got = s.scalars(select(SessionEvent).order_by(SessionEvent.id)).all()
+            assert [(e.kind, e.seq) for e in got] == [("abort", None), ("estop", 2**40)]
+            assert got[1].at == T
     finally:
         engine.dispose()
+
+
+JOURNAL_ENTRY = {
+    "v": 1,
+    "seq": 2**40,
+    "ts": T.timestamp(),
+    "session": 9,
+    "event": "estop",
+    "state": "stopped",
+    "from": "running",
+    "reason": "emergency stop pressed",
+    "who": "alice",
+    "user_id": 2,
+    "via": None,  # (a listener's STOP would add an audit row: the seeded ids did not
+    "session_t": 1.5,  # advance PostgreSQL's sequences, so that is tested elsewhere)
+}
 
 
 LOSSY = '''"""A deliberately lossy revision, for the self-test of the walk."""
@@ -275,6 +361,41 @@ def test_the_walk_bites(tmp_path, database_factory):
     problems = walk(database_factory("sqlite"), cfg, revisions)
     assert "up to 9999: patients.notes: 'n' became ''" in problems
     assert f"down to {migrate.head()}: patients.notes: 'n' became ''" in problems
+
+
+LOSES_EVENTS = '''"""A revision that loses the rows of a table a later revision (0002) added."""
+from alembic import op
+
+revision = "9999"
+down_revision = "{head}"
+branch_labels = None
+depends_on = None
+
+
+def upgrade():
+    op.execute("DELETE FROM session_events WHERE seq IS NULL")
+    op.execute("UPDATE session_events SET reason = 'changed'")
+
+
+def downgrade():
+    pass
+'''
+
+
+def test_the_walk_bites_on_rows_of_later_tables(tmp_path, database_factory):
+    cfg, revisions = _with_extra_revision(tmp_path, LOSES_EVENTS)
+    problems = walk(database_factory("sqlite"), cfg, revisions)
+    assert "up to 9999: session_events: 2 rows became 1" in problems
+    assert f"down to {migrate.head()}: session_events: 2 rows became 1" in problems
+    cfg, revisions = _with_extra_revision(
+        tmp_path / "again",
+        LOSES_EVENTS.replace("DELETE FROM session_events WHERE seq IS NULL", "SELECT 1"),
+    )
+    problems = walk(database_factory("sqlite"), cfg, revisions)
+    assert (
+        "up to 9999: session_events.reason: "
+        "'the elbow moved at 117°/s, over its 90°/s limit' became 'changed'" in problems
+    )
 
 
 def test_a_table_copying_revision_keeps_sqlite_data(tmp_path, database_factory):

@@ -19,7 +19,7 @@ def test_healthz_and_readyz(client):
     assert r.json() == {
         "ready": True,
         "database": "ok",
-        "migrations": "0001 (head 0001)",
+        "migrations": "0002 (head 0002)",
         "runtime": "ready",  # the default app carries the control runtime
     }
 

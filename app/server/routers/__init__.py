@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from . import audit, auth, exercises, patients, sessions, users
+from . import audit, auth, events, exercises, patients, sessions, users
 
 __all__ = ["api_router"]
 
@@ -13,5 +13,7 @@ api_router.include_router(auth.router)
 api_router.include_router(users.router)
 api_router.include_router(patients.router)
 api_router.include_router(exercises.router)
+# before sessions: its paths must not take /sessions/{id}/events
+api_router.include_router(events.router)
 api_router.include_router(sessions.router)
 api_router.include_router(audit.router)
