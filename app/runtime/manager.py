@@ -1,59 +1,66 @@
-"""The server side of the runtime: one supervised control process per session.
+"""The web side's handle on the runtime: a client of the supervisor process.
 
 :class:`RuntimeManager` implements the server's ``Runtime`` protocol (``start``,
-``stop``, ``ready``). For each live session a :class:`SessionProcess` owns
+``stop``, ``ready``). ``start`` spawns the runtime supervisor
+(``python -m app.runtime.supervisor``, :mod:`app.runtime.supervisor`) with its
+configuration on stdin, connects to its socket (:mod:`app.runtime.protocol`), and
+keeps
 
-- the control process (``multiprocessing``, spawn: its own interpreter and GIL, so
-  web traffic and viser cannot delay the 1 kHz loop — ``architecture.md`` measured a
-  p99 of 0.3 → 2.2 ms when they share one);
-- the shared-memory frame ring, read by a supervisor thread every 10 ms: decimated
-  to 100 Hz into the telemetry file (to the OS every 0.5 s, fsync every 5 s: disk
-  syncs stall the real-time loop on this VM), and kept in a short buffer
-  for the ~30 Hz WebSocket stream;
-- the heartbeat (every 100 ms, its own thread, so no database commit or disk sync
-  can delay it), and the watch on the process: if it dies, the session is
-  ``faulted`` with the reason.
+- a **reader** thread: answers to requests, and the events the runtime pushes
+  (status, frames, journal entries, ended), kept per session in :class:`LiveSession`;
+- a **heartbeat** thread: ``hb`` every 0.5 s (the runtime stops moving sessions when
+  it hears nothing for ``EXOREHAB_WEB_TIMEOUT_S``);
+- a **dispatcher** thread calling the server's listeners (database persistence,
+  ``app.server.runtime_sync``) with every event, so a slow database delays nothing
+  but itself.
 
-State changes are written to the database as they happen, with an audit entry.
-At start-up, sessions the database still shows as live (the server died under them)
-become ``aborted``: nothing moves until a therapist re-arms and starts.
+If the runtime process dies, the listeners are told (``{"ev": "runtime_lost"}``; the
+server marks live sessions ``aborted``) and a new runtime is started.
+
+Imports nothing from ``app.server``: ``settings`` is any object with the
+``Settings`` attributes it reads.
 """
 
 from __future__ import annotations
 
 import contextlib
+import itertools
+import json
 import logging
-import multiprocessing as mp
+import os
+import queue
+import secrets
+import shutil
+import subprocess
+import sys
+import tempfile
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
+from concurrent.futures import Future
+from concurrent.futures import TimeoutError as FutureTimeout
 from pathlib import Path
 from typing import Any
 
-from ..server.db import make_engine, make_sessionmaker
-from ..server.models import AuditEntry, TherapySession, utcnow
-from ..server.settings import Settings
-from . import worker
 from .cpu import resolve_rt_cpu
-from .spec import SessionSpec
-from .telemetry import FrameRing, TelemetryFile
+from .protocol import VERSION, LineReader, ProtocolError, connect, encode
+from .spec import SessionSpec, spec_to_dict
+from .states import ACTIONS
 
-__all__ = ["ACTIONS", "IllegalTransition", "RuntimeManager", "SessionProcess", "loop_health"]
+__all__ = [
+    "ACTIONS",
+    "IllegalTransition",
+    "LeaseConflict",
+    "LiveSession",
+    "RuntimeManager",
+    "RuntimeUnavailable",
+    "loop_health",
+]
 
 log = logging.getLogger("exorehab.runtime")
 
-LIVE = ("armed", "running", "paused")
-TERMINAL_OK = ("completed",)
-ACTIONS: dict[str, tuple[str, ...]] = {
-    "start": ("idle", "armed"),
-    "pause": ("running",),
-    "resume": ("paused",),
-    "stop": ("armed", "running", "paused"),
-    "estop": ("idle", "armed", "running", "paused", "completed", "stopped", "faulted", "aborted"),
-    "rearm": ("stopped", "faulted", "aborted"),
-}
-N = 7
-DECIMATE = 10  # 1 kHz → 100 Hz in the file and the stream
+HEARTBEAT_S = 0.5
 
 
 def loop_health(old: dict[str, Any] | None, status: dict[str, Any]) -> dict[str, Any]:
@@ -74,309 +81,336 @@ class IllegalTransition(Exception):
     """An action not allowed in the session's state (the API answers 409)."""
 
 
+class LeaseConflict(Exception):
+    """The session's robot is leased by another session (the API answers 409)."""
+
+
 class RuntimeUnavailable(Exception):
-    """The control process could not be started or did not answer (the API answers 503)."""
+    """The runtime or the control process could not do it (the API answers 503)."""
 
 
-class SessionProcess:
-    """One session's control process and its supervisor thread."""
+_ERRORS: dict[str, type[Exception]] = {
+    "illegal": IllegalTransition,
+    "conflict": LeaseConflict,
+}
 
-    def __init__(self, manager: RuntimeManager, spec: SessionSpec, telemetry: Path) -> None:
-        self.manager, self.spec, self.id = manager, spec, spec.session_id
-        self.ring = FrameRing(N)
-        ctx = mp.get_context("spawn")
-        self.conn, child = ctx.Pipe(duplex=True)
-        self.proc = ctx.Process(
-            target=worker.main,
-            args=(child, spec, self.ring.name, N),
-            name=f"exorehab-session-{self.id}",
-            daemon=True,
-        )
-        self.file = TelemetryFile(telemetry, N, 1e-3, DECIMATE)
+
+class LiveSession:
+    """What the web side knows of one session in the runtime (updated by events)."""
+
+    def __init__(self, session_id: int) -> None:
+        self.id = session_id
         self.status: dict[str, Any] = {"state": "idle"}
-        self.state = "idle"
-        self.error: str | None = None
+        self.alive = True
+        self.ended = threading.Event()  # its control process exited (telemetry closed)
         self.frames: deque[tuple[int, list[float]]] = deque(maxlen=600)  # 6 s at 100 Hz
-        self._frame_no = 0
-        self._decim = 0
-        self._changed = threading.Condition()
-        self._stop = threading.Event()
-        self._lock = threading.Lock()
-        self.proc.start()
-        child.close()
-        self.thread = threading.Thread(
-            target=self._supervise, name=f"supervise-{self.id}", daemon=True
-        )
-        self.thread.start()
-        # the heartbeat has a thread of its own: the supervisor's database commits and
-        # telemetry syncs can block for hundreds of ms on a loaded disk (a CI run lost a
-        # session to "heartbeat lost" while they shared one thread)
-        self.beat = threading.Thread(target=self._beat, name=f"heartbeat-{self.id}", daemon=True)
-        self.beat.start()
 
-    # ---------------------------------------------------------------- commands
-    def send(self, cmd: str, **kw: Any) -> None:
-        with self._lock:
-            self.conn.send({"cmd": cmd, **kw})
+    @property
+    def state(self) -> str:
+        return str(self.status.get("state", "idle"))
 
-    def wait_for(self, states: tuple[str, ...], timeout: float) -> str:
-        """Block until the process reports one of ``states`` (or an error/exit)."""
-        deadline = time.monotonic() + timeout
-        with self._changed:
-            while self.state not in states and self.error is None and self.proc.is_alive():
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    break
-                self._changed.wait(min(left, 0.1))
-        return self.state
-
-    # ---------------------------------------------------------------- supervision
-    def _beat(self) -> None:
-        """Every 100 ms, while the process lives: it brakes and exits without them."""
-        while not self._stop.is_set() and self.proc.is_alive():
-            with contextlib.suppress(OSError, BrokenPipeError):
-                self.send("hb")
-            self._stop.wait(0.1)
-
-    def _supervise(self) -> None:
-        last_flush = 0.0
-        last_sync = time.monotonic()
-        try:
-            while not self._stop.is_set():
-                now = time.monotonic()
-                with contextlib.suppress(EOFError, OSError):
-                    while self.conn.poll():
-                        self._on_message(self.conn.recv())
-                self._pump_frames()
-                if now - last_flush >= 0.5:
-                    self.file.flush(sync=now - last_sync >= 5.0)
-                    last_flush = now
-                    if now - last_sync >= 5.0:
-                        last_sync = now
-                if not self.proc.is_alive():
-                    with contextlib.suppress(EOFError, OSError):
-                        while self.conn.poll():
-                            self._on_message(self.conn.recv())
-                    self._pump_frames()
-                    if self.state in LIVE and self.error is None:
-                        self._on_message(
-                            {
-                                "type": "state",
-                                "state": "faulted",
-                                "fault": "the control process ended unexpectedly",
-                            }
-                        )
-                    break
-                time.sleep(0.01)
-        finally:
-            self.file.close()
-            with self._changed:
-                self._changed.notify_all()
-
-    def _pump_frames(self) -> None:
-        frames = self.ring.read_new()
-        if frames.size == 0:
-            return
-        self.file.append(frames)
-        for row in frames:
-            if self._decim % DECIMATE == 0:
-                self.frames.append((self._frame_no, row.tolist()))
-                self._frame_no += 1
-            self._decim += 1
-
-    def _on_message(self, msg: dict[str, Any]) -> None:
-        kind = msg.get("type")
-        if kind == "error":
-            self.error = msg["message"]
-            self.manager.persist(
-                self.id, {"state": "faulted", "fault": f"could not start: {self.error}"}
-            )
-            self.state = "faulted"
-        elif kind == "status":
-            old = self.state
-            self.status = msg
-            self.state = msg["state"]
-            if old != self.state:
-                self.manager.persist(self.id, msg, transition=(old, self.state))
-            else:
-                self.manager.persist(self.id, msg, quiet=True)
-        with self._changed:
-            self._changed.notify_all()
-
-    # ---------------------------------------------------------------- shutdown
-    def close(self, timeout: float = 3.0) -> None:
-        """Torque off and end the process (server shutdown or session finished)."""
-        with contextlib.suppress(Exception):
-            if self.proc.is_alive():
-                self.send("estop", who="server shutdown")
-                self.send("shutdown")
-        self.proc.join(timeout)
-        if self.proc.is_alive():
-            self.proc.kill()
-            self.proc.join(1.0)
-        self._stop.set()
-        self.thread.join(timeout)
-        self.beat.join(timeout)
-        self.ring.close()
+    @property
+    def pid(self) -> int | None:
+        pid = self.status.get("pid")
+        return int(pid) if isinstance(pid, int) else None
 
 
 class RuntimeManager:
     """The server's control runtime (see the module docstring)."""
 
-    def __init__(self, settings: Settings) -> None:
+    def __init__(self, settings: Any) -> None:
         self.settings = settings
         # resolved once, before ``exorehab serve`` keeps itself off that CPU
         self.rt_cpu = resolve_rt_cpu(settings.rt_cpu)
-        self.sessions: dict[int, SessionProcess] = {}
-        self._lock = threading.Lock()
-        self._started = False
-        self._db_lock = threading.Lock()
-        self._last_quiet: dict[int, float] = {}
+        self.sessions: dict[int, LiveSession] = {}
+        self.listeners: list[Callable[[dict[str, Any]], None]] = []
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.estop_port = 0
         self.faults_total = 0  # for /metrics
         self.estops_total = 0
+        self._sock: Any = None
+        self._send_lock = threading.Lock()
+        self._ids = itertools.count(1)
+        self._waiting: dict[int, Future[dict[str, Any]]] = {}
+        self._events: queue.Queue[dict[str, Any] | None] = queue.Queue()
+        self._stopping = threading.Event()
+        self._connected = threading.Event()
+        self._dir: str | None = None
+        self._started = False
+        self._lock = threading.Lock()
 
     # ---------------------------------------------------------------- Runtime protocol
     def start(self) -> None:
-        self.engine = make_engine(self.settings.database_url)
-        self.sessionmaker = make_sessionmaker(self.engine)
-        self.recover()
+        self._stopping.clear()
+        self._spawn()
+        threading.Thread(target=self._dispatch, name="runtime-dispatch", daemon=True).start()
+        threading.Thread(target=self._beat, name="runtime-heartbeat", daemon=True).start()
         self._started = True
 
     def stop(self) -> None:
-        with self._lock:
-            procs = list(self.sessions.values())
-            self.sessions.clear()
-        for p in procs:
-            p.close()
+        self._stopping.set()
         self._started = False
-        with contextlib.suppress(Exception):
-            self.engine.dispose()
+        with contextlib.suppress(OSError, AttributeError):
+            self._sock.close()
+        proc = self.proc
+        if proc is not None and proc.poll() is None:
+            proc.terminate()  # the runtime stops every control process (torque off)
+            try:
+                proc.wait(15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5)
+        self._events.put(None)
+        if self._dir is not None:
+            shutil.rmtree(self._dir, ignore_errors=True)
 
     def ready(self) -> bool:
-        return self._started
+        return self._started and self._connected.is_set()
 
-    # ---------------------------------------------------------------- recovery
-    def recover(self) -> int:
-        """Sessions left live by a crash become ``aborted`` (returns how many)."""
-        with self.sessionmaker() as db:
-            rows = db.query(TherapySession).filter(TherapySession.state.in_(LIVE)).all()
-            for r in rows:
-                was = r.state
-                r.state = "aborted"
-                r.fault = (
-                    f"the server stopped while the session was {was}; "
-                    "nothing moves until it is re-armed"
-                )
-                r.ended_at = utcnow()
-                db.add(
-                    AuditEntry(
-                        user_id=None,
-                        action="session.aborted",
-                        target=f"session:{r.id}",
-                        detail={"was": was},
-                    )
-                )
-            db.commit()
-            return len(rows)
+    def subscribe(self, listener: Callable[[dict[str, Any]], None]) -> None:
+        """``listener(event)`` for every runtime event, from one dispatcher thread."""
+        self.listeners.append(listener)
 
-    # ---------------------------------------------------------------- persistence
+    # ---------------------------------------------------------------- the process
+    def _config(self, address: str, key: str) -> dict[str, Any]:
+        s = self.settings
+        origins = [f"http://{s.host}:{s.port}", f"http://localhost:{s.port}", *s.cors_origins]
+        return {
+            "address": address,
+            "key": key,
+            "data_dir": str(s.data_dir),
+            "secret": s.secret,
+            "estop_host": s.estop_host,
+            "estop_port": s.estop_port,
+            "allowed_origins": origins,
+            "web_timeout_s": s.web_timeout_s,
+            "parent_pid": os.getpid(),
+        }
+
+    def _spawn(self, timeout: float = 60.0) -> None:
+        self._dir = tempfile.mkdtemp(prefix="exorehab-rt-")  # 0700: only this user
+        address = f"unix:{self._dir}/runtime.sock"
+        key = secrets.token_urlsafe(32)
+        env = {k: v for k, v in os.environ.items() if not k.startswith("EXOREHAB_SECRET")}
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "app.runtime.supervisor"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            env=env,
+        )
+        assert proc.stdin is not None and proc.stdout is not None
+        proc.stdin.write(json.dumps(self._config(address, key)).encode() + b"\n")
+        proc.stdin.close()
+        line: list[bytes] = []
+        reader = threading.Thread(target=lambda: line.append(proc.stdout.readline()), daemon=True)  # type: ignore[union-attr]
+        reader.start()
+        reader.join(timeout)
+        if not line or not line[0].strip():
+            proc.kill()
+            raise RuntimeUnavailable("the control runtime did not start")
+        ready = json.loads(line[0])
+        self.proc = proc
+        self.estop_port = int(ready["estop_port"])
+        sock = connect(address)
+        sock.sendall(encode({"op": "hello", "v": VERSION, "key": key, "role": "web"}))
+        self._sock = sock
+        lines = LineReader(sock)
+        hello = lines.read()
+        if not hello or not hello.get("ok"):
+            raise RuntimeUnavailable("the control runtime refused the connection")
+        self._connected.set()
+        threading.Thread(
+            target=self._read, args=(lines, proc), name="runtime-read", daemon=True
+        ).start()
+        log.info("control runtime pid %d, e-stop listener on port %d", proc.pid, self.estop_port)
+
+    def _read(self, lines: LineReader, proc: subprocess.Popen[bytes]) -> None:
+        try:
+            while True:
+                msg = lines.read()
+                if msg is None:
+                    break
+                if "re" in msg:
+                    fut = self._waiting.pop(int(msg["re"]), None)
+                    if fut is not None:
+                        fut.set_result(msg)
+                else:
+                    self._on_event(msg)
+        except (OSError, ProtocolError, ValueError) as exc:
+            if not self._stopping.is_set():
+                log.warning("runtime connection: %s", exc)
+        self._connected.clear()
+        for fut in list(self._waiting.values()):
+            with contextlib.suppress(Exception):
+                fut.set_result({"ok": False, "code": "unavailable", "error": "runtime gone"})
+        self._waiting.clear()
+        if not self._stopping.is_set():
+            self._lost(proc)
+
+    def _lost(self, proc: subprocess.Popen[bytes]) -> None:
+        """The runtime died under us: tell the listeners, then start a new one."""
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(5)
+        live = [s.id for s in self.sessions.values() if s.alive]
+        for s in self.sessions.values():
+            s.alive = False
+        log.error("the control runtime ended (exit %s); sessions %s aborted", proc.poll(), live)
+        self._events.put({"ev": "runtime_lost", "sessions": live, "exit": proc.poll()})
+        while not self._stopping.is_set():
+            try:
+                self._spawn()
+                return
+            except Exception as exc:
+                log.error("could not restart the control runtime: %s", exc)
+                self._stopping.wait(2.0)
+
+    def _beat(self) -> None:
+        while not self._stopping.is_set():
+            if self._connected.is_set():
+                with contextlib.suppress(OSError, AttributeError):
+                    self._send({"op": "hb"})
+            self._stopping.wait(HEARTBEAT_S)
+
+    def _send(self, msg: dict[str, Any]) -> None:
+        with self._send_lock:
+            self._sock.sendall(encode(msg))
+
+    # ---------------------------------------------------------------- events
+    def _on_event(self, msg: dict[str, Any]) -> None:
+        ev = msg.get("ev")
+        sid = msg.get("session")
+        if ev in ("status", "ended") and isinstance(sid, int):
+            with self._lock:
+                live = self.sessions.get(sid)
+                if live is None:
+                    live = self.sessions[sid] = LiveSession(sid)
+            live.status = msg["status"]
+            live.alive = ev != "ended"
+            if ev == "ended":
+                live.ended.set()
+            else:
+                live.ended.clear()
+        elif ev == "frames" and isinstance(sid, int):
+            live = self.sessions.get(sid)
+            if live is not None:
+                first = int(msg["first"])
+                for i, row in enumerate(msg["rows"]):
+                    live.frames.append((first + i, row))
+            return  # frames are not dispatched: only the stream and the views read them
+        elif ev == "journal":
+            kind = msg["entry"].get("event")
+            if kind == "fault":
+                self.faults_total += 1
+            elif kind == "estop":
+                self.estops_total += 1
+        self._events.put(msg)  # status, ended, journal: to the listeners (the database)
+
+    def _dispatch(self) -> None:
+        while True:
+            msg = self._events.get()
+            if msg is None:
+                return
+            for fn in list(self.listeners):
+                try:
+                    fn(msg)
+                except Exception:
+                    log.exception("runtime event listener failed")
+
+    # ---------------------------------------------------------------- requests
+    def request(self, op: str, timeout: float = 10.0, **kw: Any) -> dict[str, Any]:
+        if not self._connected.is_set():
+            raise RuntimeUnavailable("the control runtime is not running")
+        rid = next(self._ids)
+        fut: Future[dict[str, Any]] = Future()
+        self._waiting[rid] = fut
+        try:
+            self._send({"op": op, "id": rid, **kw})
+            msg = fut.result(timeout)
+        except FutureTimeout:
+            raise RuntimeUnavailable(f"the control runtime did not answer {op!r}") from None
+        except OSError as exc:
+            raise RuntimeUnavailable(f"the control runtime is not reachable: {exc}") from None
+        finally:
+            self._waiting.pop(rid, None)
+        if not msg.get("ok"):
+            err = _ERRORS.get(str(msg.get("code")), RuntimeUnavailable)
+            raise err(str(msg.get("error")))
+        return msg
+
+    def launch(
+        self,
+        spec: SessionSpec,
+        action: str = "start",
+        from_state: str | None = None,
+        who: str | None = None,
+        user_id: int | None = None,
+    ) -> dict[str, Any]:
+        """Start the session's control process (its lease first) and ``action`` it."""
+        return self.request(
+            "launch",
+            timeout=120.0,
+            spec=spec_to_dict(spec),
+            action=action,
+            from_state=from_state,
+            who=who,
+            user_id=user_id,
+        )
+
+    def command(
+        self, session_id: int, action: str, who: str | None = None, user_id: int | None = None
+    ) -> dict[str, Any]:
+        """``action`` on a live session; ``{"state", "latched"}`` once it took effect."""
+        return self.request(
+            "command", timeout=15.0, session=session_id, action=action, who=who, user_id=user_id
+        )
+
+    def journal_since(self, after: int) -> list[dict[str, Any]]:
+        return list(self.request("journal", after=after)["entries"])
+
+    def refresh(self) -> None:
+        """Reload every session's status from the runtime (after a reconnect)."""
+        for key, st in self.request("sessions")["sessions"].items():
+            live = self.sessions.setdefault(int(key), LiveSession(int(key)))
+            live.status, live.alive = st, bool(st.get("live"))
+
+    # ---------------------------------------------------------------- reads
+    def get(self, session_id: int) -> LiveSession | None:
+        return self.sessions.get(session_id)
+
+    def live(self, session_id: int) -> LiveSession | None:
+        s = self.sessions.get(session_id)
+        return s if s is not None and s.alive and self._connected.is_set() else None
+
     def telemetry_path(self, session_id: int) -> Path:
         return Path(self.settings.data_dir) / "telemetry" / f"session-{session_id}"
 
-    def persist(
-        self,
-        session_id: int,
-        status: dict[str, Any],
-        transition: tuple[str, str] | None = None,
-        quiet: bool = False,
-    ) -> None:
-        """Write the session's state/progress/health (transitions at once, status every 2 s)."""
-        now = time.monotonic()
-        if quiet and now - self._last_quiet.get(session_id, 0.0) < 2.0:
-            return  # each commit is an fsync, which stalls the loop on this VM
-        self._last_quiet[session_id] = now
-        with self._db_lock, self.sessionmaker() as db:
-            row = db.get(TherapySession, session_id)
-            if row is None:
-                return
-            if "state" in status and row.state != status["state"]:
-                row.state = status["state"]
-            if status.get("fault") is not None or status.get("state") in ("armed", "running"):
-                row.fault = status.get("fault")
-            for key in ("progress", "exercise_index", "repetition"):
-                if status.get(key) is not None:
-                    setattr(row, key, status[key])
-            if status.get("loop") is not None:
-                row.loop_health = loop_health(row.loop_health, status)
-            if status.get("metrics") is not None:
-                row.metrics = status["metrics"]
-            if transition is not None:
-                old, new = transition
-                if new == "faulted":
-                    self.faults_total += 1
-                if new == "stopped" and status.get("latched"):
-                    self.estops_total += 1
-                if new == "running" and row.started_at is None:
-                    row.started_at = utcnow()
-                if new in ("completed", "stopped", "faulted"):
-                    row.ended_at = utcnow()
-                db.add(
-                    AuditEntry(
-                        user_id=None,
-                        action=f"session.{new}",
-                        target=f"session:{session_id}",
-                        detail={"from": old, "fault": status.get("fault")},
-                    )
-                )
-            db.commit()
-
-    # ---------------------------------------------------------------- control
-    def get(self, session_id: int) -> SessionProcess | None:
-        return self.sessions.get(session_id)
-
-    def launch(self, spec: SessionSpec, timeout: float = 60.0) -> SessionProcess:
-        """Start the control process and wait until it is ``armed``."""
-        if not self._started:
-            raise RuntimeUnavailable("the control runtime is not running")
-        with self._lock:
-            old = self.sessions.pop(spec.session_id, None)
-        if old is not None:
-            old.close()
-        path = self.telemetry_path(spec.session_id)
-        proc = SessionProcess(self, spec, path)
-        with self._lock:
-            self.sessions[spec.session_id] = proc
-        state = proc.wait_for(("armed", "faulted"), timeout)
-        if state != "armed":
-            why = proc.error or f"the control process did not arm (state {state})"
-            proc.close()
-            with self._lock:
-                self.sessions.pop(spec.session_id, None)
-            raise RuntimeUnavailable(why)
-        return proc
-
-    def command(
-        self, session_id: int, action: str, who: str = "operator", timeout: float = 5.0
-    ) -> str:
-        """Send ``action`` to a live session and wait for its effect; return the state."""
-        proc = self.get(session_id)
-        if proc is None or not proc.proc.is_alive():
-            raise RuntimeUnavailable("the session has no live control process")
-        expect = {
-            "start": ("running", "completed", "faulted"),
-            "pause": ("paused",),
-            "resume": ("running",),
-            "stop": ("stopped", "faulted"),
-            "estop": ("stopped",),
-            "rearm": ("armed",),
-        }[action]
-        proc.send(action, who=who)
-        return proc.wait_for(expect, timeout)
+    def estop_url(self, session_id: int) -> str:
+        """Where the dashboard posts STOP: the runtime's own listener."""
+        public = (self.settings.estop_public_url or "").strip()
+        if public == "/":  # the proxy routes /estop/* on the dashboard's own origin
+            return f"/estop/{session_id}"
+        base = public.rstrip("/")
+        if not base:
+            host = self.settings.estop_host
+            host = "127.0.0.1" if host in ("0.0.0.0", "::", "") else host
+            base = f"http://{host}:{self.estop_port}"
+        return f"{base}/estop/{session_id}"
 
     def frames_since(self, session_id: int, after: int) -> tuple[int, list[list[float]]]:
         """Decimated frames newer than ``after`` (for the stream): ``(last index, rows)``."""
-        proc = self.get(session_id)
-        if proc is None:
+        live = self.sessions.get(session_id)
+        if live is None:
             return after, []
-        rows = [(k, r) for k, r in list(proc.frames) if k > after]
+        rows = [(k, r) for k, r in list(live.frames) if k > after]
         return (rows[-1][0] if rows else after), [r for _, r in rows]
+
+    def wait_state(self, session_id: int, states: tuple[str, ...], timeout: float) -> str | None:
+        """Poll the pushed status until one of ``states`` (tests, benches)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            s = self.sessions.get(session_id)
+            if s is not None and s.state in states:
+                return s.state
+            time.sleep(0.01)
+        s = self.sessions.get(session_id)
+        return None if s is None else s.state

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
-__all__ = ["PlanItem", "SessionSpec"]
+__all__ = ["PlanItem", "SessionSpec", "spec_from_dict", "spec_to_dict"]
 
 
 @dataclass(frozen=True)
@@ -36,3 +36,18 @@ class SessionSpec:
     max_gap_s: float = 0.02
     braked_linger_s: float = 120.0  # stopped/faulted: braked and recorded, then exit
     rt_cpu: int | None = None  # the CPU the real-time loop is pinned to (app.runtime.cpu)
+
+
+def spec_to_dict(spec: SessionSpec) -> dict[str, Any]:
+    """JSON-ready form of ``spec`` (the runtime protocol's ``launch``)."""
+    return asdict(spec)
+
+
+def spec_from_dict(d: dict[str, Any]) -> SessionSpec:
+    """Inverse of :func:`spec_to_dict`; unknown keys are refused (``TypeError``)."""
+    d = dict(d)
+    d["plan"] = tuple(PlanItem(**item) for item in d.get("plan", ()))
+    for key in ("rom_lower_deg", "rom_upper_deg", "q0"):
+        if d.get(key) is not None:
+            d[key] = tuple(float(x) for x in d[key])
+    return SessionSpec(**d)

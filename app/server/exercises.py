@@ -48,6 +48,12 @@ slowing an exercise down does not multiply the work.
 
 Robots are loaded per call: a Pinocchio model's ``data`` is not safe to share between
 the request threads. Only immutable results (the built-ins' figures) are cached.
+
+**Off the web process:** the two heavy checks (the spline against the device in
+:func:`check_custom`, and :func:`validate_for_patient`) run through
+:func:`app.server.workers.run`, in a worker process (``_device_report``,
+``_patient_report``: module-level functions of plain data), so that their held GIL
+(about 1–1.5 ms per second of exercise) is not the event loop's.
 """
 
 from __future__ import annotations
@@ -79,13 +85,14 @@ from control.trajectories import (
     CubicSpline,
     ExerciseSpec,
     Repeated,
-    TimeScaled,
     Trajectory,
     TrajectoryError,
     make_exercise,
 )
 from plant import PatientProfile, Robot, load_robot
 
+from ..runtime.plan import repeat_and_scale, spline_of
+from . import workers
 from .models import Exercise, Patient, TherapySession, User
 from .schemas_exercises import (
     MAX_REPETITIONS,
@@ -233,14 +240,7 @@ def trajectory(entry: Entry, robot: Robot) -> Trajectory:
     if entry.spec is not None:
         return make_exercise(entry.spec.id, robot)
     assert entry.row is not None
-    return _spline(entry.row.definition)
-
-
-def _spline(d: dict[str, Any]) -> CubicSpline:
-    q = np.asarray(d["q"], dtype=float)
-    if d["units"] == "deg":
-        q = np.radians(q)
-    return CubicSpline(np.asarray(d["t"], dtype=float), q, bc=d["bc"])
+    return spline_of(entry.row.definition)
 
 
 def _check_plan(speed: float, repetitions: int) -> None:
@@ -252,17 +252,7 @@ def _check_plan(speed: float, repetitions: int) -> None:
 
 def _scaled(cycle: Trajectory, speed: float, repetitions: int) -> Trajectory:
     _check_plan(speed, repetitions)
-    traj: Trajectory = cycle
-    if repetitions != 1:
-        try:
-            traj = Repeated(cycle, repetitions)
-        except TrajectoryError as e:
-            raise TrajectoryError(
-                f"{e}: this exercise cannot be repeated; use repetitions=1"
-            ) from None
-    if speed != 1.0:
-        traj = TimeScaled(traj, speed)
-    return traj
+    return repeat_and_scale(cycle, speed, repetitions)
 
 
 def session_trajectory(
@@ -371,7 +361,7 @@ def detail(entry: Entry) -> ExerciseDetail:
     d = entry.row.definition
     waypoints = [Waypoint(t=t, q=q) for t, q in zip(d["t"], d["q"], strict=True)]
     return ExerciseDetail(
-        **fields, bc=d["bc"], units=d["units"], waypoints=waypoints, preview=preview(_spline(d))
+        **fields, bc=d["bc"], units=d["units"], waypoints=waypoints, preview=preview(spline_of(d))
     )
 
 
@@ -518,18 +508,25 @@ def check_custom(
     errors.raise_any()
     t = np.array([w.t for w in raw])
     q = np.array([list(w.q) for w in raw], dtype=float)
+    q = np.radians(q) if units == "deg" else q
     try:
-        spline = CubicSpline(t, np.radians(q) if units == "deg" else q, bc=bc)
+        spline = CubicSpline(t, q, bc=bc)
     except TrajectoryError as e:  # pragma: no cover - everything it checks is checked above
         raise InputInvalid([FieldError(where, str(e))]) from None
-    robot = _device_robot()
-    report = validate_reference(spline, device_check_limits(robot), robot, VALIDATION_DT)
+    report = workers.run(_device_report, t, q, bc)  # the heavy part: off the web process
     for violation in report.violations:
         errors.add(
             where, f"the spline through the waypoints breaks a device limit: {_message(violation)}"
         )
     errors.raise_any()
     return spline, report
+
+
+def _device_report(t: Vec, q: Vec, bc: BoundaryCondition) -> ValidationReport:
+    """The spline through ``(t, q [rad])`` against the device (in a worker process)."""
+    robot = _device_robot()
+    spline = CubicSpline(t, q, bc=bc)
+    return validate_reference(spline, device_check_limits(robot), robot, VALIDATION_DT)
 
 
 def definition(
@@ -569,10 +566,14 @@ def patient_profile(patient: Patient) -> PatientProfile:
 
 def patient_limits(robot: Robot, patient: Patient) -> Limits:
     """The patient's range of motion (stored in degrees) inside the device's limits."""
+    return _rom_limits(robot, patient.rom_lower_deg, patient.rom_upper_deg)
+
+
+def _rom_limits(robot: Robot, lower_deg: Sequence[float], upper_deg: Sequence[float]) -> Limits:
     return Limits.for_patient(
         robot,
-        lower=np.radians(np.asarray(patient.rom_lower_deg, dtype=float)),
-        upper=np.radians(np.asarray(patient.rom_upper_deg, dtype=float)),
+        lower=np.radians(np.asarray(lower_deg, dtype=float)),
+        upper=np.radians(np.asarray(upper_deg, dtype=float)),
     )
 
 
@@ -584,28 +585,57 @@ def validate_for_patient(
     Raises ``TrajectoryError`` for a bad speed or repetition count, or repeating an
     exercise that is not a closed cycle.
     """
-    profile = patient_profile(patient)
-    robot = load_robot(DEVICE, profile)
-    cycle = trajectory(entry, robot)
-    whole = _scaled(cycle, speed, repetitions)  # checks the plan (closure included)
-    one = _scaled(cycle, speed, 1)
-    dt = VALIDATION_DT / min(speed, 1.0)  # the same samples of the cycle at any speed
-    limits = patient_limits(robot, patient)
-    report = validate_reference(one, limits, patient_model(robot, profile), dt)
+    _check_plan(speed, repetitions)
+    source: str | dict[str, Any]
+    if entry.spec is not None:
+        source = entry.spec.id
+    else:
+        assert entry.row is not None
+        source = dict(entry.row.definition)
+    duration, n, report = workers.run(  # the heavy part: off the web process
+        _patient_report,
+        source,
+        patient_profile(patient),
+        list(patient.rom_lower_deg),
+        list(patient.rom_upper_deg),
+        speed,
+        repetitions,
+    )
     return ExerciseValidation(
         exercise_id=entry.id,
         patient_id=patient.id,
         speed=speed,
         repetitions=repetitions,
-        duration_s=round(float(whole.duration), 9),
+        duration_s=round(duration, 9),
         ok=report.ok,
         violations=[_public(v) for v in report.violations],
         peak_speed_rad_s=_rounded(report.peak_speed),
         peak_acceleration_rad_s2=_rounded(report.peak_acceleration),
         peak_torque_nm=_rounded(
-            report.peak_torque if report.peak_torque is not None else np.zeros(cycle.n), 4
+            report.peak_torque if report.peak_torque is not None else np.zeros(n), 4
         ),
     )
+
+
+def _patient_report(
+    source: str | dict[str, Any],
+    profile: PatientProfile,
+    rom_lower_deg: list[float],
+    rom_upper_deg: list[float],
+    speed: float,
+    repetitions: int,
+) -> tuple[float, int, ValidationReport]:
+    """:func:`validate_for_patient`'s work, from plain data (in a worker process):
+    ``source`` is a built-in's id or a custom exercise's ``definition``. Returns the
+    whole plan's duration [s], the joint count and the report of one cycle."""
+    robot = load_robot(DEVICE, profile)
+    cycle = make_exercise(source, robot) if isinstance(source, str) else spline_of(source)
+    whole = _scaled(cycle, speed, repetitions)  # checks the plan (closure included)
+    one = _scaled(cycle, speed, 1)
+    dt = VALIDATION_DT / min(speed, 1.0)  # the same samples of the cycle at any speed
+    limits = _rom_limits(robot, rom_lower_deg, rom_upper_deg)
+    report = validate_reference(one, limits, patient_model(robot, profile), dt)
+    return float(whole.duration), cycle.n, report
 
 
 def _message(v: LimitViolation) -> str:

@@ -94,6 +94,7 @@ def create_access_token(
     issued = now or utcnow()
     claims: dict[str, Any] = {
         "sub": str(user.id),
+        "name": user.username,  # who pressed STOP, for the runtime's e-stop listener
         "role": user.role,
         "iat": issued,
         "exp": issued + timedelta(minutes=settings.token_minutes if minutes is None else minutes),
@@ -113,6 +114,7 @@ def create_view_token(user: User, settings: Settings, target: str) -> str:
     issued = utcnow()
     claims: dict[str, Any] = {
         "sub": str(user.id),
+        "name": user.username,  # who pressed STOP, for the runtime's e-stop listener
         "role": user.role,
         "iat": issued,
         "exp": issued + timedelta(minutes=settings.token_minutes),

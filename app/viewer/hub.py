@@ -23,6 +23,17 @@ share button tunnels the scene to an outside server) and the logo.
 
 A view nobody has watched for ``idle_s`` (no viser client connected) is stopped by the
 hub's reaper thread (every ``reap_s``); so is a session view whose session ended.
+
+**Caps** (``EXOREHAB_MAX_VIEWS``, ``EXOREHAB_MAX_VIEWS_PER_USER``): every view is a
+thread, a port and ~30 scene updates a second in this process (16 views measurably
+slowed the whole server), so the hub holds at most ``max_views``, and one user at most
+``max_views_per_user`` of them. A view counts for the users relayed to it now
+(:meth:`ViewerHub.open` … :meth:`ViewerHub.release`) or, once nobody is, for the last
+one who was, until it is reaped. Joining a view that exists costs nothing and is never
+refused. Making one more: first the user's own unwatched views are stopped (oldest
+first: a therapist paging through previews never runs out), then, if the server is
+full, anyone's unwatched ones; if that is not enough, :class:`ViewerBusy` says which
+cap (the relay closes with 4429).
 """
 
 from __future__ import annotations
@@ -45,7 +56,15 @@ from plant import PatientProfile, Robot, load_robot
 from ..runtime.telemetry import frame_columns
 from .scene import ArmScene
 
-__all__ = ["ExerciseView", "SessionSetup", "SessionView", "View", "ViewerError", "ViewerHub"]
+__all__ = [
+    "ExerciseView",
+    "SessionSetup",
+    "SessionView",
+    "View",
+    "ViewerBusy",
+    "ViewerError",
+    "ViewerHub",
+]
 
 log = logging.getLogger("exorehab.viewer")
 
@@ -59,6 +78,10 @@ RATE_HZ = 30.0
 
 class ViewerError(RuntimeError):
     """A view could not be started (the relay closes the socket saying so)."""
+
+
+class ViewerBusy(ViewerError):
+    """A cap on views refuses one more (the message says which; the relay: 4429)."""
 
 
 @dataclass(frozen=True)
@@ -94,6 +117,8 @@ class View:
         self.ended = False  # its subject is gone (a session view's session ended)
         self.updates = 0
         self.last_watched = time.monotonic()
+        self.watchers: dict[Any, int] = {}  # user → open relays (the hub's lock guards it)
+        self.charged: Any = None  # the last user relayed to it
         self._stop = threading.Event()
         self._ready = threading.Event()
         self._error: BaseException | None = None
@@ -273,16 +298,22 @@ class ViewerHub:
         idle_s: float = 30.0,
         reap_s: float = 1.0,
         max_views: int = 16,
+        max_views_per_user: int = 4,
         rate_hz: float = RATE_HZ,
     ) -> None:
-        if idle_s <= 0 or reap_s <= 0 or max_views < 1:
-            raise ValueError("idle_s and reap_s must be > 0 and max_views ≥ 1")
+        if idle_s <= 0 or reap_s <= 0 or max_views < 1 or max_views_per_user < 1:
+            raise ValueError("idle_s and reap_s must be > 0, max_views and max_views_per_user ≥ 1")
         # any object with RuntimeManager's ``get`` and ``frames_since`` (else: previews only)
         ok = runtime is not None and hasattr(runtime, "frames_since") and hasattr(runtime, "get")
         self.runtime = runtime if ok else None
         self.idle_s, self.reap_s = idle_s, reap_s
-        self.max_views, self.rate_hz = max_views, rate_hz
+        self.max_views, self.max_views_per_user, self.rate_hz = (
+            max_views,
+            max_views_per_user,
+            rate_hz,
+        )
         self.views: dict[str, View] = {}
+        self._making: dict[object, Any] = {}  # ticket → user: views being made count already
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._reaper: threading.Thread | None = None
@@ -305,43 +336,132 @@ class ViewerHub:
     # -- views -------------------------------------------------------------------------
     def _alive(self, session_id: int) -> bool | None:
         proc = self.runtime.get(session_id) if self.runtime is not None else None
-        return None if proc is None else bool(proc.proc.is_alive())
+        return None if proc is None else bool(proc.alive)
 
-    def _get_or_make(self, key: str, make: Callable[[], View]) -> View:
+    def held_by(self, user: Any) -> int:
+        """How many views count for ``user`` (see the module docstring)."""
+        with self._lock:
+            return self._held_by(user)
+
+    def _held_by(self, user: Any) -> int:
+        views = sum(
+            1
+            for v in self.views.values()
+            if user in v.watchers or (not v.watchers and v.charged == user)
+        )
+        return views + sum(1 for u in self._making.values() if u == user)
+
+    def refusal(self, key: str, user: Any) -> str | None:
+        """Why ``user`` could not open view ``key`` now (``None``: they could)."""
         with self._lock:
             view = self.views.get(key)
             if view is not None and not view.ended:
-                view.watched()
-                return view
+                return None
+            return self._room(user, dry_run=True)[0]
+
+    def _room(self, user: Any, dry_run: bool = False) -> tuple[str | None, list[View]]:
+        """Under the lock: make room for one more view of ``user``; returns why not (or
+        ``None``) and the views taken out to make room (to stop outside the lock)."""
+        idle = sorted(
+            (v for v in self.views.values() if not v.watchers),
+            key=lambda v: v.last_watched,
+        )
+        dropped: list[View] = []
+        mine = self._held_by(user)
+        for v in (v for v in idle if v.charged == user):
+            if mine < self.max_views_per_user:
+                break
+            dropped.append(v)
+            mine -= 1
+        if mine >= self.max_views_per_user:
+            return (
+                f"too many 3D views open for this user (at most {self.max_views_per_user}): "
+                f"close one and try again",
+                [],
+            )
+        total = len(self.views) + len(self._making) - len(dropped)
+        for v in (v for v in idle if v not in dropped):
+            if total < self.max_views:
+                break
+            dropped.append(v)
+            total -= 1
+        if total >= self.max_views:
+            return (
+                f"too many 3D views open on this server (at most {self.max_views}): "
+                f"try again later",
+                [],
+            )
+        if not dry_run:
+            for v in dropped:
+                self.views.pop(v.key, None)
+        return None, dropped
+
+    def _join(self, view: View, user: Any) -> View:
+        """Under the lock: ``user`` is relayed to ``view`` (until :meth:`release`)."""
+        view.watchers[user] = view.watchers.get(user, 0) + 1
+        view.charged = user
+        view.watched()
+        return view
+
+    def release(self, view: View, user: Any) -> None:
+        """``user``'s relay to ``view`` ended (the view idles, then is reaped)."""
+        with self._lock:
+            left = view.watchers.get(user, 0) - 1
+            if left > 0:
+                view.watchers[user] = left
+            else:
+                view.watchers.pop(user, None)
+            view.watched()
+
+    def _get_or_make(self, key: str, make: Callable[[], View], user: Any = None) -> View:
+        with self._lock:
+            view = self.views.get(key)
+            if view is not None and not view.ended:
+                return self._join(view, user)
         if view is not None:
             self._drop(key, view)
         with self._lock:
-            if len(self.views) >= self.max_views:
-                raise ViewerError(f"too many 3D views open (at most {self.max_views})")
-        made = make()  # outside the lock: starting a viser server takes a while
+            other = self.views.get(key)
+            if other is not None and not other.ended:
+                return self._join(other, user)
+            why, dropped = self._room(user)
+            if why is not None:
+                raise ViewerBusy(why)
+            ticket = object()
+            self._making[ticket] = user
+        for v in dropped:
+            v.stop()
+        try:
+            made = make()  # outside the lock: starting a viser server takes a while
+        finally:
+            with self._lock:
+                self._making.pop(ticket, None)
         with self._lock:
             other = self.views.get(key)
             if other is None or other.ended:
                 self.views[key] = made
-                return made
+                return self._join(made, user)
+            joined = self._join(other, user)
         made.stop()  # someone else made it meanwhile
-        other.watched()
-        return other
+        return joined
 
-    def session_view(self, session_id: int, setup: SessionSetup) -> View:
-        """The view of session ``session_id`` (made on first use)."""
+    def session_view(self, session_id: int, setup: SessionSetup, user: Any = None) -> View:
+        """The view of session ``session_id`` (made on first use), relayed to ``user``
+        until :meth:`release`; :class:`ViewerBusy` when a cap refuses it."""
         runtime = self.runtime
         if runtime is None:
             raise ViewerError("the control runtime is not configured on this server")
         return self._get_or_make(
             f"session-{session_id}",
             lambda: SessionView(session_id, runtime.frames_since, self._alive, setup, self.rate_hz),
+            user,
         )
 
-    def exercise_view(self, exercise_id: str, t: Any, q: Any) -> View:
-        """The preview of exercise ``exercise_id`` (made on first use)."""
+    def exercise_view(self, exercise_id: str, t: Any, q: Any, user: Any = None) -> View:
+        """The preview of exercise ``exercise_id`` (made on first use), as
+        :meth:`session_view`."""
         return self._get_or_make(
-            f"exercise-{exercise_id}", lambda: ExerciseView(exercise_id, t, q, self.rate_hz)
+            f"exercise-{exercise_id}", lambda: ExerciseView(exercise_id, t, q, self.rate_hz), user
         )
 
     def _drop(self, key: str, view: View) -> None:

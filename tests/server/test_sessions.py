@@ -80,7 +80,7 @@ def test_full_passive_session_over_rest_and_websocket(client, team) -> None:
         started = _act(client, alice, sid, "start")
         assert started["state"] in ("running", "completed") and started["live"]
         seen_frames, states = 0, set()
-        for _ in range(400):  # bounded: ~13 s of 30 Hz messages at most
+        for _ in range(3000):  # bounded: ~100 s of 30 Hz messages (a loaded machine)
             msg = ws.receive_json()
             states.add(msg["state"])
             seen_frames += len(msg["frames"])
@@ -90,7 +90,7 @@ def test_full_passive_session_over_rest_and_websocket(client, team) -> None:
     done = _wait(client, alice, sid, ("completed",))
     assert done["progress"] == pytest.approx(1.0) and done["fault"] is None
     proc = client.app.state.runtime.get(sid)
-    proc.thread.join(10)  # the process has ended and its telemetry file is closed
+    assert proc.ended.wait(10)  # the process has ended and its telemetry file is closed
     m = client.get(f"/api/v1/sessions/{sid}/metrics", headers=alice.headers).json()
     ctl = m["control"]
     assert len(ctl["iae"]) == 7 and max(ctl["max_abs_error"]) < 0.05

@@ -1,0 +1,668 @@
+"""The runtime supervisor: its own process, owning every session's control process.
+
+``exorehab serve`` starts it (``python -m app.runtime.supervisor``, configuration on
+stdin) before the web server; the web process is only a *client* of it over a local
+socket (:mod:`app.runtime.protocol`). This process imports no web framework, no viser
+and no database driver (``tests/runtime/test_supervisor_process.py`` checks
+``sys.modules``): web load, a slow database or a busy 3D view cannot delay anything
+here. It owns
+
+- one control process per session (:class:`SessionProcess`: the 1 kHz loop + safety
+  layer in ``app.runtime.worker``, spawned), its 100 ms heartbeat (own thread), its
+  shared-memory frame ring and its telemetry file;
+- the **leases** (:mod:`app.runtime.lease`): one session per robot target;
+- the **journal** (:mod:`app.runtime.journal`) of every transition, fault and e-stop;
+- the **e-stop listener** (:mod:`app.runtime.estop`), its own HTTP port;
+- the **web watchdog**: a web client silent for ``web_timeout_s`` (default 2 s), or
+  gone, makes a protective stop of every moving session, with the reason; a web
+  process that only stalls for less faults nothing.
+
+Actions on one session are serialised (a lock per session) and idempotent: any
+number of concurrent starts gives exactly one control process.
+
+If this process dies, each control process sees its pipe break (or its heartbeat
+stop) and turns torque off at once; if the web process dies, this one stops the
+moving sessions, waits for their torque to be off, and exits.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import multiprocessing as mp
+import os
+import queue
+import signal
+import socket
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .entry import control_process
+from .journal import Journal
+from .lease import LeaseHeld, Leases, normalise_target
+from .protocol import VERSION, LineReader, ProtocolError, encode, listen
+from .spec import SessionSpec, spec_from_dict
+from .states import ACTIONS, EXPECT, LIVE, transition_event
+from .telemetry import FrameRing, TelemetryFile
+from .watch import Watchdog
+
+__all__ = ["RuntimeConfig", "SessionProcess", "Supervisor", "main"]
+
+log = logging.getLogger("exorehab.runtime")
+
+N = 7
+DECIMATE = 10  # 1 kHz → 100 Hz in the file and the stream
+STATUS_EVERY_S = 0.1  # status events to clients between transitions
+FRAMES_EVERY_S = 1 / 30
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    """What the web side starts the runtime with (JSON on its stdin)."""
+
+    address: str  # unix:/path of the client socket
+    key: str  # clients must present it in their hello
+    data_dir: str
+    secret: str = ""  # the token key: the e-stop listener checks tokens with it
+    estop_host: str = "127.0.0.1"
+    estop_port: int = 0  # 0: a free port
+    allowed_origins: tuple[str, ...] = ()  # browser origins that may post STOP (CORS)
+    web_timeout_s: float = 2.0
+    parent_pid: int | None = None  # exit (after a protective stop) when it is gone
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class RuntimeError_(Exception):
+    """A request the runtime refuses: ``code`` (protocol.CODES) and words."""
+
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+class SessionProcess:
+    """One session's control process, its heartbeat and its telemetry."""
+
+    def __init__(self, sup: Supervisor, spec: SessionSpec, target: str) -> None:
+        self.sup, self.spec, self.id, self.target = sup, spec, spec.session_id, target
+        self.ring = FrameRing(N)
+        ctx = mp.get_context("spawn")
+        self.conn, child = ctx.Pipe(duplex=True)
+        self.proc = ctx.Process(
+            target=control_process,
+            args=(child, spec, self.ring.name, N),
+            name=f"exorehab-session-{self.id}",
+            daemon=True,
+        )
+        self.file = TelemetryFile(sup.telemetry_path(self.id), N, 1e-3, DECIMATE)
+        self.status: dict[str, Any] = {"state": "idle"}
+        self.state = "idle"
+        self.error: str | None = None
+        self.frames: deque[tuple[int, list[float]]] = deque(maxlen=600)  # 6 s at 100 Hz
+        self._frame_no = 0
+        self._decim = 0
+        self._unsent: list[list[float]] = []
+        self._unsent_first = 0
+        self._changed = threading.Condition()
+        self._stop = threading.Event()
+        self._send_lock = threading.Lock()
+        self.lock = threading.RLock()  # serialises actions on this session
+        self.pending: dict[str, Any] = {}  # who asked for the transition under way
+        self.ended = False
+        self.proc.start()
+        child.close()
+        self.thread = threading.Thread(target=self._supervise, name=f"sup-{self.id}", daemon=True)
+        self.thread.start()
+        self.beat = threading.Thread(target=self._beat, name=f"hb-{self.id}", daemon=True)
+        self.beat.start()
+
+    @property
+    def alive(self) -> bool:
+        return self.proc.is_alive()
+
+    def send(self, cmd: str, **kw: Any) -> None:
+        with self._send_lock:
+            self.conn.send({"cmd": cmd, **kw})
+
+    def wait_for(self, states: tuple[str, ...], timeout: float) -> str:
+        deadline = time.monotonic() + timeout
+        with self._changed:
+            while self.state not in states and self.error is None and self.proc.is_alive():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._changed.wait(min(left, 0.1))
+        return self.state
+
+    # ---------------------------------------------------------------- threads
+    def _beat(self) -> None:
+        while not self._stop.is_set() and self.proc.is_alive():
+            with contextlib.suppress(OSError, BrokenPipeError, ValueError):
+                self.send("hb")
+            self._stop.wait(0.1)
+
+    def _supervise(self) -> None:
+        last_flush = last_frames = 0.0
+        last_sync = time.monotonic()
+        try:
+            while not self._stop.is_set():
+                now = time.monotonic()
+                self._drain()
+                self._pump_frames()
+                if now - last_frames >= FRAMES_EVERY_S:
+                    self._publish_frames()
+                    last_frames = now
+                if now - last_flush >= 0.5:
+                    sync = now - last_sync >= 5.0
+                    self.file.flush(sync=sync)
+                    last_flush = now
+                    if sync:
+                        last_sync = now
+                if not self.proc.is_alive():
+                    self._drain()
+                    self._pump_frames()
+                    self._publish_frames()
+                    if self.state in LIVE and self.error is None:
+                        self._on_message(
+                            {
+                                "type": "status",
+                                **self.status,
+                                "state": "faulted",
+                                "fault": "the control process ended unexpectedly",
+                            }
+                        )
+                    break
+                time.sleep(0.01)
+        finally:
+            self.file.close()
+            self.ended = True
+            with self._changed:
+                self._changed.notify_all()
+            self.sup.on_ended(self)
+
+    def _drain(self) -> None:
+        with contextlib.suppress(EOFError, OSError):
+            while self.conn.poll():
+                self._on_message(self.conn.recv())
+
+    def _pump_frames(self) -> None:
+        frames = self.ring.read_new()
+        if frames.size == 0:
+            return
+        self.file.append(frames)
+        for row in frames:
+            if self._decim % DECIMATE == 0:
+                values = row.tolist()
+                self.frames.append((self._frame_no, values))
+                if not self._unsent:
+                    self._unsent_first = self._frame_no
+                self._unsent.append(values)
+                self._frame_no += 1
+            self._decim += 1
+
+    def _publish_frames(self) -> None:
+        if self._unsent:
+            rows, self._unsent = self._unsent, []
+            self.sup.broadcast(
+                {"ev": "frames", "session": self.id, "first": self._unsent_first, "rows": rows}
+            )
+
+    def _on_message(self, msg: dict[str, Any]) -> None:
+        kind = msg.get("type")
+        if kind == "error":
+            self.error = msg["message"]
+            old = self.state
+            self.state = "faulted"
+            self.status = {**self.status, "state": "faulted", "fault": f"could not start: {msg}"}
+            self.sup.on_status(self, old, self.state)
+        elif kind == "status":
+            old = self.state
+            self.status = msg
+            self.state = msg["state"]
+            self.sup.on_status(self, old, self.state)
+        with self._changed:
+            self._changed.notify_all()
+
+    def close(self, timeout: float = 3.0) -> None:
+        """Torque off and end the process."""
+        with contextlib.suppress(Exception):
+            if self.proc.is_alive():
+                self.send("estop", who="runtime shutdown")
+                self.send("shutdown")
+        self.proc.join(timeout)
+        if self.proc.is_alive():
+            self.proc.kill()
+            self.proc.join(1.0)
+        self._stop.set()
+        if threading.current_thread() is not self.thread:
+            self.thread.join(timeout)
+        self.beat.join(timeout)
+        self.ring.close()
+
+
+class Client:
+    """One connected client: a reader thread, and a sender that never blocks the runtime."""
+
+    def __init__(self, sup: Supervisor, sock: socket.socket) -> None:
+        self.sup, self.sock = sup, sock
+        self.role = "observer"
+        self.out: queue.Queue[bytes] = queue.Queue(maxsize=2000)
+        self.closed = threading.Event()
+        self.watchdog: Watchdog | None = None
+        threading.Thread(target=self._read, name="rt-client-read", daemon=True).start()
+        threading.Thread(target=self._write, name="rt-client-write", daemon=True).start()
+
+    def push(self, msg: dict[str, Any], must: bool = False) -> None:
+        """Queue a message; drop it if the client does not keep up (unless ``must``)."""
+        data = encode(msg)
+        try:
+            self.out.put_nowait(data)
+        except queue.Full:
+            if must:  # an answer: make room by dropping the oldest event
+                with contextlib.suppress(queue.Empty):
+                    self.out.get_nowait()
+                with contextlib.suppress(queue.Full):
+                    self.out.put_nowait(data)
+
+    def _write(self) -> None:
+        while not self.closed.is_set():
+            try:
+                data = self.out.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            try:
+                self.sock.sendall(data)
+            except OSError:
+                self.close()
+
+    def _read(self) -> None:
+        reader = LineReader(self.sock)
+        try:
+            hello = reader.read()
+            if (
+                hello is None
+                or hello.get("op") != "hello"
+                or hello.get("v") != VERSION
+                or hello.get("key") != self.sup.config.key
+            ):
+                self.close()
+                return
+            self.role = "web" if hello.get("role") == "web" else "observer"
+            self.push(
+                {
+                    "re": 0,
+                    "ok": True,
+                    "v": VERSION,
+                    "pid": os.getpid(),
+                    "estop_port": self.sup.estop_port,
+                },
+                must=True,
+            )
+            if self.role == "web":
+                self.watchdog = self.sup.web_connected(self)
+            while not self.closed.is_set():
+                msg = reader.read()
+                if msg is None:
+                    break
+                if self.watchdog is not None:
+                    self.watchdog.feed()
+                if msg.get("op") == "hb":
+                    continue
+                threading.Thread(
+                    target=self._answer, args=(msg,), name="rt-request", daemon=True
+                ).start()
+        except (OSError, ProtocolError) as exc:
+            log.warning("runtime client dropped: %s", exc)
+        finally:
+            self.close()
+
+    def _answer(self, msg: dict[str, Any]) -> None:
+        rid = msg.get("id")
+        try:
+            out = self.sup.request(msg)
+            reply = {"re": rid, "ok": True, **out}
+        except RuntimeError_ as exc:
+            reply = {"re": rid, "ok": False, "code": exc.code, "error": str(exc)}
+        except Exception as exc:  # never leave a request unanswered
+            log.exception("runtime request failed")
+            reply = {"re": rid, "ok": False, "code": "unavailable", "error": repr(exc)}
+        self.push(reply, must=True)
+
+    def close(self) -> None:
+        if self.closed.is_set():
+            return
+        self.closed.set()
+        with contextlib.suppress(OSError):
+            self.sock.shutdown(socket.SHUT_RDWR)
+        with contextlib.suppress(OSError):
+            self.sock.close()
+        if self.watchdog is not None:
+            self.watchdog.close()
+        self.sup.client_gone(self)
+
+
+class Supervisor:
+    """The runtime (see the module docstring). ``now`` is injected for tests."""
+
+    def __init__(self, config: RuntimeConfig, now: Any = time.monotonic) -> None:
+        self.config, self.now = config, now
+        self.data_dir = Path(config.data_dir)
+        self.sessions: dict[int, SessionProcess] = {}
+        self.leases = Leases()
+        self.journal = Journal(self.data_dir / "runtime" / "journal.jsonl")
+        self.clients: set[Client] = set()
+        self._lock = threading.Lock()
+        self._locks: dict[int, threading.RLock] = {}
+        self._web: Watchdog | None = None
+        self._web_lost_reported = False
+        self._last_status: dict[int, float] = {}
+        self.estop_port = 0
+        self.stopping = threading.Event()
+
+    # ---------------------------------------------------------------- clients
+    def web_connected(self, client: Client) -> Watchdog:
+        with self._lock:
+            self._web = Watchdog(self.config.web_timeout_s, self.now)
+            self._web_lost_reported = False
+            self.clients.add(client)
+        return self._web
+
+    def client_gone(self, client: Client) -> None:
+        with self._lock:
+            self.clients.discard(client)
+
+    def broadcast(self, msg: dict[str, Any], must: bool = False) -> None:
+        for c in list(self.clients):
+            c.push(msg, must=must)
+
+    def check_web(self) -> str | None:
+        """Once per tick of the watch thread: a protective stop when the web side is
+        silent past ``web_timeout_s`` or gone (returns the reason when it acts)."""
+        web = self._web
+        if web is None or not web.expired or self._web_lost_reported:
+            return None
+        self._web_lost_reported = True
+        why = (
+            "the dashboard server disconnected from the control runtime"
+            if web.closed
+            else f"the dashboard server did not answer for {web.silent_for():.1f} s"
+        )
+        self.protective_stop_all(why + ": protective stop")
+        return why
+
+    def protective_stop_all(self, reason: str) -> None:
+        for proc in list(self.sessions.values()):
+            if proc.alive and proc.state in ("running", "paused"):
+                with contextlib.suppress(Exception):
+                    proc.pending = {"action": "fault", "who": None, "via": "runtime"}
+                    proc.send("protective_stop", reason=reason)
+
+    # ---------------------------------------------------------------- callbacks
+    def telemetry_path(self, session_id: int) -> Path:
+        return self.data_dir / "telemetry" / f"session-{session_id}"
+
+    def on_status(self, proc: SessionProcess, old: str, new: str) -> None:
+        st = proc.status
+        now = time.monotonic()
+        if old != new:
+            ev = transition_event(old, new, bool(st.get("latched")), proc.pending.get("action"))
+            if ev is not None:
+                pend = proc.pending if proc.pending.get("action") in (ev, None, "fault") else {}
+                entry = self.journal.append(
+                    proc.id,
+                    ev,
+                    new,
+                    old,
+                    reason=st.get("fault") if ev in ("fault", "estop") else None,
+                    who=pend.get("who"),
+                    user_id=pend.get("user_id"),
+                    via=pend.get("via"),
+                    session_t=st.get("t"),
+                )
+                proc.pending = {}
+                self.broadcast({"ev": "journal", "entry": entry}, must=True)
+            self.broadcast({"ev": "status", "session": proc.id, "status": st}, must=True)
+            self._last_status[proc.id] = now
+        elif now - self._last_status.get(proc.id, 0.0) >= STATUS_EVERY_S:
+            self._last_status[proc.id] = now
+            self.broadcast({"ev": "status", "session": proc.id, "status": st})
+
+    def on_ended(self, proc: SessionProcess) -> None:
+        self.leases.release(proc.target, proc.id)
+        status = {**proc.status, "live": False, "exit_code": proc.proc.exitcode}
+        self.broadcast({"ev": "ended", "session": proc.id, "status": status}, must=True)
+
+    # ---------------------------------------------------------------- requests
+    def request(self, msg: dict[str, Any]) -> dict[str, Any]:
+        op = msg.get("op")
+        if op == "launch":
+            return self.launch(
+                spec_from_dict(msg["spec"]),
+                str(msg.get("action", "start")),
+                msg.get("from_state"),
+                who=msg.get("who"),
+                user_id=msg.get("user_id"),
+            )
+        if op == "command":
+            return self.command(
+                int(msg["session"]),
+                str(msg["action"]),
+                who=msg.get("who"),
+                user_id=msg.get("user_id"),
+                via=msg.get("via", "dashboard"),
+            )
+        if op == "sessions":
+            return {
+                "sessions": {
+                    str(i): {**p.status, "live": p.alive, "pid": p.proc.pid}
+                    for i, p in list(self.sessions.items())
+                }
+            }
+        if op == "journal":
+            return {"entries": self.journal.since(int(msg.get("after", 0)))}
+        if op == "leases":
+            return {"leases": self.leases.snapshot()}
+        raise RuntimeError_("bad_request", f"unknown operation {op!r}")
+
+    def _session_lock(self, session_id: int) -> threading.RLock:
+        with self._lock:
+            return self._locks.setdefault(session_id, threading.RLock())
+
+    def live(self, session_id: int) -> SessionProcess | None:
+        proc = self.sessions.get(session_id)
+        return proc if proc is not None and proc.alive and not proc.ended else None
+
+    def launch(
+        self,
+        spec: SessionSpec,
+        action: str,
+        from_state: str | None,
+        who: str | None = None,
+        user_id: int | None = None,
+        timeout: float = 90.0,
+    ) -> dict[str, Any]:
+        """Start ``spec``'s control process (lease first), then ``action`` on it."""
+        if action not in ("start", "rearm"):
+            raise RuntimeError_("bad_request", f"launch is for start or rearm, not {action!r}")
+        sid = spec.session_id
+        with self._session_lock(sid):
+            proc = self.live(sid)
+            if proc is not None:  # a concurrent request got here first: one process
+                return self.command(sid, action, who=who, user_id=user_id)
+            target = normalise_target(sid, spec.plant)
+            try:
+                self.leases.take(target, sid)
+            except LeaseHeld as exc:
+                holder = self.live(exc.holder)
+                state = holder.state if holder is not None else "ending"
+                raise RuntimeError_(
+                    "conflict",
+                    f"the robot at {target} is in use by session {exc.holder} ({state}); "
+                    "stop that session first",
+                ) from None
+            try:
+                old = self.sessions.pop(sid, None)
+                if old is not None:
+                    old.close()
+                proc = SessionProcess(self, spec, target)
+                proc.pending = {"action": "rearm", "who": who, "user_id": user_id}
+                self.sessions[sid] = proc
+                state = proc.wait_for(("armed", "faulted"), timeout)
+                if state != "armed":
+                    why = proc.error or f"the control process did not arm (state {state})"
+                    proc.close()
+                    self.sessions.pop(sid, None)
+                    raise RuntimeError_("unavailable", why)
+            except RuntimeError_:
+                self.leases.release(target, sid)
+                raise
+            except Exception as exc:
+                self.leases.release(target, sid)
+                raise RuntimeError_("unavailable", f"{type(exc).__name__}: {exc}") from None
+            if action == "rearm" and from_state is not None:
+                entry = self.journal.append(
+                    sid, "rearm", "armed", from_state, who=who, user_id=user_id, via="dashboard"
+                )
+                self.broadcast({"ev": "journal", "entry": entry}, must=True)
+            if action == "start":
+                return self.command(sid, "start", who=who, user_id=user_id)
+            return {"state": proc.state, "latched": bool(proc.status.get("latched"))}
+
+    def command(
+        self,
+        session_id: int,
+        action: str,
+        who: str | None = None,
+        user_id: int | None = None,
+        via: str | None = "dashboard",
+        timeout: float = 5.0,
+    ) -> dict[str, Any]:
+        """``action`` on a live session, serialised and idempotent; returns its state."""
+        if action not in ACTIONS:
+            raise RuntimeError_("bad_request", f"unknown action {action!r}")
+        lock = self._session_lock(session_id)
+        if action == "estop":
+            return self._estop(session_id, who, user_id, via)  # never waits for the lock
+        with lock:
+            proc = self.live(session_id)
+            if proc is None:
+                raise RuntimeError_("unavailable", "the session has no live control process")
+            state = proc.state
+            if state in EXPECT[action] and action != "rearm":
+                return {"state": state, "latched": bool(proc.status.get("latched"))}
+            if state not in ACTIONS[action]:
+                raise RuntimeError_(
+                    "illegal",
+                    f"cannot {action} a session that is {state}; {action} is allowed when "
+                    f"{' or '.join(ACTIONS[action])}",
+                )
+            proc.pending = {"action": action, "who": who, "user_id": user_id, "via": via}
+            proc.send(action, who=who or "operator")
+            state = proc.wait_for(EXPECT[action], timeout)
+            return {"state": state, "latched": bool(proc.status.get("latched"))}
+
+    def _estop(
+        self, session_id: int, who: str | None, user_id: int | None, via: str | None
+    ) -> dict[str, Any]:
+        proc = self.live(session_id)
+        if proc is None:
+            return {"state": None, "latched": False, "live": False}
+        if not proc.status.get("latched"):
+            proc.pending = {"action": "estop", "who": who, "user_id": user_id, "via": via}
+        proc.send("estop", who=who or "operator")
+        state = proc.wait_for(("stopped",), 1.0)
+        return {"state": state, "latched": bool(proc.status.get("latched")), "live": True}
+
+    # ---------------------------------------------------------------- life
+    def serve(self) -> None:
+        """Accept clients, run the e-stop listener and the watch thread, until stopped."""
+        from .estop import EstopListener
+
+        server = listen(self.config.address)
+        listener = EstopListener(self, self.config)
+        self.estop_port = listener.port
+        threading.Thread(target=listener.serve_forever, name="estop", daemon=True).start()
+        threading.Thread(target=self._watch, name="rt-watch", daemon=True).start()
+        ready = {"ready": True, "pid": os.getpid(), "estop_port": self.estop_port}
+        print(json.dumps(ready), flush=True)  # the parent waits for this line
+        server.settimeout(0.2)
+        try:
+            while not self.stopping.is_set():
+                try:
+                    sock, _ = server.accept()
+                except TimeoutError:
+                    continue
+                except OSError:
+                    break
+                sock.settimeout(None)
+                Client(self, sock)
+        finally:
+            server.close()
+            listener.shutdown()
+            self.shutdown()
+
+    def _watch(self) -> None:
+        parent = self.config.parent_pid
+        while not self.stopping.is_set():
+            self.check_web()
+            if parent is not None and not _pid_alive(parent):
+                self.protective_stop_all(
+                    "the dashboard server ended while the session was moving: protective stop"
+                )
+                self._wait_braked(3.0)
+                self.stopping.set()
+                return
+            time.sleep(0.05)
+
+    def _wait_braked(self, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        for proc in list(self.sessions.values()):
+            proc.wait_for(("faulted", "stopped", "completed"), max(0.0, end - time.monotonic()))
+
+    def shutdown(self) -> None:
+        self.stopping.set()
+        for proc in list(self.sessions.values()):
+            proc.close()
+        self.sessions.clear()
+        self.journal.close()
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return os.getppid() == pid or _not_zombie(pid)
+
+
+def _not_zombie(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return True
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def main() -> int:
+    """``python -m app.runtime.supervisor``: read the config (JSON) from stdin, serve."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s runtime %(message)s")
+    raw = json.loads(sys.stdin.readline())
+    raw["allowed_origins"] = tuple(raw.get("allowed_origins") or ())
+    config = RuntimeConfig(**raw)
+    sup = Supervisor(config)
+    signal.signal(signal.SIGTERM, lambda *_: sup.stopping.set())
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the web side, which stops us
+    sup.serve()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
