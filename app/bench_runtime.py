@@ -16,9 +16,12 @@ process runs the view's viser server and its ~30 Hz scene updates; it reports th
 frames and bytes the client received, and ``scene_update_us``, the median cost of one
 ``ArmScene.update`` (arm + ghost + trail + markers) measured in this process.
 
-The figures come from the control process itself (the whole run's lateness
-histogram): ``lateness_p50_us``, ``lateness_p99_us``, ``lateness_max_us``,
-``missed_deadlines``, ``cycles``, and ``seconds`` of wall time; ``sched`` (fifo |
+The figures come from the control process itself (``app.runner.LoopStats``), read
+at the end of the run: over the whole run, ``lateness_p50_us``, ``lateness_p99_us``,
+``lateness_max_us`` (every cycle against its own deadline, overruns included: the
+worst cycle), ``missed_deadlines``, ``cycles``, and the loop's own work per period,
+``own_cost_p50_us``, ``own_cost_p99_us``, ``own_cost_max_us``; over the last whole
+second, ``missed_per_s`` and ``rate_hz``; ``seconds`` of wall time; ``sched`` (fifo |
 other) and ``cpu`` (the CPU the loop was pinned to). ``EXOREHAB_RT_CPU=off`` runs the
 same bench unpinned (app.runtime.cpu).
 """
@@ -245,6 +248,11 @@ def _run(server: _Server, seconds: float, loaded: bool, viewer: bool = False) ->
             "lateness_p99_us",
             "lateness_max_us",
             "missed_deadlines",
+            "missed_per_s",
+            "rate_hz",
+            "own_cost_p50_us",
+            "own_cost_p99_us",
+            "own_cost_max_us",
             "cycles",
             "sched",
             "cpu",

@@ -25,7 +25,15 @@ from plant import JointCommand, JointState, Lifecycle, Plant, PlantError
 
 from .safety import FaultCode, Safety, SafetyState
 
-__all__ = ["ControlLoop", "FastClock", "LoopStats", "RealtimeClock", "Recorder", "RefSource"]
+__all__ = [
+    "ControlLoop",
+    "FastClock",
+    "LogHistogram",
+    "LoopStats",
+    "RealtimeClock",
+    "Recorder",
+    "RefSource",
+]
 
 Vec = npt.NDArray[np.float64]
 
@@ -88,43 +96,154 @@ class RealtimeClock:
         return now
 
 
+class LogHistogram:
+    """Counts of non-negative durations [µs] in ~3 %-wide bins: O(1) ``add``, O(bins)
+    percentile, 513 bins.
+
+    Bins are exact (1 µs) below 64 µs, then 32 per octave (width ≤ 1/32 of the value,
+    the HdrHistogram layout) up to 2**20 µs ≈ 1.05 s; the last bin holds everything
+    longer. The percentile is the bin's middle (its value for the 1 µs bins): within
+    1.6 % of the exact figure, never above the largest value seen. ``counts`` may be
+    a caller's buffer (e.g. shared memory) of :attr:`BINS` int64.
+    """
+
+    SUB = 32  # bins per octave
+    EXACT = 2 * SUB  # values below are counted in 1 µs bins
+    OCTAVES = 14  # 64 µs · 2**14 = 2**20 µs
+    BINS = EXACT + OCTAVES * SUB + 1
+
+    def __init__(self, counts: npt.NDArray[np.int64] | None = None) -> None:
+        self.counts = np.zeros(self.BINS, np.int64) if counts is None else counts
+        self.max_us = 0.0
+
+    @classmethod
+    def index(cls, us: float) -> int:
+        v = int(us)
+        if v < cls.EXACT:
+            return v if v > 0 else 0
+        s = v.bit_length() - 6  # ≥ 1; v >> s is in [32, 64)
+        return min(cls.SUB * s + (v >> s), cls.BINS - 1)
+
+    @classmethod
+    def value(cls, i: int) -> float:
+        """The value a bin stands for [µs]: its middle (its lower edge for 1 µs bins)."""
+        if i < cls.EXACT:
+            return float(i)
+        s = i // cls.SUB - 1
+        lo = (i % cls.SUB + cls.SUB) << s
+        return lo + ((1 << s) - 1) / 2.0
+
+    def add(self, us: float) -> None:
+        """One value [µs] (O(1), no allocation)."""
+        if us > self.max_us:
+            self.max_us = us
+        self.counts[self.index(us)] += 1
+
+    @property
+    def total(self) -> int:
+        return int(self.counts.sum())
+
+    def percentile(self, p: float) -> float:
+        """The ``p``-th percentile [µs] (0 if empty): O(:attr:`BINS`)."""
+        c = np.cumsum(self.counts)
+        total = int(c[-1])
+        if total == 0:
+            return 0.0
+        i = int(np.searchsorted(c, p / 100.0 * total))
+        return round(min(self.value(min(i, self.BINS - 1)), self.max_us), 1)
+
+
 @dataclass
 class LoopStats:
-    """Loop health: lateness of each wake-up past its deadline, and misses.
+    """Loop health, kept by the loop in O(1) per period; summaries in O(bins).
 
-    ``recent`` is a preallocated ring of the last ``len(recent)`` lateness values [s]
-    (no growth on the 1 kHz path); ``lateness`` keeps every value only if asked.
+    Per cycle (:meth:`record`, called by :meth:`ControlLoop._pace` at the end of the
+    cycle's work):
+
+    - **lateness**: how late the cycle ran against its *own* deadline (the period
+      start it was due at): its wake-up lateness, or, if its work ended after the next
+      period had begun (an overrun, or the process paused), the time its work ended
+      minus that deadline. A 7.5 ms stall is one 7.5 ms late cycle (and 7 missed
+      periods), not seven misses and zero lateness.
+    - **own cost**: the loop thread's work in the period, from wake-up to the end of
+      the work (everything but the wait: the law, the safety layer, the runtime's
+      frame and status).
+    - **missed** periods (slots skipped after an overrun), and over the last whole
+      second (a tumbling 1 s window on the loop's clock, O(1)): ``rate_hz`` (cycles
+      run per second) and ``missed_per_s``.
+
+    Why a coarse histogram in the loop's own process (and not a shared-memory one
+    swept by the supervisor): the status the control process sends (~30 a second)
+    carries every figure, so the API, ``/metrics``, the database and the bench read
+    the same record without a second channel; 513 log bins make a percentile a
+    ~5 µs cumsum (the former 50,001 1 µs bins cost 0.7–1.4 ms per status), at a
+    resolution (≤ 3.1 % bins, the middle reported) finer than a VM's jitter.
+    ``counts`` of both histograms are plain int64 arrays: they can live in shared
+    memory unchanged if a reader elsewhere ever needs them.
     """
 
     cycles: int = 0
-    missed: int = 0  # cycles whose work ended after the next deadline
-    lateness_max_s: float = 0.0
-    lateness: list[float] = field(default_factory=list)  # filled only if requested
-    recent: Vec = field(default_factory=lambda: np.zeros(2000))
-    #: lateness histogram over the whole run, 1 µs bins, the last bin ≥ 50 ms
-    hist: npt.NDArray[np.int64] = field(default_factory=lambda: np.zeros(50001, np.int64))
+    missed: int = 0  # periods skipped because a cycle's work ended after the next start
+    lateness: list[float] = field(default_factory=list)  # every lateness [s], if asked
+    late_hist: LogHistogram = field(default_factory=LogHistogram)  # [µs]
+    cost_hist: LogHistogram = field(default_factory=LogHistogram)  # [µs]
+    window_s: float = 1.0
+    rate_hz: float = 0.0  # over the last whole window
+    missed_per_s: int = 0  # over the last whole window
+    _win_t0: float = 0.0
+    _win_cycles: int = 0
+    _win_missed: int = 0
+    _last_t: float = 0.0
 
-    def record(self, late: float) -> None:
-        """One wake-up's lateness [s] (O(1), no allocation)."""
-        self.lateness_max_s = max(self.lateness_max_s, late)
-        self.recent[self.cycles % self.recent.size] = late
-        self.hist[min(max(int(late * 1e6), 0), 50000)] += 1
+    @property
+    def lateness_max_s(self) -> float:
+        return self.late_hist.max_us * 1e-6
+
+    def start(self, now: float) -> None:
+        """The loop starts at ``now`` [s, loop clock]: the first rate window opens."""
+        self._win_t0 = self._last_t = now
+        self._win_cycles, self._win_missed = self.cycles, self.missed
+
+    def record(self, late: float, cost: float, now: float) -> None:
+        """One cycle: its lateness [s], its own cost [s], the time its work ended [s].
+
+        O(1), no allocation. ``cycles`` and ``missed`` are counted by the caller.
+        """
+        self.late_hist.add(late * 1e6)
+        self.cost_hist.add(cost * 1e6)
+        self._last_t = now
+        span = now - self._win_t0
+        if span >= self.window_s:
+            self.rate_hz = (self.cycles - self._win_cycles) / span
+            self.missed_per_s = self.missed - self._win_missed
+            self._win_t0, self._win_cycles, self._win_missed = now, self.cycles, self.missed
 
     def percentile_us(self, p: float) -> float:
-        """The ``p``-th percentile of the whole run's lateness [µs], from the histogram."""
-        total = int(self.hist.sum())
-        if total == 0:
-            return 0.0
-        return float(np.searchsorted(np.cumsum(self.hist), p / 100.0 * total))
+        """The ``p``-th percentile of the whole run's lateness [µs]."""
+        return self.late_hist.percentile(p)
 
-    def health(self, dt: float) -> dict[str, float]:
-        """Lateness p50/p99/max [µs] over the whole run, misses, cycles, and the rate."""
+    def health(self, dt: float, now: float | None = None) -> dict[str, float]:
+        """The loop's figures over the whole run, and over the last second.
+
+        ``now`` (the loop's clock): if the loop has not cycled for two windows (a
+        braked session: the loop is not running), ``rate_hz`` and ``missed_per_s`` are
+        0 rather than the last running second's. O(bins): no per-period work.
+        """
+        rate, missed_s = self.rate_hz, self.missed_per_s
+        if now is not None and now - self._last_t > 2 * self.window_s:
+            rate, missed_s = 0.0, 0
+        lh, ch = self.late_hist, self.cost_hist
         return {
             "cycles": self.cycles,
             "missed_deadlines": self.missed,
-            "lateness_p50_us": self.percentile_us(50),
-            "lateness_p99_us": self.percentile_us(99),
-            "lateness_max_us": round(self.lateness_max_s * 1e6, 1),
+            "missed_per_s": missed_s,
+            "rate_hz": round(rate, 1),
+            "lateness_p50_us": lh.percentile(50),
+            "lateness_p99_us": lh.percentile(99),
+            "lateness_max_us": round(lh.max_us, 1),
+            "own_cost_p50_us": ch.percentile(50),
+            "own_cost_p99_us": ch.percentile(99),
+            "own_cost_max_us": round(ch.max_us, 1),
             "period_ms": dt * 1e3,
         }
 
@@ -205,7 +324,7 @@ class ControlLoop:
         self.stats = LoopStats()
         self._keep_lateness = keep_lateness
         self.t = 0.0  # loop time [s] since start
-        self._t0 = self._next = 0.0
+        self._t0 = self._next = self._woke = 0.0
         self.last_state: JointState | None = None
         self.last_tau = np.zeros(plant.n)
         self.last_phi: Vec | None = None
@@ -224,7 +343,8 @@ class ControlLoop:
             self.plant.activate()
         s = self.plant.read()
         self.controller.reset(s)
-        self._t0 = self._next = self.clock.now()
+        self._t0 = self._next = self._woke = self.clock.now()
+        self.stats.start(self._t0)
         self.t = 0.0
         self.last_state = s
         return s
@@ -276,31 +396,38 @@ class ControlLoop:
         self._pace()
 
     def _pace(self) -> None:
-        """Wait for the next period's start; after an overrun, skip the missed slots.
+        """Account for this cycle, then wait for the next period's start.
+
+        This cycle was due at ``deadline`` and woke at ``_woke``; its work ends now.
+        Its lateness is against its own deadline: the wake-up's lateness, or, if the
+        work ended after the next period had begun, ``now − deadline`` (the whole
+        overrun). Its own cost is ``now − _woke``.
 
         The schedule keeps its phase: a cycle that ends after the next start misses
-        the slots it overran (counted in ``missed``) instead of running a burst of
-        back-to-back cycles to catch up (which would sample the plant faster than
-        the period). The safety layer is told how many slots were missed.
+        the slots it overran (counted in ``missed``, told to the safety layer) instead
+        of running a burst of back-to-back cycles to catch up (which would sample the
+        plant faster than the period).
         """
         st = self.stats
         st.cycles += 1
         self.t = st.cycles * self.dt
-        self._next += self.dt
+        deadline = self._next
         now = self.clock.now()
+        self._next += self.dt
         missed = 0
         if now > self._next:  # the work (or a pause of this process) overran
             missed = int((now - self._next) / self.dt) + 1
             self._next += missed * self.dt
             st.missed += missed
-        if self.safety is not None:
-            self.safety.deadline(missed, self.t)
-        deadline = self._next
-        woke = self.clock.wait_until(deadline)
-        late = woke - deadline
-        st.record(late)
+            late = now - deadline
+        else:
+            late = self._woke - deadline
+        st.record(late, now - self._woke, now)
         if self._keep_lateness:
             st.lateness.append(late)
+        if self.safety is not None:
+            self.safety.deadline(missed, self.t)
+        self._woke = self.clock.wait_until(self._next)
 
     def run(
         self,

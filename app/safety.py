@@ -10,8 +10,31 @@ Every control period the runtime calls, in this order::
 
 Faults (each latches, with a reason in plain words): e-stop; NaN/Inf or stale sensor
 data; position beyond the patient's range of motion (plus a margin); velocity over
-the limit; a band violation (``|q − q_ref| ≥ φ``) lasting longer than ``band_fault_s``;
-a control-loop stall or too many missed periods; a non-finite controller output.
+the limit (filtered, below); a band violation (``|q − q_ref| ≥ φ``) lasting longer than
+``band_fault_s``; a control-loop stall or too many missed periods; a non-finite
+controller output.
+
+**The velocity limit acts on a filtered estimate**: the mean of the last
+``velocity_window`` fresh samples of measured velocity (10: 10 ms at 1 kHz), kept as a
+running sum (O(1) per period), against ``velocity_limit``. Why, with numbers:
+
+- one sample is not a speed. A plan that passes validation (references ≤ the device's
+  90°/s; elbow-flexion at speed 2 peaks at 67.5°/s) read 88–96°/s on single samples
+  over the robot link and faulted. The simulated plant's own velocity is a 200 Hz
+  low-pass of a 2¹⁸-count encoder's difference: 1.4°/s per count at 1 kHz, ~1°/s std
+  against the true speed, 7°/s at most (measured: elbow-flexion at speed 2,
+  ``rbf-ftsmc-pp``, measured peak 68.1°/s against 67.6°/s true);
+- averaging 10 samples divides white noise by √10 and a spike of ``k`` samples ``a``
+  over the true speed adds only ``k·a/10``: four samples at 96°/s on a 67.5°/s
+  movement make 79°/s;
+- a real overspeed still faults within 10 ms: once 10 samples in a row are over the
+  limit their mean is; a step from ``v0`` to ``v1 > limit`` trips after
+  ``⌈10 (limit − v0) / (v1 − v0)⌉`` samples (67.5 → 100°/s: 7 ms). The requirement is
+  20 ms. (N consecutive samples over the limit was the alternative; with noise around
+  a real overspeed just above the limit it may never see N in a row.)
+
+Stale samples (a repeated ``seq``) do not enter the window; it starts at rest (zeros)
+at every start and re-arm.
 
 The **protective stop** (every fault but the e-stop) first holds the arm where the
 fault found it (PD + the robot's gravity model, within the torque limits) for
@@ -78,6 +101,7 @@ class SafetyConfig:
     velocity_limit: Vec
     torque_limit: Vec
     position_margin: float = math.radians(3.0)  # [rad] beyond the ROM before a fault
+    velocity_window: int = 10  # fresh samples whose mean velocity is checked (≥ 1)
     stale_periods: int = 5  # fresh samples missing in a row before a fault
     band_fault_s: float = 0.2  # [s] sustained band violation before a fault
     max_missed_per_s: int = 50  # missed control periods within any 1 s window
@@ -130,6 +154,9 @@ class Safety:
         self._lo = c.lower - c.position_margin
         self._hi = c.upper + c.position_margin
         self._zero = np.zeros(self.n)
+        self._vwin = np.zeros((max(1, c.velocity_window), self.n))  # last samples [rad/s]
+        self._vsum = np.zeros(self.n)
+        self._vmean = np.zeros(self.n)
         self.reset()
 
     # ---------------------------------------------------------------- state
@@ -142,9 +169,17 @@ class Safety:
         self._stale_count = 0
         self._band_run = np.zeros(self.n)
         self._miss_log: deque[tuple[float, int]] = deque()
+        self._miss_sum = 0  # periods missed in ``_miss_log``
         self._hold_q: Vec | None = None
         self._hold_until = 0.0
         self.band_violation_samples = 0
+        self._clear_velocity()
+
+    def _clear_velocity(self) -> None:
+        self._vwin[:] = 0.0
+        self._vsum[:] = 0.0
+        self._vmean[:] = 0.0
+        self._vk = 0  # samples taken into the window so far
 
     @property
     def ok(self) -> bool:
@@ -184,7 +219,9 @@ class Safety:
         self._stale_count = 0
         self._band_run[:] = 0.0
         self._miss_log.clear()
+        self._miss_sum = 0
         self._hold_q = None
+        self._clear_velocity()
 
     def deadline(self, missed: int, t: float) -> None:
         """Report how many control periods this cycle overran (0 = on time).
@@ -196,9 +233,10 @@ class Safety:
             return
         c = self.config
         self._miss_log.append((t, missed))
+        self._miss_sum += missed
         while self._miss_log and self._miss_log[0][0] < t - 1.0:
-            self._miss_log.popleft()
-        recent = sum(m for _, m in self._miss_log)
+            self._miss_sum -= self._miss_log.popleft()[1]
+        recent = self._miss_sum
         if not self.ok:
             return
         if missed * self.dt >= c.max_gap_s:
@@ -253,13 +291,16 @@ class Safety:
                 t,
                 j,
             )
-        fast = np.abs(qd) > self.config.velocity_limit
+        v = self._velocity(qd)
+        fast = np.abs(v) > self.config.velocity_limit
         if fast.any():
             j = int(np.flatnonzero(fast)[0])
+            ms = self._vwin.shape[0] * self.dt * 1e3
             self.trip(
                 FaultCode.VELOCITY_LIMIT,
-                f"{self._names[j]} moving at {math.degrees(abs(qd[j])):.0f}°/s exceeds the "
-                f"limit {math.degrees(self.config.velocity_limit[j]):.0f}°/s",
+                f"{self._names[j]} moving at {math.degrees(abs(v[j])):.0f}°/s (mean over "
+                f"{ms:.0f} ms) exceeds the limit "
+                f"{math.degrees(self.config.velocity_limit[j]):.0f}°/s",
                 t,
                 j,
             )
@@ -278,6 +319,31 @@ class Safety:
                     t,
                     j,
                 )
+
+    def _velocity(self, qd: Vec) -> Vec:
+        """Take one fresh sample into the window; the mean of the window (n,) [rad/s].
+
+        The window starts at rest (zeros: a session starts braked), so the first
+        samples after a start or a re-arm are not one-sample checks either; a real
+        overspeed still fills it within ``velocity_window`` samples. O(1): a running
+        sum, recomputed exactly once per window (no drift)."""
+        w = self._vwin
+        size = w.shape[0]
+        i = self._vk % size
+        self._vsum -= w[i]
+        w[i] = qd
+        self._vk += 1
+        if i == size - 1:
+            np.sum(w, axis=0, out=self._vsum)
+        else:
+            self._vsum += qd
+        np.divide(self._vsum, size, out=self._vmean)
+        return self._vmean
+
+    @property
+    def velocity_estimate(self) -> Vec:
+        """The filtered velocity the limit is checked against (n,) [rad/s] (a copy)."""
+        return self._vmean.copy()
 
     # ---------------------------------------------------------------- torque
     def filter(self, t: float, s: JointState, tau: Vec) -> Vec:

@@ -12,8 +12,10 @@ Session states (the server checks legality before sending a command):
 torque off; ``estop`` turns torque off within the period and latches; a safety fault
 holds, then turns torque off (``faulted``). ``rearm`` clears the latch and returns to
 ``armed``: nothing moves until ``start``. A session left ``stopped`` or ``faulted``
-stays braked and recorded for ``braked_linger_s`` (``EXOREHAB_BRAKED_LINGER_S``), then
-its process ends; a later ``rearm`` starts a new one where the arm is.
+stays braked for ``braked_linger_s`` (``EXOREHAB_BRAKED_LINGER_S``), then its process
+ends; a later ``rearm`` starts a new one where the arm is. Braked frames are recorded
+for ``BRAKED_RECORD_S`` after torque off only: the record covers the exercise and its
+stop, not the linger.
 
 Heartbeat: the server sends ``hb`` every 100 ms. If none arrives for
 ``heartbeat_timeout_s``, or the pipe breaks (the server died), the process turns
@@ -56,6 +58,7 @@ STATES = ("idle", "armed", "running", "paused", "completed", "stopped", "faulted
 CODE = {s: i for i, s in enumerate(STATES)}
 HOLD_S = 0.5  # [s] reference hold before torque off, on stop and on completion
 STATUS_EVERY_S = 0.05
+BRAKED_RECORD_S = 1.0  # [s] braked frames recorded after torque off (the stop is visible)
 
 
 def build_trajectory(item: PlanItem, robot: Any) -> Trajectory:
@@ -242,6 +245,8 @@ class Worker:
         self._last_status = 0.0
         self._exit = False
         self._braked_since: float | None = None  # monotonic [s]: stopped/faulted since
+        self._record_until: float | None = None  # session time [s]: braked frames until
+        self.idle: Any = time.sleep  # a braked tick's wait [s] (tests inject simulated time)
         self.sched = "other"
         self.cpu: int | None = None  # the CPU the loop is pinned to, if it is
         self._metrics: dict[str, Any] | None = None
@@ -315,6 +320,7 @@ class Worker:
     def tick(self) -> None:
         st = self.state
         if st in ("running", "paused"):
+            self._record_until = None
             self.loop.cycle()
             s, t = self.loop.last_state, self.loop.t - self.dt
             assert s is not None
@@ -349,18 +355,24 @@ class Worker:
                 self._hold_until = t + HOLD_S
                 self._pending = "completed"
         else:  # armed / stopped / faulted / completed: brakes on, keep watching
-            if self.started:  # keep the record going while braked: q, zero torque
-                s = self.plant.read()
-                nan = np.full(self.robot.n, np.nan)
-                self.ring.write(
-                    self.session_t, CODE[st], s.q, nan, nan, np.zeros(self.robot.n), nan
-                )
+            if self.started:
+                # the record shows the stop (q, zero torque) for ``BRAKED_RECORD_S``
+                # after torque off, not the whole braked linger: the session's record
+                # and plots cover the exercise; the session's clock runs on
+                if self._record_until is None:
+                    self._record_until = self.session_t + BRAKED_RECORD_S
+                if self.session_t < self._record_until - 1e-9:
+                    s = self.plant.read()
+                    nan = np.full(self.robot.n, np.nan)
+                    self.ring.write(
+                        self.session_t, CODE[st], s.q, nan, nan, np.zeros(self.robot.n), nan
+                    )
                 self.session_t += self.dt
-            time.sleep(self.dt)
+            self.idle(self.dt)
         if self.state == "completed":
             self._exit = True
         elif self.state in ("stopped", "faulted"):
-            # braked and recorded for ``braked_linger_s``, then the process ends (a
+            # braked for ``braked_linger_s``, then the process ends (a
             # re-arm starts a new one where the arm was): stopped sessions must not
             # keep a real-time process each for as long as the server runs
             now = time.monotonic()
@@ -397,7 +409,7 @@ class Worker:
             "cpu": self.cpu,
             "link": getattr(self.plant, "link_stats", None),
             "q": None if s is None else np.asarray(s.q).round(6).tolist(),
-            "loop": self.loop.stats.health(self.dt),
+            "loop": self.loop.stats.health(self.dt, self.clock.now()),
             "metrics": m,
         }
 

@@ -2,9 +2,14 @@
 
 - ``exorehab_http_request_duration_seconds`` (histogram; labels: method, the route
   *template* — never ids — and status);
-- per live session (label: the session's numeric id, no patient data):
-  ``exorehab_loop_lateness_microseconds`` (quantile 0.5/0.99/1 over the run),
-  ``exorehab_loop_missed_deadlines``, ``exorehab_loop_cycles``;
+- per session with a control process (label: the session's numeric id, no patient
+  data), the figures the control process measures itself (``app.runner.LoopStats``):
+  ``exorehab_loop_lateness_microseconds`` (quantile 0.5/0.99/1 over the run; every
+  cycle against its own deadline, overruns included),
+  ``exorehab_loop_own_cost_microseconds`` (the loop's own work per period, same
+  quantiles), ``exorehab_loop_missed_deadlines`` and ``exorehab_loop_cycles`` (over the
+  run), ``exorehab_loop_missed_per_second`` and ``exorehab_loop_rate_hertz`` (over the
+  last whole second; the rate is 0 while the loop is not running: a braked session);
 - ``exorehab_sessions_active`` (armed, running or paused), and the counters
   ``exorehab_session_faults_total`` and ``exorehab_session_estops_total``.
 
@@ -45,6 +50,21 @@ class _RuntimeCollector(Collector):
         cycles = GaugeMetricFamily(
             "exorehab_loop_cycles", "control periods run", labels=["session"]
         )
+        cost = GaugeMetricFamily(
+            "exorehab_loop_own_cost_microseconds",
+            "control-loop work per period (wake-up to end of work) over the session's run",
+            labels=["session", "quantile"],
+        )
+        missed_s = GaugeMetricFamily(
+            "exorehab_loop_missed_per_second",
+            "control periods missed in the last whole second",
+            labels=["session"],
+        )
+        rate = GaugeMetricFamily(
+            "exorehab_loop_rate_hertz",
+            "control cycles run per second over the last whole second (0: not running)",
+            labels=["session"],
+        )
         active = GaugeMetricFamily("exorehab_sessions_active", "sessions armed, running or paused")
         faults = CounterMetricFamily("exorehab_session_faults", "sessions that faulted")
         estops = CounterMetricFamily("exorehab_session_estops", "emergency stops")
@@ -56,18 +76,21 @@ class _RuntimeCollector(Collector):
             loop = (proc.status or {}).get("loop")
             if not loop:
                 continue
-            for q, key in (
-                ("0.5", "lateness_p50_us"),
-                ("0.99", "lateness_p99_us"),
-                ("1", "lateness_max_us"),
-            ):
-                late.add_metric([str(sid), q], float(loop.get(key) or 0.0))
+            for family, name in ((late, "lateness"), (cost, "own_cost")):
+                for q, key in (("0.5", "p50"), ("0.99", "p99"), ("1", "max")):
+                    value = loop.get(f"{name}_{key}_us")
+                    if value is not None:  # a control process of an older version
+                        family.add_metric([str(sid), q], float(value))
             missed.add_metric([str(sid)], float(loop.get("missed_deadlines") or 0))
             cycles.add_metric([str(sid)], float(loop.get("cycles") or 0))
+            if "missed_per_s" in loop:
+                missed_s.add_metric([str(sid)], float(loop["missed_per_s"] or 0))
+            if "rate_hz" in loop:
+                rate.add_metric([str(sid)], float(loop["rate_hz"] or 0.0))
         active.add_metric([], n_active)
         faults.add_metric([], float(getattr(rt, "faults_total", 0)))
         estops.add_metric([], float(getattr(rt, "estops_total", 0)))
-        yield from (late, missed, cycles, active, faults, estops)
+        yield from (late, cost, missed, missed_s, rate, cycles, active, faults, estops)
 
 
 class Metrics:

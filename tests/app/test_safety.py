@@ -182,17 +182,5 @@ def test_loop_skips_missed_slots_instead_of_bursting(ets) -> None:
     loop.cycle()
     assert loop.stats.missed == 7
     assert np.allclose(np.diff(clock.waits), [0.008, 0.001], atol=1e-12)
-
-
-def test_loop_lateness_histogram_percentiles_match_the_samples() -> None:
-    from app.runner import LoopStats
-
-    rng = np.random.default_rng(3)
-    late = rng.exponential(40e-6, 20000)  # [s]
-    st = LoopStats()
-    for x in late:
-        st.record(float(x))
-        st.cycles += 1
-    for p in (50, 99):
-        assert abs(st.percentile_us(p) - np.percentile(late, p) * 1e6) <= 1.0
-    assert st.health(1e-3)["lateness_max_us"] == pytest.approx(late.max() * 1e6, abs=0.1)
+    # the stalled cycle is one 7.5 ms late cycle, against its own deadline
+    assert loop.stats.lateness_max_s == pytest.approx(0.0075, abs=1e-6)

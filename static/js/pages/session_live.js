@@ -68,11 +68,13 @@ export async function render(main, params) {
     done: h("p", { class: "done-note", hidden: true }),
   };
   const hv = {};
+  // the loop's own figures (the control process measures them: app.runner.LoopStats)
   for (const [key, label] of [
     ["rate", "Loop rate"],
     ["p99", "Lateness p99"],
-    ["max", "Lateness max"],
-    ["missed", "Missed deadlines"],
+    ["max", "Worst cycle"],
+    ["missed", "Missed periods"],
+    ["cost", "Loop cost p99"],
   ]) {
     hv[key] = h("dd", { class: "num" }, "—");
     el.health.append(h("div", {}, h("dt", {}, label), hv[key]));
@@ -274,7 +276,6 @@ export async function render(main, params) {
     repetition: session.repetition,
     loop: session.loop_health,
   };
-  let rate = { cycles: null, at: 0, hz: null };
 
   function apply(s) {
     if (!s) return;
@@ -328,19 +329,17 @@ export async function render(main, params) {
   function showHealth() {
     const loop = view.loop;
     if (!loop || typeof loop.cycles !== "number") return;
-    const now = performance.now();
-    if (rate.cycles === null || loop.cycles < rate.cycles) {
-      rate = { cycles: loop.cycles, at: now, hz: rate.hz };
-    } else if (now - rate.at >= 1000) {
-      rate.hz = ((loop.cycles - rate.cycles) * 1000) / (now - rate.at);
-      rate.cycles = loop.cycles;
-      rate.at = now;
-    }
+    // the rate is the control process's own count over its last second (paused, the
+    // loop still runs at its rate); braked, the loop does not run: show the set rate
     const running = view.state === "running" || view.state === "paused";
-    hv.rate.textContent = running && rate.hz !== null ? `${rate.hz.toFixed(0)} Hz` : `${num(1000 / (loop.period_ms || 1), 0)} Hz set`;
+    const set = `${num(1000 / (loop.period_ms || 1), 0)} Hz set`;
+    hv.rate.textContent = running && typeof loop.rate_hz === "number" && loop.rate_hz > 0 ? `${num(loop.rate_hz, 0)} Hz` : set;
     hv.p99.textContent = `${num(loop.lateness_p99_us, 0)} µs`;
     hv.max.textContent = `${num(loop.lateness_max_us / 1000, 1)} ms`;
-    hv.missed.textContent = `${loop.missed_deadlines} of ${loop.cycles}`;
+    const lastSecond = typeof loop.missed_per_s === "number" ? ` (${loop.missed_per_s} in the last s)` : "";
+    hv.missed.textContent = `${loop.missed_deadlines} of ${loop.cycles}${lastSecond}`;
+    hv.cost.textContent = typeof loop.own_cost_p99_us === "number" ? `${num(loop.own_cost_p99_us, 0)} µs` : "—";
+    hv.cost.title = typeof loop.own_cost_max_us === "number" ? `max ${num(loop.own_cost_max_us / 1000, 1)} ms` : "";
     el.health.classList.toggle("warn", loop.lateness_max_us > 5000 || loop.missed_deadlines > 0);
   }
 
