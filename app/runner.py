@@ -145,12 +145,17 @@ class LogHistogram:
 
     def percentile(self, p: float) -> float:
         """The ``p``-th percentile [µs] (0 if empty): O(:attr:`BINS`)."""
+        return self.percentiles((p,))[0]
+
+    def percentiles(self, ps: tuple[float, ...]) -> list[float]:
+        """Several percentiles [µs] from one cumulative sum: O(:attr:`BINS`)."""
         c = np.cumsum(self.counts)
         total = int(c[-1])
         if total == 0:
-            return 0.0
-        i = int(np.searchsorted(c, p / 100.0 * total))
-        return round(min(self.value(min(i, self.BINS - 1)), self.max_us), 1)
+            return [0.0] * len(ps)
+        idx = np.searchsorted(c, np.asarray(ps) / 100.0 * total).tolist()
+        top = self.BINS - 1
+        return [round(min(self.value(min(int(i), top)), self.max_us), 1) for i in idx]
 
 
 @dataclass
@@ -233,16 +238,18 @@ class LoopStats:
         if now is not None and now - self._last_t > 2 * self.window_s:
             rate, missed_s = 0.0, 0
         lh, ch = self.late_hist, self.cost_hist
+        late50, late99 = lh.percentiles((50, 99))
+        cost50, cost99 = ch.percentiles((50, 99))
         return {
             "cycles": self.cycles,
             "missed_deadlines": self.missed,
             "missed_per_s": missed_s,
             "rate_hz": round(rate, 1),
-            "lateness_p50_us": lh.percentile(50),
-            "lateness_p99_us": lh.percentile(99),
+            "lateness_p50_us": late50,
+            "lateness_p99_us": late99,
             "lateness_max_us": round(lh.max_us, 1),
-            "own_cost_p50_us": ch.percentile(50),
-            "own_cost_p99_us": ch.percentile(99),
+            "own_cost_p50_us": cost50,
+            "own_cost_p99_us": cost99,
             "own_cost_max_us": round(ch.max_us, 1),
             "period_ms": dt * 1e3,
         }
