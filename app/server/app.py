@@ -12,7 +12,10 @@ The lifespan, in order:
 and undoes them in reverse at shutdown. Routers, one per domain, are mounted under
 ``/api/v1``; ``/healthz`` and ``/readyz`` sit at the root for probes; OpenAPI docs are
 at ``/docs``. Every answer carries the security headers of ``headers``; failed logins
-are rate limited by ``app.state.login_limiter`` (``ratelimit``). Run it with one
+are rate limited by ``app.state.login_limiter`` (``ratelimit``). Overload guards
+(``limits``): request bodies over ``max_body_bytes`` are a 413 before parsing and
+authentication; live streams are capped per user and in all by ``app.state.streams``,
+3D views by the hub; heavy checks run in worker processes (``workers``). Run it with one
 worker only: each worker would start its own robot loop (and keep its own login
 windows).
 """
@@ -31,9 +34,10 @@ from fastapi.responses import JSONResponse, Response
 from sqlalchemy import text
 from sqlalchemy.exc import SQLAlchemyError
 
-from . import errors, migrate
+from . import errors, migrate, workers
 from .db import make_engine, make_sessionmaker
 from .headers import SecurityHeadersMiddleware
+from .limits import BodyLimitMiddleware, Slots
 from .logs import REQUEST_ID_HEADER, RequestIdMiddleware
 from .metrics import CONTENT_TYPE, Metrics
 from .ratelimit import LoginLimiter
@@ -85,6 +89,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     app.state.engine = engine
     app.state.sessionmaker = make_sessionmaker(engine)
     app.state.schema_head = migrate.head()
+    workers.start(settings.worker_processes)  # heavy checks off the event loop (workers)
     try:
         _start_runtime(app)
         try:
@@ -92,6 +97,7 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
         finally:
             _stop_runtime(app)
     finally:
+        workers.stop()
         engine.dispose()
 
 
@@ -124,10 +130,16 @@ def create_app(
         settings.login_max_failures, settings.login_max_failures_per_ip, settings.login_window_s
     )
     app.state.metrics = Metrics(app.state)
+    # first, so innermost of the middlewares (none of which reads a body) but still
+    # before the routing: a too large body is a 413 before parsing and authentication
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     app.add_middleware(RequestIdMiddleware, observe=app.state.metrics.observe)
     from ..viewer import ViewerHub, relay, viser_csp_of_client
 
-    app.state.viewer = ViewerHub(runtime)
+    app.state.streams = Slots("live streams", settings.max_streams_per_user, settings.max_streams)
+    app.state.viewer = ViewerHub(
+        runtime, max_views=settings.max_views, max_views_per_user=settings.max_views_per_user
+    )
     app.add_middleware(
         SecurityHeadersMiddleware,
         csp=settings.content_security_policy,

@@ -37,8 +37,20 @@ __all__ = [
     "Waypoint",
 ]
 
-MAX_WAYPOINTS = 5000
-"""Waypoints of one custom exercise (10 Hz over the longest allowed duration, 600 s)."""
+MAX_WAYPOINTS = 2000
+"""Waypoints of one custom exercise (a JSON list, or lines of a CSV file); more is a 422
+naming this cap.
+
+Measured (``python`` timing ``ExerciseCreate.model_validate_json`` +
+``exercises.check_custom`` + ``exercises.definition``, 2-core development VM, best of
+2): what grows with the number of waypoints is small — 500: parse 2 ms, store 3 ms;
+2000: 5 ms, 5 ms; 5000: 12 ms, 13 ms (bodies of 48, 194, 484 kB) — while the check of
+the spline grows with the *duration* (inverse dynamics on a 5 ms grid): 60 s ≈ 70–100
+ms, 600 s ≈ 0.7–1.5 s whatever the waypoint count, and runs in a worker process
+(``app.server.workers``). 2000 waypoints (3.3 Hz over the longest exercise, 600 s; 100
+Hz over 20 s) keeps the per-waypoint work near 10 ms on the event loop and the JSON body
+(≤ 0.4 MB even in full float precision) well inside the 1 MiB body limit, so a longer
+list gets this 422, not a 413."""
 MAX_SPEED = 4.0
 """The library's bound on ``speed`` (``control.trajectories.make_exercise``)."""
 MAX_REPETITIONS = 100
@@ -90,7 +102,9 @@ class ExerciseCreate(BaseModel):
     description: Description = ""
     units: Units = "rad"
     bc: BoundaryCondition = "clamped"
-    waypoints: list[Waypoint] = Field(max_length=MAX_WAYPOINTS)
+    waypoints: list[Waypoint] = Field(
+        max_length=MAX_WAYPOINTS, description=f"at most {MAX_WAYPOINTS} waypoints"
+    )
 
 
 class ExerciseSummary(BaseModel):

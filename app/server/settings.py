@@ -113,6 +113,33 @@ class Settings(BaseSettings):
         description="The browser UI's folder (index.html and its assets); unset: the "
         "static/ folder of the source tree, if there is one (app.server.ui).",
     )
+    # -- overload guards (app.server.limits) ---------------------------------------------
+    max_body_bytes: int = Field(
+        default=1 << 20,
+        ge=1024,
+        le=1 << 30,
+        description="A request body larger than this is refused with 413 before it is read "
+        "or authenticated (the CSV upload has its own, slightly larger limit).",
+    )
+    max_streams_per_user: int = Field(
+        default=8, ge=1, le=10_000, description="Live session streams one user may hold open."
+    )
+    max_streams: int = Field(
+        default=64, ge=1, le=10_000, description="Live session streams open on the server."
+    )
+    max_views_per_user: int = Field(
+        default=4, ge=1, le=1000, description="3D views (viser servers) one user may hold."
+    )
+    max_views: int = Field(
+        default=16, ge=1, le=1000, description="3D views (viser servers) on the server."
+    )
+    worker_processes: int = Field(
+        default=1,
+        ge=0,
+        le=64,
+        description="Worker processes for heavy checks (exercise validation, scene paths), "
+        "off the web process's event loop and GIL; 0 runs them in the web process.",
+    )
 
     @field_validator("cors_origins", mode="before")
     @classmethod

@@ -47,8 +47,9 @@ import dataclasses
 import logging
 from typing import Any
 
+import jwt
 import websockets
-from fastapi import APIRouter, WebSocket
+from fastapi import APIRouter, HTTPException, Request, WebSocket
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from pydantic import BaseModel
@@ -57,13 +58,20 @@ from websockets.asyncio.client import ClientConnection, connect
 from websockets.typing import Subprotocol
 
 from ..server import exercises as ex
+from ..server.limits import TOO_MANY
 from ..server.models import User
 from ..server.routers.exercises import VisibleExercise
 from ..server.routers.sessions import OwnedSession, refuse_socket, socket_session
-from ..server.security import CurrentUser, SettingsDep, create_view_token, token_user
+from ..server.security import (
+    CurrentUser,
+    SettingsDep,
+    create_view_token,
+    decode_token,
+    token_user,
+)
 from ..server.settings import Settings
 from .client import client_html
-from .hub import SessionSetup, View, ViewerError, ViewerHub
+from .hub import SessionSetup, View, ViewerBusy, ViewerError, ViewerHub
 
 __all__ = ["api_router", "page_router", "relay"]
 
@@ -87,7 +95,7 @@ def viser_page_slash() -> Response:
     return RedirectResponse("/viser/", status_code=308)
 
 
-def _hub(websocket: WebSocket) -> ViewerHub | None:
+def _hub(websocket: WebSocket | Request) -> ViewerHub | None:
     hub = getattr(websocket.app.state, "viewer", None)
     return hub if isinstance(hub, ViewerHub) else None
 
@@ -148,10 +156,30 @@ async def _to_viser(websocket: WebSocket, upstream: ClientConnection) -> None:
 async def _open(websocket: WebSocket, make: Any, *args: Any) -> View | None:
     try:
         view: View = await run_in_threadpool(make, *args)
+    except ViewerBusy as exc:  # a cap on views (app.viewer.hub): a reason in words
+        await refuse_socket(websocket, TOO_MANY, str(exc)[:120])
+        return None
     except ViewerError as exc:
         await refuse_socket(websocket, 1011, str(exc)[:120])
         return None
     return view
+
+
+async def _watch(websocket: WebSocket, hub: ViewerHub, view: View, user: Any) -> None:
+    """Relay ``websocket`` to ``view``; ``user`` holds the view until it ends."""
+    try:
+        await relay(websocket, view.port)
+    finally:
+        hub.release(view, user)
+
+
+def _subject(websocket: WebSocket, token: str) -> str | None:
+    """The user id of a ``token`` that was just accepted (the key of the caps)."""
+    try:
+        sub = decode_token(token, websocket.app.state.settings).get("sub")
+    except jwt.InvalidTokenError:
+        return None
+    return sub if isinstance(sub, str) else None
 
 
 @api_router.websocket("/sessions/{session_id}/viser")
@@ -171,9 +199,10 @@ async def session_viser(websocket: WebSocket, session_id: int, token: str = "") 
         rom_upper_deg=tuple(patient.rom_upper_deg) if patient is not None else None,
         q0=tuple((row.loop_health or {}).get("q") or ()) or None,
     )
-    view = await _open(websocket, hub.session_view, row.id, setup)
+    user = _subject(websocket, token)
+    view = await _open(websocket, hub.session_view, row.id, setup, user)
     if view is not None:
-        await relay(websocket, view.port)
+        await _watch(websocket, hub, view, user)
 
 
 def _exercise_preview(app: Any, exercise_id: str, token: str) -> tuple[int, Any]:
@@ -192,25 +221,34 @@ class ViewToken(BaseModel):
     expires_in_s: int
 
 
-def _view_token(user: User, settings: Settings, target: str) -> ViewToken:
+def _view_token(
+    user: User, settings: Settings, target: str, hub: ViewerHub | None = None
+) -> ViewToken:
+    """429 when a cap on views would refuse this one now (``ViewerHub.refusal``)."""
+    why = hub.refusal(target.replace("s/", "-", 1), str(user.id)) if hub is not None else None
+    if why is not None:
+        raise HTTPException(429, why)
     return ViewToken(
         token=create_view_token(user, settings, target), expires_in_s=60 * settings.token_minutes
     )
 
 
 @api_router.post("/sessions/{session_id}/view-token", response_model=ViewToken)
-def session_view_token(row: OwnedSession, user: CurrentUser, settings: SettingsDep) -> ViewToken:
+def session_view_token(
+    row: OwnedSession, user: CurrentUser, settings: SettingsDep, request: Request
+) -> ViewToken:
     """A token for this session's 3D view only: the iframe's URL carries it, not the
-    login token (viser's client shows and logs its URL)."""
-    return _view_token(user, settings, f"sessions/{row.id}")
+    login token (viser's client shows and logs its URL). 429 if a cap on views refuses
+    one more for this user now."""
+    return _view_token(user, settings, f"sessions/{row.id}", _hub(request))
 
 
 @api_router.post("/exercises/{exercise_id}/view-token", response_model=ViewToken)
 def exercise_view_token(
-    entry: VisibleExercise, user: CurrentUser, settings: SettingsDep
+    entry: VisibleExercise, user: CurrentUser, settings: SettingsDep, request: Request
 ) -> ViewToken:
-    """A token for this exercise's 3D preview only."""
-    return _view_token(user, settings, f"exercises/{entry.id}")
+    """A token for this exercise's 3D preview only (429 as for the sessions)."""
+    return _view_token(user, settings, f"exercises/{entry.id}", _hub(request))
 
 
 @api_router.websocket("/exercises/{exercise_id}/viser")
@@ -225,6 +263,7 @@ async def exercise_viser(websocket: WebSocket, exercise_id: str, token: str = ""
     if hub is None:
         await refuse_socket(websocket, 1011, "the 3D view is not configured on this server")
         return
-    view = await _open(websocket, hub.exercise_view, exercise_id, preview.t, preview.q)
+    user = _subject(websocket, token)
+    view = await _open(websocket, hub.exercise_view, exercise_id, preview.t, preview.q, user)
     if view is not None:
-        await relay(websocket, view.port)
+        await _watch(websocket, hub, view, user)

@@ -44,10 +44,52 @@ function symmetric(u, min, max) {
   return [-m, m];
 }
 
+// Vertical lines at a session's events (a uPlot plugin): `marks()` gives
+// [{t, safety}] (session time [s]; timeline.js eventMarks) and is read at every draw, so
+// a live list may change. Safety stops (fault, e-stop, abort) are solid red, the others
+// dashed grey. The plot's root element tells how many are in view (data-markers).
+export const MARK_SAFETY = "#b91c1c";
+export const MARK_OTHER = "rgba(51,65,85,0.75)";
+
+export function markerPlugin(marks) {
+  return {
+    hooks: {
+      draw: [
+        (u) => {
+          const list = (marks && marks()) || [];
+          const { left, top, width, height } = u.bbox;
+          const ctx = u.ctx;
+          const px = window.devicePixelRatio || 1;
+          let shown = 0;
+          ctx.save();
+          for (const m of list) {
+            if (typeof m.t !== "number") continue;
+            const x = Math.round(u.valToPos(m.t, "x", true));
+            if (!Number.isFinite(x) || x < left || x > left + width) continue;
+            shown += 1;
+            ctx.strokeStyle = m.safety ? MARK_SAFETY : MARK_OTHER;
+            ctx.lineWidth = (m.safety ? 2 : 1) * px;
+            ctx.setLineDash(m.safety ? [] : [3 * px, 3 * px]);
+            ctx.beginPath();
+            ctx.moveTo(x, top);
+            ctx.lineTo(x, top + height);
+            ctx.stroke();
+          }
+          ctx.restore();
+          u.root.dataset.markers = String(shown);
+        },
+      ],
+    },
+  };
+}
+
+const plugins = (marks) => (marks ? [markerPlugin(marks)] : []);
+
 // Series: x, e, +φ, −φ; the band between +φ and −φ is filled.
-export function bandOptions({ title, colour = "#1f5fbf", unit = "°", live = 0, height = 150 }) {
+export function bandOptions({ title, colour = "#1f5fbf", unit = "°", live = 0, height = 150, marks = null }) {
   return {
     title,
+    plugins: plugins(marks),
     width: 300,
     height,
     legend: { show: false },
@@ -67,9 +109,10 @@ export function bandOptions({ title, colour = "#1f5fbf", unit = "°", live = 0, 
   };
 }
 
-export function linesOptions({ title, labels, colours, unit = "", live = 0, height = 200 }) {
+export function linesOptions({ title, labels, colours, unit = "", live = 0, height = 200, marks = null }) {
   return {
     title,
+    plugins: plugins(marks),
     width: 300,
     height,
     legend: { show: !live, live: false },

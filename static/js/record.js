@@ -1,14 +1,17 @@
 // A finished session's record, shared by the history page and the printable report:
-// the telemetry CSV parsed for plots, the metrics table and the plots themselves.
+// the telemetry CSV parsed for plots, the metrics table, the timeline of events
+// (timeline.js) and the plots themselves, with the events marked on them.
 
 import { get, request } from "./api.js";
 import { clear, DEG, failure, h, JOINT_COLOURS, JOINT_SHORT, JOINT_TITLES, JOINTS, num, pageTitle } from "./dom.js";
 import { bandOptions, linesOptions, makePlot } from "./plots.js";
+import { eventMarks, loadEvents, safetySummary } from "./timeline.js";
 
 const MAX_POINTS = 20000;
 
-// Everything about session `id`: {session, patient, metrics, exercises, telemetry}
-// (telemetry null, with `telemetryError`, when the session has none).
+// Everything about session `id`: {session, patient, metrics, names, events, telemetry}
+// (telemetry null, with `telemetryError`, when the session has none; events null when
+// they could not be loaded).
 // A page of one record: titled, "Loading…" until it comes, the failure in its place
 // if it does not (then null).
 export async function recordPage(main, id, title) {
@@ -24,10 +27,11 @@ export async function recordPage(main, id, title) {
 
 export async function loadRecord(id) {
   const session = await get(`/sessions/${id}`);
-  const [patient, metrics, exercises] = await Promise.all([
+  const [patient, metrics, exercises, events] = await Promise.all([
     get(`/patients/${session.patient_id}`).catch(() => null),
     get(`/sessions/${id}/metrics`).catch(() => null),
     get("/exercises?limit=500").catch(() => ({ items: [] })),
+    loadEvents(id).catch(() => null),
   ]);
   let telemetry = null;
   let telemetryError = null;
@@ -38,7 +42,7 @@ export async function loadRecord(id) {
     telemetryError = e.message;
   }
   const names = new Map(exercises.items.map((x) => [x.id, x.name]));
-  return { session, patient, metrics, names, telemetry, telemetryError };
+  return { session, patient, metrics, names, events, telemetry, telemetryError };
 }
 
 // The API's CSV (t, state, q1..7, q_ref1..7, e1..7, phi1..7, tau1..7, s1..7) as
@@ -119,7 +123,7 @@ export function metricsTable(metrics) {
 }
 
 export function summary(record) {
-  const { session, metrics } = record;
+  const { session, metrics, events } = record;
   const items = [
     ["State", session.state],
     ["Mode", session.mode],
@@ -129,6 +133,7 @@ export function summary(record) {
     ["Duration", metrics && metrics.duration_s != null ? `${num(metrics.duration_s, 1)} s` : "—"],
     ["Repetitions done", metrics ? String(metrics.repetitions_done) : "—"],
     ["Fault", session.fault || "none"],
+    ["Safety stops during the session", safetySummary(events)],
   ];
   return h(
     "dl",
@@ -137,10 +142,12 @@ export function summary(record) {
   );
 }
 
-// Plots of the record into `box`: e per joint with ±φ, and the torques. Returns a
-// function that destroys them.
-export function recordPlots(box, telemetry, { width = null, height = 150 } = {}) {
+// Plots of the record into `box`: e per joint with ±φ, and the torques, with a line
+// at each of `events` (red: safety stops). Returns a function that destroys them.
+export function recordPlots(box, telemetry, { width = null, height = 150, events = null } = {}) {
   if (!telemetry) return () => {};
+  const marked = eventMarks(events);
+  const marks = () => marked;
   const t = telemetry.col("t");
   const charts = [];
   const grid = h("div", { class: "error-plots record-plots" });
@@ -158,7 +165,7 @@ export function recordPlots(box, telemetry, { width = null, height = 150 } = {})
     const e = telemetry.col(`e${j + 1}`).map((v) => (v === null ? null : v * DEG));
     const p = telemetry.col(`phi${j + 1}`).map((v) => (v === null ? null : v * DEG));
     charts.push(
-      makePlot(b, bandOptions({ title: JOINT_TITLES[j], colour: JOINT_COLOURS[j], height }), [
+      makePlot(b, bandOptions({ title: JOINT_TITLES[j], colour: JOINT_COLOURS[j], height, marks }), [
         t,
         e,
         p,
@@ -169,7 +176,7 @@ export function recordPlots(box, telemetry, { width = null, height = 150 } = {})
   charts.push(
     makePlot(
       torque,
-      linesOptions({ title: "", labels: JOINT_SHORT, colours: JOINT_COLOURS, height: 220 }),
+      linesOptions({ title: "", labels: JOINT_SHORT, colours: JOINT_COLOURS, height: 220, marks }),
       [t, ...JOINT_SHORT.map((_, j) => telemetry.col(`tau${j + 1}`))],
     ),
   );

@@ -332,6 +332,7 @@ def test_the_device_torque_of_the_robot_alone_is_checked(client, team, app, monk
         return Limits(lim.lower, lim.upper, lim.velocity, lim.acceleration, effort)
 
     monkeypatch.setattr(service, "device_check_limits", weaker)
+    monkeypatch.setattr(service.workers, "run", lambda fn, *a: fn(*a))  # inline: patched here
     raise_arm = _waypoints((0, _pose(J4=10)), (5, _pose(J2=90, J4=10)), (10, _pose(J4=10)))
     r = client.post(EXERCISES_URL, json=_reach(waypoints=raise_arm), headers=team.alice.headers)
     assert any("J2 torque" in m and "exceeds 10 N·m" in m for m in _messages(r))
@@ -605,6 +606,7 @@ def test_a_slower_exercise_is_checked_on_the_same_samples(client, team, monkeypa
         return real(traj, limits, model, dt)
 
     monkeypatch.setattr(service, "validate_reference", spy)
+    monkeypatch.setattr(service.workers, "run", lambda fn, *a: fn(*a))  # inline: spied here
     for speed in (1.0, 0.25, 2.0):
         assert _validate(client, team.alice, "elbow-flexion", p, speed=speed).status_code == 200
     (d1, dt1, n1), (d2, dt2, n2), (d3, dt3, n3) = seen

@@ -440,16 +440,38 @@ async def stream(websocket: WebSocket, session_id: int, token: str = "") -> None
 
     Browsers cannot set headers on a WebSocket, so the bearer token comes as
     ``?token=``. A missing/invalid token or a session the user may not see closes
-    the socket with code 4401 / 4404 before any data (:func:`socket_session`).
+    the socket with code 4401 / 4404 before any data (:func:`socket_session`). One
+    stream more than ``EXOREHAB_MAX_STREAMS_PER_USER`` for this user, or than
+    ``EXOREHAB_MAX_STREAMS`` in all, closes with 4429 and the reason in words
+    (``app.state.streams``, :class:`app.server.limits.Slots`).
     """
+    from ...runtime.telemetry import frame_columns
+    from ..limits import TOO_MANY
+    from ..security import decode_token
+
     app = websocket.app
     if await socket_session(websocket, session_id, token) is None:
         return
-    rt = app.state.runtime
-    await websocket.accept()
-    from ...runtime.telemetry import frame_columns
+    try:  # the token was accepted just now: its subject keys the caps
+        user = str(decode_token(token, app.state.settings).get("sub"))
+    except Exception:  # expired in between
+        await refuse_socket(websocket, 4401, "login required")
+        return
+    slots = app.state.streams
+    refused = slots.take(user)
+    if refused is not None:
+        await refuse_socket(websocket, TOO_MANY, refused)
+        return
+    try:
+        await _stream(websocket, app.state.runtime, session_id, frame_columns(7))
+    finally:
+        slots.give_back(user)
 
-    await websocket.send_json({"columns": frame_columns(7), "state_names": list(STATES)})
+
+async def _stream(websocket: WebSocket, rt: Any, session_id: int, columns: list[str]) -> None:
+    """:func:`stream`'s frames, once the socket is authorised and counted."""
+    await websocket.accept()
+    await websocket.send_json({"columns": columns, "state_names": list(STATES)})
     last = -1
     try:
         while True:

@@ -4,12 +4,13 @@
 import { download } from "../api.js";
 import { clear, h, pageTitle } from "../dom.js";
 import { describePlan, metricsTable, recordPage, recordPlots, summary } from "../record.js";
+import { timelineList } from "../timeline.js";
 
 export async function render(main, params) {
   const id = Number(params.id);
   const record = await recordPage(main, id, `Session ${id}`);
   if (record === null) return;
-  const { session, patient, names, telemetry, telemetryError } = record;
+  const { session, patient, names, events, telemetry, telemetryError } = record;
   const code = patient ? patient.code : `#${session.patient_id}`;
   pageTitle(`Session ${id} · ${code}`);
   const note = h("p", { class: "saved", role: "status" });
@@ -46,17 +47,19 @@ export async function render(main, params) {
     summary(record),
     h("h2", {}, "Metrics"),
     metricsTable(record.metrics),
+    h("h2", { id: "events-h" }, "Events"),
+    timelineList(events),
     h("h2", {}, "Telemetry"),
     telemetry
       ? h(
           "p",
           { class: "hint" },
-          `${telemetry.rows} samples at 100 Hz${telemetry.step > 1 ? ` (every ${telemetry.step}th plotted)` : ""}. Drag across a plot to zoom; double-click to reset.`,
+          `${telemetry.rows} samples at 100 Hz${telemetry.step > 1 ? ` (every ${telemetry.step}th plotted)` : ""}. Vertical lines mark the events (red: safety stops). Drag across a plot to zoom; double-click to reset.`,
         )
       : h("p", { class: "empty" }, telemetryError || "No telemetry."),
     plots,
   );
-  const destroy = recordPlots(plots, telemetry);
+  const destroy = recordPlots(plots, telemetry, { events });
   window.exorehab.plotUpdates += 1;
   return destroy;
 }

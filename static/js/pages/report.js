@@ -4,12 +4,13 @@
 import { currentUser } from "../api.js";
 import { clear, h } from "../dom.js";
 import { describePlan, metricsTable, recordPage, recordPlots, summary } from "../record.js";
+import { timelineList } from "../timeline.js";
 
 export async function render(main, params) {
   const id = Number(params.id);
   const record = await recordPage(main, id, `Report, session ${id}`);
   if (record === null) return;
-  const { session, patient, names, telemetry, telemetryError } = record;
+  const { session, patient, names, events, telemetry, telemetryError } = record;
   const code = patient ? patient.code : `#${session.patient_id}`;
   const user = currentUser();
   const printed = new Date().toLocaleString(undefined, { dateStyle: "medium", timeStyle: "short" });
@@ -37,14 +38,18 @@ export async function render(main, params) {
       summary(record),
       h("h2", {}, "Metrics"),
       metricsTable(record.metrics),
+      h("h2", {}, "Events"),
+      timelineList(events),
       h("h2", {}, "Telemetry"),
-      telemetry ? null : h("p", { class: "empty" }, telemetryError || "No telemetry."),
+      telemetry
+        ? h("p", { class: "hint" }, "Vertical lines mark the events (red: safety stops).")
+        : h("p", { class: "empty" }, telemetryError || "No telemetry."),
       plots,
       patient && patient.notes ? h("section", {}, h("h2", {}, "Notes"), h("p", { class: "notes" }, patient.notes)) : null,
     ),
   );
   document.body.classList.add("printing-report");
-  const destroy = recordPlots(plots, telemetry, { height: 130 });
+  const destroy = recordPlots(plots, telemetry, { height: 130, events });
   return () => {
     document.body.classList.remove("printing-report");
     destroy();

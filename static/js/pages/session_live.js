@@ -19,6 +19,7 @@ import {
 } from "../dom.js";
 import { noteState, setLatched, watchFrame } from "../estop.js";
 import { bandOptions, linesOptions, makePlot, Ring } from "../plots.js";
+import { liveTimeline } from "../timeline.js";
 import { mount3d } from "../view3d.js";
 
 const WINDOW_S = 10;
@@ -114,6 +115,7 @@ export async function render(main, params) {
   );
   const torqueBox = h("div", { id: "torque-plot", class: "plot-box plot-torque", role: "img", "aria-label": "Joint torques" });
   const viewerBox = h("div", { id: "viewer-box", class: "viewer-box" });
+  const eventList = h("ol", { id: "session-events", class: "timeline", "aria-label": "Session events" });
   const plan = session.exercises
     .map((x) => `${names.get(x.exercise_id) || x.exercise_id} × ${x.repetitions} at ${x.speed}`)
     .join(", then ");
@@ -182,17 +184,21 @@ export async function render(main, params) {
         ),
       ),
     ),
+    h("section", { "aria-labelledby": "events-h", class: "events" }, h("h2", { id: "events-h" }, "Events"), eventList),
     dialog,
   );
 
   // ---------------------------------------------------------------- plots
+  // the timeline (timeline.js): listed in words, and a line on the plots at each event
+  const timeline = liveTimeline(id, eventList, { onChange: () => [...errCharts, torqueChart].forEach((c) => c.plot.redraw(false, false)) });
+  const marks = timeline.marks;
   const empty = () => [[], [], [], []];
   const errCharts = errorBoxes.map((box, j) =>
-    makePlot(box, bandOptions({ title: JOINT_TITLES[j], colour: JOINT_COLOURS[j], live: WINDOW_S, height: 150 }), empty()),
+    makePlot(box, bandOptions({ title: JOINT_TITLES[j], colour: JOINT_COLOURS[j], live: WINDOW_S, height: 150, marks }), empty()),
   );
   const torqueChart = makePlot(
     torqueBox,
-    linesOptions({ title: "", labels: JOINT_SHORT, colours: JOINT_COLOURS, unit: "", live: WINDOW_S, height: 210 }),
+    linesOptions({ title: "", labels: JOINT_SHORT, colours: JOINT_COLOURS, unit: "", live: WINDOW_S, height: 210, marks }),
     [[], ...JOINT_SHORT.map(() => [])],
   );
   let alive = true;
@@ -297,6 +303,7 @@ export async function render(main, params) {
       el.state.textContent = st;
       el.state.dataset.state = st;
       document.body.dataset.sessionState = st;
+      timeline.refresh();
     }
     el.stateWords.textContent = STATE_WORDS[st] || "";
     noteState(id, st);
@@ -450,6 +457,7 @@ export async function render(main, params) {
     if (ws) ws.close(1000, "page left");
     for (const c of errCharts) c.destroy();
     torqueChart.destroy();
+    timeline.destroy();
     if (dialog.open) dialog.close();
   };
 }

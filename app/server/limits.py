@@ -1,0 +1,205 @@
+"""Overload guards: the request body limit and the caps on live streams and 3D views.
+
+**Body limit** (:class:`BodyLimitMiddleware`, a pure ASGI middleware): a request body
+larger than ``EXOREHAB_MAX_BODY_BYTES`` (default 1 MiB), or than its endpoint's own
+limit (:data:`ROUTE_BODY_LIMITS`: only the CSV upload needs more), is answered
+``413 {"detail": "..."}`` *before* anything parses it and before authentication (the
+middleware sits outside the routing, where the dependencies that check the token run):
+
+- a ``Content-Length`` over the limit is refused at once, without reading a byte;
+- a body of unknown length (chunked) is counted as the application reads it: the chunk
+  that passes the limit is never handed on, the application's ``receive`` raises
+  :class:`BodyTooLarge` (an ``HTTPException``, so FastAPI's body reader passes it on
+  instead of turning it into a 400), and whatever the application answers then is
+  replaced by the 413. So nothing behind it ever holds more than the limit.
+
+It is installed inside the request-id, security-header and CORS middlewares (none of
+them reads a body), so a 413 carries the same headers, request id and access-log line
+as every other answer; WebSocket and lifespan scopes pass through.
+
+**Caps** (:class:`Slots`): a per-user and a global count of something held open (a
+live stream, a 3D view). ``take(user)`` answers ``None`` (taken; ``give_back`` later)
+or the refusal in words, which the WebSocket endpoints send with close code
+:data:`TOO_MANY` (4429, after HTTP 429) and REST endpoints as a 429.
+
+Imports nothing from the project.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections.abc import Awaitable, Callable, Mapping, MutableMapping
+from typing import Any
+
+from starlette.exceptions import HTTPException
+
+__all__ = [
+    "DEFAULT_MAX_BODY_BYTES",
+    "ROUTE_BODY_LIMITS",
+    "TOO_MANY",
+    "BodyLimitMiddleware",
+    "BodyTooLarge",
+    "Slots",
+]
+
+Scope = MutableMapping[str, Any]
+Message = MutableMapping[str, Any]
+Receive = Callable[[], Awaitable[Message]]
+Send = Callable[[Message], Awaitable[None]]
+ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
+
+DEFAULT_MAX_BODY_BYTES = 1 << 20
+"""1 MiB: a 2000-waypoint custom exercise in full precision is about 0.4 MB."""
+ROUTE_BODY_LIMITS: dict[tuple[str, str], int] = {
+    # the CSV upload: a file of up to 1 MiB (routers.exercises) plus the multipart
+    # framing and the form fields (name ≤ 128, description ≤ 4000 characters)
+    ("POST", "/api/v1/exercises/upload"): (1 << 20) + (64 << 10),
+}
+"""(method, path) → its own body limit [bytes], where an endpoint needs more."""
+TOO_MANY = 4429
+"""WebSocket close code of a refused stream or view: 4000 + HTTP's 429."""
+
+
+class BodyTooLarge(HTTPException):
+    """The request body passed its limit (raised from the application's ``receive``)."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(413, _too_large(limit))
+        self.limit = limit
+
+
+def _too_large(limit: int) -> str:
+    return f"the request body is larger than {limit} bytes ({_mib(limit)}), the limit here"
+
+
+def _mib(n: int) -> str:
+    return f"{n / (1 << 20):.3g} MiB" if n >= 1 << 20 else f"{n / 1024:.3g} KiB"
+
+
+class BodyLimitMiddleware:
+    """413 for a request body over its limit, before it is read (module docstring)."""
+
+    def __init__(
+        self,
+        app: ASGIApp,
+        max_bytes: int = DEFAULT_MAX_BODY_BYTES,
+        routes: Mapping[tuple[str, str], int] | None = None,
+    ) -> None:
+        if max_bytes < 1:
+            raise ValueError(f"max_bytes must be ≥ 1, got {max_bytes}")
+        self.app = app
+        self.max_bytes = max_bytes
+        self.routes = dict(ROUTE_BODY_LIMITS if routes is None else routes)
+
+    def limit_of(self, method: str, path: str) -> int:
+        return self.routes.get((method, path.rstrip("/") or "/"), self.max_bytes)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        limit = self.limit_of(scope.get("method", ""), scope.get("path", ""))
+        length = _content_length(scope)
+        if length is not None and length > limit:
+            await _answer_413(send, limit)  # not a byte of the body read
+            return
+        seen = 0
+        exceeded = False
+        replaced = False
+
+        async def counted() -> Message:
+            nonlocal seen, exceeded
+            if exceeded:
+                raise BodyTooLarge(limit)
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > limit:
+                    exceeded = True
+                    raise BodyTooLarge(limit)  # this chunk goes no further
+            return message
+
+        async def guarded(message: Message) -> None:
+            nonlocal replaced
+            if not exceeded:
+                await send(message)
+            elif message["type"] == "http.response.start" and not replaced:
+                replaced = True
+                await _answer_413(send, limit)  # whatever the app made of it, it is a 413
+
+        try:
+            await self.app(scope, counted, guarded)
+        except BodyTooLarge:
+            if not replaced:
+                await _answer_413(send, limit)
+
+
+def _content_length(scope: Scope) -> int | None:
+    for name, value in scope.get("headers") or ():
+        if name == b"content-length":
+            try:
+                return int(value)
+            except ValueError:
+                return None  # the server refuses a malformed length itself
+    return None
+
+
+async def _answer_413(send: Send, limit: int) -> None:
+    body = json.dumps({"detail": _too_large(limit)}).encode()
+    await send(
+        {
+            "type": "http.response.start",
+            "status": 413,
+            "headers": [
+                (b"content-type", b"application/json"),
+                (b"content-length", str(len(body)).encode()),
+                (b"connection", b"close"),  # the rest of the body is not read
+            ],
+        }
+    )
+    await send({"type": "http.response.body", "body": body})
+
+
+class Slots:
+    """At most ``per_user`` held by one user and ``total`` by everyone (thread-safe).
+
+    ``what`` names the thing in the refusals ("live streams", "3D views").
+    """
+
+    def __init__(self, what: str, per_user: int, total: int) -> None:
+        if per_user < 1 or total < 1:
+            raise ValueError(f"caps must be ≥ 1, got per_user={per_user} total={total}")
+        self.what, self.per_user, self.total = what, per_user, total
+        self._held: dict[Any, int] = {}
+        self._lock = threading.Lock()
+
+    def take(self, user: Any) -> str | None:
+        """Take one for ``user``: ``None`` if taken, else why not (a sentence)."""
+        with self._lock:
+            mine = self._held.get(user, 0)
+            if mine >= self.per_user:
+                return (
+                    f"too many {self.what} open for this user (at most {self.per_user}): "
+                    f"close one and try again"
+                )
+            if sum(self._held.values()) >= self.total:
+                return (
+                    f"too many {self.what} open on this server (at most {self.total}): "
+                    f"try again later"
+                )
+            self._held[user] = mine + 1
+            return None
+
+    def give_back(self, user: Any) -> None:
+        with self._lock:
+            left = self._held.get(user, 0) - 1
+            if left > 0:
+                self._held[user] = left
+            else:
+                self._held.pop(user, None)
+
+    def held(self, user: Any = None) -> int:
+        """How many ``user`` holds (``None``: everyone)."""
+        with self._lock:
+            return sum(self._held.values()) if user is None else self._held.get(user, 0)

@@ -1,0 +1,128 @@
+// A session's timeline (GET /sessions/{id}/events): the events in words for the live
+// view, the history and the report ("12.3 s — Emergency stop pressed by alice"), and
+// the marks the plots draw at each event's session time (plots.js markerPlugin).
+
+import { get } from "./api.js";
+import { clear, h, num } from "./dom.js";
+
+// A safety stop: drawn in red on the plots, counted in the record's summary.
+export const SAFETY_KINDS = new Set(["fault", "estop", "abort"]);
+
+// What happened, and what it means (after "by who").
+const WORDS = {
+  start: ["Started"],
+  pause: ["Paused", "holding the arm"],
+  resume: ["Resumed"],
+  fault: ["Stopped by a safety fault"],
+  estop: ["Emergency stop pressed", "torque off"],
+  rearm: ["Re-armed", "holding still, ready to start"],
+  stop: ["Stopped"],
+  complete: ["Completed"],
+  abort: ["Aborted"],
+};
+
+// One event in plain words, with who did it and why: "Emergency stop pressed by
+// alice: torque off", "Stopped by a safety fault: the elbow moved at …".
+export function eventWords(e) {
+  const [what, meaning] = WORDS[e.kind] || [e.kind];
+  // an e-stop's own reason only repeats "emergency stop pressed: torque off, …"
+  const reason = e.reason && !(e.kind === "estop" && /^emergency stop/i.test(e.reason)) ? e.reason : "";
+  const why = reason || meaning || "";
+  return `${what}${e.who ? ` by ${e.who}` : ""}${why ? `: ${why}` : ""}`;
+}
+
+// When: the session clock when known, else the time of day.
+export function eventTime(e) {
+  if (typeof e.session_t === "number") return `${num(e.session_t, 1)} s`;
+  const at = new Date(e.at);
+  return Number.isNaN(at.getTime()) ? "—" : at.toLocaleTimeString(undefined, { timeStyle: "medium" });
+}
+
+export function eventLine(e) {
+  return `${eventTime(e)} — ${eventWords(e)}`;
+}
+
+// The list items of `events` (oldest first) into `list` (an <ol>).
+export function fillTimeline(list, events) {
+  if (!events || !events.length) {
+    clear(list, h("li", { class: "empty" }, events ? "No events yet." : "The events could not be loaded."));
+    return list;
+  }
+  return clear(
+    list,
+    events.map((e) =>
+      h(
+        "li",
+        { class: SAFETY_KINDS.has(e.kind) ? "event safety" : "event", dataset: { kind: e.kind } },
+        eventLine(e),
+      ),
+    ),
+  );
+}
+
+export function timelineList(events) {
+  return fillTimeline(h("ol", { class: "timeline", "aria-label": "Session events" }), events);
+}
+
+// The plots' marks: one per event that has a session time.
+export function eventMarks(events) {
+  return (events || [])
+    .filter((e) => typeof e.session_t === "number")
+    .map((e) => ({ t: e.session_t, kind: e.kind, safety: SAFETY_KINDS.has(e.kind), label: eventWords(e) }));
+}
+
+// "1 safety fault, 1 emergency stop" (or "none"), for the record's summary.
+export function safetySummary(events) {
+  if (!events) return "—";
+  const count = (kind) => events.filter((e) => e.kind === kind).length;
+  const parts = [];
+  const add = (n, one, many) => n && parts.push(`${n} ${n === 1 ? one : many}`);
+  add(count("fault"), "safety fault", "safety faults");
+  add(count("estop"), "emergency stop", "emergency stops");
+  add(count("abort"), "abort", "aborts");
+  return parts.length ? parts.join(", ") : "none";
+}
+
+export async function loadEvents(id) {
+  return (await get(`/sessions/${id}/events`)).events;
+}
+
+// The live view's timeline: `list` is kept up to date (now, on refresh(), and every
+// few seconds: the runtime's journal reaches the server a little after the state),
+// `marks()` is what the plots draw; `onChange` runs when the events changed.
+export function liveTimeline(id, list, { everyMs = 3000, onChange = null } = {}) {
+  let events = [];
+  let key = "";
+  let alive = true;
+  let inFlight = false;
+  async function refresh() {
+    if (!alive || inFlight) return;
+    inFlight = true;
+    try {
+      const got = await loadEvents(id);
+      const k = got.map((e) => `${e.seq}|${e.at}|${e.kind}`).join(",");
+      if (alive && k !== key) {
+        key = k;
+        events = got;
+        fillTimeline(list, events);
+        if (onChange) onChange(events);
+      }
+    } catch {
+      // a lost request: the next one will do
+    } finally {
+      inFlight = false;
+    }
+  }
+  fillTimeline(list, events);
+  const timer = setInterval(refresh, everyMs);
+  refresh();
+  return {
+    refresh,
+    marks: () => eventMarks(events),
+    events: () => events,
+    destroy() {
+      alive = false;
+      clearInterval(timer);
+    },
+  };
+}
