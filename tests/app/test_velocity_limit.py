@@ -124,3 +124,65 @@ def test_the_running_mean_does_not_drift(ets: Robot) -> None:
     v = rng.uniform(-85.0, 85.0, 20003)
     assert _feed(safety, v) is None
     assert math.degrees(safety.velocity_estimate[ELBOW]) == pytest.approx(v[-10:].mean(), abs=1e-9)
+
+
+# ---------------------------------------------------------------- on the simulated arm
+Q_LOW = np.radians([0.0, 40.0, 0.0, 30.0, 0.0, 0.0, 0.0])
+
+
+def _arm(robot: Robot, noise: float, disturbances=()):  # type: ignore[no-untyped-def]
+    from app.runner import ControlLoop
+    from plant import PatientProfile, SimConfig, SimulatedPlant
+
+    from .conftest import FnRef, PDGravity
+
+    speed = math.radians(REF_DEG_S)
+
+    def ramp(t: float, s: JointState):  # type: ignore[no-untyped-def]
+        from control.base import RefSample
+
+        q, qd = Q_LOW.copy(), np.zeros(7)
+        q[ELBOW] += speed * min(t, 1.0)
+        qd[ELBOW] = speed if t < 1.0 else 0.0
+        return RefSample(q, qd, np.zeros(7))
+
+    cfg = SimConfig(noise_std_rad=noise, seed=2)
+    plant = SimulatedPlant(robot, cfg, PatientProfile(), disturbances, q0=Q_LOW)
+    safety = Safety(SafetyConfig.for_robot(robot), robot, DT)
+    loop = ControlLoop(plant, PDGravity(robot), FnRef(ramp), safety=safety)
+    loop.start()
+    return loop, plant, safety
+
+
+def test_a_noisy_encoder_on_a_validated_movement_does_not_fault(ets: Robot) -> None:
+    """Encoder noise (σ 0.2 mrad, ~8 counts) on a 67.5°/s elbow movement: single samples
+    read up to ~97°/s while the arm itself stays under 90°/s."""
+    loop, plant, safety = _arm(ets, noise=2e-4)
+    limit = ets.velocity_limit[ELBOW]
+    over, true_max = 0, 0.0
+    for _ in range(1200):
+        loop.cycle()
+        assert loop.last_state is not None
+        over += int(abs(loop.last_state.qd[ELBOW]) > limit)
+        true_max = max(true_max, abs(plant.qd[ELBOW]))
+    assert over >= 1  # a one-sample check would have faulted
+    assert true_max < limit  # and the arm never went over the limit
+    assert safety.ok, safety.fault
+
+
+def test_a_real_overspeed_of_the_arm_faults_within_20_ms(ets: Robot) -> None:
+    from plant import Push
+
+    shove = Push(0.3, 0.4, [0, 0, 0, 60.0, 0, 0, 0], ramp=0.01)  # a strong pull on the elbow
+    loop, plant, safety = _arm(ets, noise=0.0, disturbances=[shove])
+    limit = ets.velocity_limit[ELBOW]
+    t_over = None
+    for _ in range(1500):
+        loop.cycle()
+        if t_over is None and abs(plant.qd[ELBOW]) > limit:
+            t_over = loop.t
+        if safety.fault is not None:
+            break
+    assert t_over is not None, "the push did not drive the elbow over the limit"
+    assert safety.fault is not None and safety.fault.code is FaultCode.VELOCITY_LIMIT
+    assert safety.fault.t - t_over <= 0.020
