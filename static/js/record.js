@@ -132,7 +132,8 @@ export function summary(record) {
     ["Plant", session.plant.kind === "hardware" ? `robot ${session.plant.host}:${session.plant.port}` : "simulated arm"],
     ["Duration", metrics && metrics.duration_s != null ? `${num(metrics.duration_s, 1)} s` : "—"],
     ["Repetitions done", metrics ? String(metrics.repetitions_done) : "—"],
-    ["Fault", session.fault || "none"],
+    // the latest fault of the whole session: a re-arm since does not erase it
+    ["Last fault", session.last_fault || session.fault || "none"],
     ["Safety stops during the session", safetySummary(events)],
   ];
   return h(

@@ -275,9 +275,12 @@ def test_a_fault_then_rearm_and_stop_keeps_the_fault(app, client, team: Team) ->
     ]
     assert got[1]["reason"] == FAULT and got[1]["session_t"] == 2.0
     assert [e["seq"] for e in got] == [1, 2, 3, 4, 5]
-    # the row's fault moved forward to the fault and the re-arm did not erase it
+    # the row's fault moved forward to the fault and the re-arm did not erase it (the
+    # API shows it as the session's last fault; its "fault" is what holds it now)
+    with app.state.sessionmaker() as db:
+        assert db.get(TherapySession, sid).fault == FAULT
     r = client.get(f"/api/v1/sessions/{sid}", headers=team.alice.headers)
-    assert r.json()["fault"] == FAULT
+    assert r.json()["last_fault"] == FAULT
 
 
 def test_the_rows_fault_moves_forward_only(app, client, team: Team) -> None:
