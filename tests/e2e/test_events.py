@@ -110,6 +110,9 @@ def test_the_timeline_is_listed_and_marked_on_the_plots(ui: Tab, api: Api, serve
     assert ours == sorted(ours), lines  # oldest first
     # the re-arm did not erase the fault: the summary counts both safety stops
     expect(page.locator(".summary")).to_contain_text("1 safety fault, 1 emergency stop")
+    expect(page.locator(".summary")).to_contain_text(  # the last of them, kept
+        "Last fault" + "emergency stop pressed: torque off, latched until re-armed"
+    )
     _markers_everywhere(ui, "section.record", 3)
     ARTIFACTS.mkdir(parents=True, exist_ok=True)  # for a look at the lines
     page.screenshot(path=str(ARTIFACTS / f"{ui.name}-history.png"), full_page=True)
