@@ -56,6 +56,13 @@ class Journal:
         self.seq = 0
         for entry in self._read():
             self.seq = max(self.seq, int(entry.get("seq", 0)))
+        if path.stat().st_size:
+            with open(path, "rb") as f:
+                f.seek(-1, os.SEEK_END)
+                torn = f.read(1) != b"\n"
+            if torn:  # a crash mid-write: end that line, or the next entry would join it
+                self._f.write("\n")
+                self._f.flush()
         self._lock = threading.Lock()
         self._dirty = threading.Event()
         self._closed = False

@@ -233,8 +233,10 @@ class SessionProcess:
         """Torque off and end the process."""
         with contextlib.suppress(Exception):
             if self.proc.is_alive():
-                self.send("estop", who="runtime shutdown")
-                self.send("shutdown")
+                if self.state in ("running", "paused"):  # moving: that is an e-stop
+                    self.pending = {"action": "estop", "who": "runtime shutdown"}
+                    self.send("estop", who="runtime shutdown")
+                self.send("shutdown")  # torque off (braked already otherwise), exit
         self.proc.join(timeout)
         if self.proc.is_alive():
             self.proc.kill()

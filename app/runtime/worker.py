@@ -17,8 +17,9 @@ ends; a later ``rearm`` starts a new one where the arm is. Braked frames are rec
 for ``BRAKED_RECORD_S`` after torque off only: the record covers the exercise and its
 stop, not the linger.
 
-Heartbeat: the server sends ``hb`` every 100 ms. If none arrives for
-``heartbeat_timeout_s``, or the pipe breaks (the server died), the process turns
+Heartbeat: the runtime supervisor (``app.runtime.supervisor``) sends ``hb`` every
+100 ms. If none arrives for ``heartbeat_timeout_s``, or the pipe breaks (the
+supervisor died), the process turns
 torque off at once and exits: motion never outlives its supervisor.
 """
 
@@ -48,8 +49,10 @@ from plant import JointState, Lifecycle, PatientProfile, SimConfig, SimulatedPla
 from ..runner import ControlLoop, FastClock, RealtimeClock
 from ..safety import FaultCode, Safety, SafetyConfig
 from .cpu import pin
-from .spec import PlanItem, SessionSpec
+from .plan import item_trajectory
+from .spec import SessionSpec
 from .telemetry import FrameRing
+from .watch import Watchdog
 
 __all__ = ["STATES", "main"]
 
@@ -61,20 +64,6 @@ STATUS_EVERY_S = 0.05
 BRAKED_RECORD_S = 1.0  # [s] braked frames recorded after torque off (the stop is visible)
 
 
-def build_trajectory(item: PlanItem, robot: Any) -> Trajectory:
-    """One plan item's whole reference (repetitions at speed), from code or its definition."""
-    from app.server.exercises import Entry, builtin_specs, session_trajectory
-    from app.server.models import Exercise
-
-    if item.definition is None:
-        entry = Entry(item.exercise_id, spec=builtin_specs()[item.exercise_id])
-    else:
-        entry = Entry(
-            item.exercise_id, row=Exercise(slug=item.exercise_id, definition=item.definition)
-        )
-    return session_trajectory(entry, robot, item.speed, item.repetitions)
-
-
 class SessionReference:
     """The session's reference: approach + plan, played by the mode; pause and hold.
 
@@ -83,7 +72,7 @@ class SessionReference:
 
     def __init__(self, spec: SessionSpec, robot: Any, limits: Limits, dt: float) -> None:
         self.spec, self.robot, self.limits, self.dt = spec, robot, limits, dt
-        self.items = [build_trajectory(it, robot) for it in spec.plan]
+        self.items = [item_trajectory(it, robot) for it in spec.plan]
         self.mode: Any = None
         self.segments: list[tuple[float, float, int, float]] = []  # start, end, item, cycle
         self.duration = 0.0
@@ -241,7 +230,7 @@ class Worker:
         self.session_t = 0.0  # [s] the session's own clock: frame times, monotonic
         self.t_base = 0.0
         self.started = False
-        self._last_hb = time.monotonic()
+        self.heartbeat = Watchdog(spec.heartbeat_timeout_s)  # the supervisor's 100 ms beat
         self._last_status = 0.0
         self._exit = False
         self._braked_since: float | None = None  # monotonic [s]: stopped/faulted since
@@ -259,7 +248,7 @@ class Worker:
         cmd = msg.get("cmd")
         t = self.loop.t
         if cmd == "hb":
-            self._last_hb = time.monotonic()
+            self.heartbeat.feed()
         elif cmd == "start" and self.state == "armed":
             self.safety.reset()
             self.metrics.reset()
@@ -294,6 +283,10 @@ class Worker:
             self.latched = True
             self.fault = "emergency stop pressed: torque off, latched until re-armed"
             self._set("stopped")
+        elif cmd == "protective_stop" and self.state in ("running", "paused"):
+            # the runtime lost the dashboard (gone, or silent past its timeout): the
+            # safety layer's protective stop — hold where the arm is, then torque off
+            self.safety.trip(FaultCode.SUPERVISOR, str(msg.get("reason")), t, hold=True)
         elif cmd == "rearm" and self.state in ("stopped", "faulted"):
             self.safety.rearm()
             self.latched = False
@@ -433,13 +426,13 @@ class Worker:
     def run(self) -> None:
         self._set("armed")
         self._send_status(force=True)
-        timeout = self.spec.heartbeat_timeout_s
+        self.heartbeat.feed()
         try:
             while not self._exit:
                 while self.conn.poll():
                     self.handle(self.conn.recv())
-                if time.monotonic() - self._last_hb > timeout:
-                    self._lost("the server stopped answering (heartbeat lost)")
+                if self.heartbeat.expired:
+                    self._lost("the control runtime stopped answering (heartbeat lost)")
                     return
                 self.tick()
                 self._send_status()

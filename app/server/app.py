@@ -66,10 +66,21 @@ class Runtime(Protocol):
 
 
 def _start_runtime(app: FastAPI) -> None:
-    """HOOK for the control runtime and viser: start them here (after the database)."""
+    """Start the control runtime (its own process: ``app.runtime.supervisor``) and the
+    3D views, after the database. The runtime's events are written to the database by
+    ``runtime_sync.RuntimeSync`` (subscribed first, so none is missed); then sessions a
+    crash left live are caught up from the runtime's journal and marked ``aborted``."""
     runtime: Runtime | None = app.state.runtime
     if runtime is not None:
+        from ..runtime.manager import RuntimeManager
+        from .runtime_sync import RuntimeSync
+
+        sync = None
+        if isinstance(runtime, RuntimeManager):
+            sync = app.state.runtime_sync = RuntimeSync(runtime, app.state.sessionmaker)
         runtime.start()
+        if sync is not None:
+            sync.recover()
     app.state.viewer.start()  # the 3D views (app.viewer): none exists until watched
 
 

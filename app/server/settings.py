@@ -104,6 +104,31 @@ class Settings(BaseSettings):
         description="The CPU of the 1 kHz control loops: off (the scheduler decides), auto "
         "(the last one; the server keeps to the others), or a CPU number (app.runtime.cpu).",
     )
+    web_timeout_s: float = Field(
+        default=2.0,
+        ge=0.5,
+        le=60.0,
+        description="The control runtime makes a protective stop of every moving session when "
+        "the dashboard server is silent this long (or gone); a shorter stall faults nothing.",
+    )
+    estop_host: str = Field(
+        default="127.0.0.1",
+        description="Address of the control runtime's own e-stop listener (app.runtime.estop).",
+    )
+    estop_port: int = Field(
+        default=0,
+        ge=0,
+        le=65535,
+        description="Port of the e-stop listener; 0 picks a free one (the dashboard learns "
+        "it from each session's estop_url).",
+    )
+    estop_public_url: str = Field(
+        default="",
+        max_length=300,
+        description="The e-stop listener as browsers reach it: empty for "
+        "http://<estop_host>:<estop_port>; '/' when the proxy routes /estop/* to it on the "
+        "dashboard's own origin (compose); or a full URL such as https://robot-pc:8443.",
+    )
     content_security_policy: str = Field(
         default="",
         description="Overrides the Content-Security-Policy header (empty: the built-in one).",

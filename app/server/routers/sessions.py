@@ -36,10 +36,17 @@ from control.controllers import CONTROLLER_NAMES
 from control.gains import default_gains, with_overrides
 from control.trajectories import TrajectoryError
 
-from ...runtime.manager import ACTIONS, RuntimeManager, RuntimeUnavailable, loop_health
+from ...runtime.manager import (
+    ACTIONS,
+    IllegalTransition,
+    LeaseConflict,
+    RuntimeManager,
+    RuntimeUnavailable,
+    loop_health,
+)
 from ...runtime.spec import PlanItem, SessionSpec
+from ...runtime.states import STATES
 from ...runtime.telemetry import GROUPS, read_telemetry
-from ...runtime.worker import STATES
 from .. import audit
 from .. import exercises as ex
 from ..models import Patient, TherapySession, User
@@ -90,7 +97,10 @@ class SessionPublic(BaseModel):
     plant: dict[str, Any]
     clock: str
     state: str
-    fault: str | None
+    fault: str | None  # what holds the session now (faulted, aborted, e-stopped), in words
+    # the latest fault of its whole history, never erased by a re-arm (the timeline,
+    # GET /sessions/{id}/events, has every one)
+    last_fault: str | None = None
     progress: float
     exercise_index: int
     repetition: int
@@ -101,6 +111,9 @@ class SessionPublic(BaseModel):
     live: bool = False
     latched: bool = False  # e-stopped: only an explicit re-arm clears it
     control_pid: int | None = None  # the session's control process, while it lives
+    # where STOP goes: the control runtime's own listener (app.runtime.estop), not this
+    # server; POST {"token": …} as text/plain, or with an Authorization header
+    estop_url: str | None = None
 
 
 def _runtime(request: Request) -> RuntimeManager:
@@ -126,11 +139,23 @@ OwnedSession = Annotated[TherapySession, Depends(owned_session)]
 def _public(row: TherapySession, rt: RuntimeManager | None) -> SessionPublic:
     out = SessionPublic.model_validate(row)
     out.latched = bool((row.loop_health or {}).get("latched", False))  # the last one known
-    proc = rt.get(row.id) if rt is not None else None
-    if proc is not None and proc.proc.is_alive():
+    out.last_fault = row.fault
+    if row.state not in ("faulted", "aborted") and not out.latched:
+        out.fault = None  # re-armed since: the fault is history (last_fault, the timeline)
+    if rt is not None:
+        out.estop_url = rt.estop_url(row.id)
+    known = rt.get(row.id) if rt is not None else None
+    proc = rt.live(row.id) if rt is not None else None
+    if proc is None and known is not None and known.ended.is_set():
+        # its process ended just now: its last status is newer than the row, which the
+        # runtime's events reach a moment later (app.server.runtime_sync)
+        out.state = known.state
+        out.fault = known.status.get("fault", out.fault)
+        out.latched = bool(known.status.get("latched", out.latched))
+    if proc is not None:
         st = proc.status
         out.live = True
-        out.control_pid = proc.proc.pid
+        out.control_pid = proc.pid
         out.state = proc.state
         out.fault = st.get("fault", out.fault)
         out.latched = bool(st.get("latched", False))
@@ -283,11 +308,13 @@ def _spec(
 def act(
     row: OwnedSession, action: str, user: CurrentUser, db: SessionDep, rt: RuntimeDep
 ) -> SessionPublic:
+    """One action, relayed to the control runtime, which serialises actions per session
+    and makes them idempotent (concurrent starts: one control process, every answer the
+    running session). The runtime's own checks win over this one (its state is fresh)."""
     if action not in ACTIONS:
         raise HTTPException(404, f"unknown action {action!r}; actions: {', '.join(ACTIONS)}")
-    proc = rt.get(row.id)
-    live = proc is not None and proc.proc.is_alive()
-    state = proc.state if live and proc is not None else row.state
+    proc = rt.live(row.id)
+    state = proc.state if proc is not None else row.state
     if state not in ACTIONS[action]:
         raise HTTPException(
             409,
@@ -296,16 +323,17 @@ def act(
         )
     audit.record(db, user, f"session.{action}", f"session:{row.id}", {"from": state})
     db.commit()
+    who, uid = user.username, user.id
     try:
-        if action == "estop" and not live:
-            pass  # nothing is moving: recorded, nothing to stop
-        elif action in ("start", "rearm") and not live:
+        if action in ("start", "rearm") and proc is None:
             last_q = (row.loop_health or {}).get("q")
-            rt.launch(_spec(row, db, user, rt, last_q))
-            if action == "start":
-                rt.command(row.id, "start", user.username)
+            rt.launch(_spec(row, db, user, rt, last_q), action, state, who=who, user_id=uid)
+        elif action == "estop" or proc is not None:
+            rt.command(row.id, action, who=who, user_id=uid)  # estop: whatever the state
         else:
-            rt.command(row.id, action, user.username)
+            raise RuntimeUnavailable("the session has no live control process")
+    except (IllegalTransition, LeaseConflict) as exc:
+        raise HTTPException(409, str(exc)) from None
     except RuntimeUnavailable as exc:
         raise HTTPException(
             503, f"the control runtime could not {action} the session: {exc}"
@@ -317,7 +345,7 @@ def act(
 @router.get("/{session_id}/metrics")
 def session_metrics(row: OwnedSession, request: Request) -> dict[str, Any]:
     rt = request.app.state.runtime
-    proc = rt.get(row.id) if isinstance(rt, RuntimeManager) else None
+    proc = rt.live(row.id) if isinstance(rt, RuntimeManager) else None
     m = (
         proc.status.get("metrics")
         if proc is not None and proc.status.get("metrics")
