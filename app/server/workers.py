@@ -20,6 +20,15 @@ calling thread (a sync endpoint's, from the threadpool) waits without the GIL.
 - What crosses to a worker must pickle: module-level functions, plain data, numpy
   arrays, frozen dataclasses; exceptions come back as raised.
 
+Measured (``.venv/bin/python tests/server/bench_heavy_checks.py 0`` vs ``… 1``: one
+2000-waypoint, 600 s exercise POSTed to a uvicorn in the same process, 2-core VM
+shared with other work, load average 8–15): the web process's own CPU per POST, i.e.
+GIL time taken from its event loop, was 784–964 ms inline and 64–224 ms with a worker
+(the rest of that is the in-process client encoding the 0.2 MB body). ``/healthz``
+during the POST: inline p99 26–207 ms, max 28–547 ms; with a worker p99 10–204 ms, max
+17–402 ms — on a machine this loaded the latencies are the host's, not a figure of the
+change; the CPU figure is.
+
 Imports nothing from the project.
 """
 

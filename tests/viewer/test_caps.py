@@ -28,7 +28,7 @@ def settings(tmp_path, database_url: str) -> Settings:
 
 
 @pytest.fixture
-def served(settings, client) -> Iterator[tuple[str, Any]]:  # noqa: ARG001  (users, schema)
+def served(settings, client) -> Iterator[tuple[str, Any]]:
     """A second app (previews only: no control runtime) on the same database, under
     uvicorn on 127.0.0.1; yields its address and its app."""
     with socket.socket() as s:
@@ -60,9 +60,11 @@ def _open(stack: ExitStack, host: str, exercise: str, actor) -> None:
 
 def _refused(host: str, exercise: str, actor) -> tuple[int, str]:
     url = f"ws://{host}/api/v1/exercises/{exercise}/viser?token={_token(actor)}"
-    with wsc.connect(url, subprotocols=[subprotocol()], open_timeout=20) as ws:
-        with pytest.raises(ConnectionClosed) as info:
-            ws.recv(timeout=20)
+    with (
+        wsc.connect(url, subprotocols=[subprotocol()], open_timeout=20) as ws,
+        pytest.raises(ConnectionClosed) as info,
+    ):
+        ws.recv(timeout=20)
     assert info.value.rcvd is not None
     return info.value.rcvd.code, info.value.rcvd.reason
 
@@ -78,7 +80,9 @@ def test_one_user_cannot_use_up_everyones_views(served, team) -> None:
     host, app = served
     hub = app.state.viewer
     http = httpx.Client(base_url=f"http://{host}", timeout=30)
-    ids = [e["id"] for e in http.get("/api/v1/exercises", headers=team.alice.headers).json()["items"]]
+    ids = [
+        e["id"] for e in http.get("/api/v1/exercises", headers=team.alice.headers).json()["items"]
+    ]
     assert len(ids) >= 4
     a, b, c, d = ids[:4]
     alice, bob = str(team.alice.id), str(team.bob.id)
