@@ -14,8 +14,6 @@ import pytest
 import uvicorn
 import zstandard
 
-from app.server import create_app
-
 from ..server.conftest import (  # noqa: F401  (fixtures)
     _no_exorehab_environment,
     app,
@@ -37,14 +35,16 @@ def decode(frame: bytes) -> list[dict[str, Any]]:
 
 
 @pytest.fixture
-def live(settings, client) -> Iterator[str]:  # noqa: F811  (the fixtures above)
-    """A second app on the same database, served by uvicorn on a free 127.0.0.1 port
-    (``client``'s app made the users); yields ``127.0.0.1:<port>``."""
+def live(client) -> Iterator[str]:  # noqa: F811  (the fixtures above)
+    """``client``'s app (its runtime, users, database) also served by uvicorn on a free
+    127.0.0.1 port, without a second lifespan: a second app on the same data directory
+    would start a second runtime, which the journal's lock refuses (one runtime per data
+    directory); yields ``127.0.0.1:<port>``."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     server = uvicorn.Server(
-        uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning")
+        uvicorn.Config(client.app, host="127.0.0.1", port=port, log_level="warning", lifespan="off")
     )
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
