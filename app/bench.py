@@ -133,12 +133,20 @@ def _bench_link() -> dict[str, object]:
     return bench_link()
 
 
+def _bench_browser() -> dict[str, object]:
+    """See :mod:`app.bench_browser` (STOP click → server receipt in headless Chromium)."""
+    from .bench_browser import bench_browser
+
+    return bench_browser()
+
+
 SECTIONS: dict[str, Callable[[], dict[str, object]]] = {
     "plant": bench_plant,  # type: ignore[dict-item]
     "control": bench_control,
     "runtime": _bench_runtime,
     "link": _bench_link,
     "viewer": _bench_viewer,
+    "browser": _bench_browser,
 }
 
 

@@ -22,6 +22,15 @@
   installed viser, so the app passes a function that computes them
   (``SecurityHeadersMiddleware(viser_csp=...)``); without one, ``/viser/`` gets the
   strict ``CSP`` like everything else.
+- **STOP on another origin** (issue 10): the dashboard posts STOP to the session's
+  ``estop_url``, the control runtime's own listener. When that URL is absolute (its own
+  host or port: ``http://127.0.0.1:8001/estop/12``), the page's ``connect-src`` must
+  allow that origin: :func:`csp` builds the policy with extra connect origins
+  (:func:`origin_of` turns a URL into one), and the middleware's ``connect_extra`` is a
+  function asked on every answer (the listener may bind its port after the app is
+  made); its origins join ``connect-src`` of every page but ``/docs`` and ``/viser/``.
+  A relative ``estop_url`` (``/estop/12`` behind the proxy) needs nothing. An explicit
+  ``EXOREHAB_CONTENT_SECURITY_POLICY`` is taken as written.
 - No ``Strict-Transport-Security`` here: the server speaks plain HTTP behind the TLS
   proxy, which sets it (``deploy/Caddyfile``).
 
@@ -33,10 +42,21 @@ Imports nothing from the project.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Awaitable, Callable, MutableMapping, Sequence
 from typing import Any
+from urllib.parse import urlsplit
 
-__all__ = ["CSP", "DOCS_CSP", "DOCS_PATHS", "VISER_PATH", "SecurityHeadersMiddleware", "viser_csp"]
+__all__ = [
+    "CSP",
+    "DOCS_CSP",
+    "DOCS_PATHS",
+    "VISER_PATH",
+    "SecurityHeadersMiddleware",
+    "csp",
+    "origin_of",
+    "viser_csp",
+]
 
 CSP = (
     "default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; "
@@ -53,6 +73,44 @@ DOCS_CSP = (
     "frame-ancestors 'none'"
 )
 DOCS_PATHS = ("/docs", "/redoc")
+_ORIGIN = re.compile(r"^(https?)://([A-Za-z0-9.-]+|\[[0-9A-Fa-f:.]+\])(?::([0-9]{1,5}))?$")
+
+
+def origin_of(url: str) -> str | None:
+    """The origin (``scheme://host[:port]``, lower-case, default port dropped) of an
+    absolute ``http(s)`` URL; ``None`` for a relative URL (same origin: nothing to
+    allow). Anything else (another scheme, a CSP-breaking character) is a ``ValueError``."""
+    url = url.strip()
+    if not url or (url.startswith("/") and not url.startswith("//")):
+        return None
+    parts = urlsplit(url)
+    origin = f"{parts.scheme}://{parts.netloc}".lower()
+    m = _ORIGIN.match(origin)
+    if m is None or parts.username or parts.password:
+        raise ValueError(f"not an http(s) origin for the e-stop listener: {url!r}")
+    scheme, host, port = m.groups()
+    if port is None:
+        return origin
+    if not 0 < int(port) <= 65535:
+        raise ValueError(f"bad port in {url!r}")
+    default = {"http": 80, "https": 443}[scheme]
+    return f"{scheme}://{host}" if int(port) == default else f"{scheme}://{host}:{int(port)}"
+
+
+def csp(connect_extra: Sequence[str] = ()) -> str:
+    """``CSP`` with ``connect_extra`` (origins, e.g. ``origin_of(estop_url)``) added to
+    ``connect-src``: the page may POST STOP to the runtime's listener there."""
+    extra = []
+    for origin in connect_extra:
+        if origin_of(origin) != origin:
+            raise ValueError(f"connect_extra takes origins (scheme://host[:port]), got {origin!r}")
+        if origin not in extra:
+            extra.append(origin)
+    if not extra:
+        return CSP
+    return CSP.replace("connect-src 'self';", f"connect-src 'self' {' '.join(extra)};")
+
+
 VISER_PATH = "/viser"
 
 
@@ -90,10 +148,17 @@ _FRAMED = [
 
 class SecurityHeadersMiddleware:
     def __init__(
-        self, app: ASGIApp, csp: str = "", viser_csp: Callable[[], str] | None = None
+        self,
+        app: ASGIApp,
+        csp: str = "",
+        viser_csp: Callable[[], str] | None = None,
+        connect_extra: Callable[[], Sequence[str]] | None = None,
     ) -> None:
         self.app = app
+        self.explicit = bool(csp)  # EXOREHAB_CONTENT_SECURITY_POLICY: taken as written
         self.csp = (csp or CSP).encode()
+        self.connect_extra = connect_extra  # e.g. lambda: [origin of the e-stop listener]
+        self._with_extra: tuple[tuple[str, ...], bytes] = ((), self.csp)
         self.viser_csp = viser_csp  # called on the first /viser/ answer, then kept
         self._viser: bytes | None = None
 
@@ -106,7 +171,7 @@ class SecurityHeadersMiddleware:
         framed = self.viser_csp is not None and (
             path == VISER_PATH or path.startswith(VISER_PATH + "/")
         )
-        csp = DOCS_CSP.encode() if docs else self.csp
+        csp = DOCS_CSP.encode() if docs else self._page_csp()
         fixed = _STATIC
         if framed:
             if self._viser is None and self.viser_csp is not None:
@@ -124,3 +189,11 @@ class SecurityHeadersMiddleware:
             await send(message)
 
         await self.app(scope, receive, send_with_headers)
+
+    def _page_csp(self) -> bytes:
+        if self.explicit or self.connect_extra is None:
+            return self.csp
+        extra = tuple(o for o in self.connect_extra() if o)
+        if extra != self._with_extra[0]:  # built once per value
+            self._with_extra = (extra, csp(extra).encode())
+        return self._with_extra[1]

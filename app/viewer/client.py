@@ -22,6 +22,21 @@ allows, exactly:
   the WebSocket. The share button (an outside tunnel) is hidden by the hub.
 
 The page reads its server from ``?websocket=``: see ``app.viewer.relay`` for the URL.
+
+**What the dashboard adds** (:data:`FRAME_HEAD`, inserted right after ``<head>``; its
+script is hashed like viser's own, so the CSP needs nothing new):
+
+- the dashboard shows the page in a *sandboxed* iframe (``sandbox="allow-scripts"``,
+  no ``allow-same-origin``: an opaque origin, which a site-isolating Chromium renders
+  in its own process, so the 3D view never holds up STOP; see ``static/js/viewer.js``).
+  The parent can no longer listen to the frame's keys, so the frame forwards Escape
+  itself: ``parent.postMessage({exorehab: "escape"}, "*")`` (the message holds nothing
+  secret; the parent checks ``event.source``). viser's ``localStorage`` use (colour
+  scheme, ``LocalStorage*Message``) is in ``try`` blocks and degrades to defaults;
+- CSS that hides viser's own notices and its floating control panel ("Connected" /
+  "Connecting…", collapsed and empty here: the hub adds no controls), which cover
+  the arm. The software-WebGL warning is one of those notices; the dashboard says
+  itself when the live data is lost.
 """
 
 from __future__ import annotations
@@ -35,7 +50,14 @@ from pathlib import Path
 import viser
 import zstandard
 
-__all__ = ["CLIENT_PATH", "client_html", "script_hashes", "subprotocol", "viser_version"]
+__all__ = [
+    "CLIENT_PATH",
+    "FRAME_HEAD",
+    "client_html",
+    "script_hashes",
+    "subprotocol",
+    "viser_version",
+]
 
 CLIENT_PATH = Path(viser.__file__).resolve().parent / "client" / "build" / "index.html"
 
@@ -60,15 +82,30 @@ def subprotocol() -> str:
     return f"viser-v{viser_version()}"
 
 
+FRAME_HEAD = (
+    "<script>/* exorehab: Escape in the 3D view presses STOP (static/js/estop.js) */"
+    'addEventListener("keydown",function(e){if(e.key==="Escape"&&!e.repeat){'
+    'try{parent.postMessage({exorehab:"escape"},"*")}catch(_){}}},true);</script>'
+    "<style>/* exorehab: nothing of viser's own over the arm */"
+    ".mantine-Notifications-root,[data-floating-window]"
+    "{display:none!important}</style>"
+)
+
+
 @cache
 def client_html() -> bytes:
-    """The page, as shipped (read once)."""
+    """The page as shipped, with :data:`FRAME_HEAD` after ``<head>`` (read once)."""
     try:
-        return CLIENT_PATH.read_bytes()
+        html = CLIENT_PATH.read_bytes()
     except OSError as exc:
         raise ClientUnavailable(
             f"viser's client is not installed at {CLIENT_PATH}: {exc}"
         ) from None
+    at = html.find(b"<head>")
+    if at < 0:
+        raise ClientUnavailable("viser's client page has no <head>")
+    at += len(b"<head>")
+    return html[:at] + FRAME_HEAD.encode() + html[at:]
 
 
 def _from_base88(text: str) -> bytes:

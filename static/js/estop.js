@@ -1,6 +1,16 @@
 // The emergency stop: one fixed button (#estop, first in the tab order) that POSTs
-// /sessions/{id}/estop with fetch directly: no other module, no WebSocket and never
-// the 3D view is in its path, so it works when those lag or fail.
+// the stop with fetch directly: no other module, no WebSocket and never the 3D view is
+// in its path, so it works when those lag or fail.
+//
+// Where it goes: the session's `estop_url` (GET /api/v1/sessions/{id}; the control
+// runtime's own listener, which shares nothing with the web process, app/runtime/estop.py),
+// absolute (the listener's own host or port: another origin, allowed by the dashboard's
+// CSP connect-src, app/server/headers.py csp()) or relative (/estop/12 behind the proxy).
+// It is a CORS *simple* request (POST, text/plain, the login token in the body): no
+// preflight round trip before the stop. If the session has no estop_url, or the
+// listener does not confirm (unreachable, refused, an answer that is not a stop), the
+// dashboard's POST /api/v1/sessions/{id}/estop is tried at once: stopping twice is
+// harmless, not stopping is not.
 //
 // It shows while a session is live: on that session's live page (where Escape
 // presses it too) and on every other page until the session is seen to end.
@@ -16,6 +26,62 @@ const help = () => document.getElementById("estop-help");
 const latchedNote = () => document.getElementById("estop-latched");
 
 let target = null; // the session the button stops
+const estopUrls = new Map(); // session id → its estop_url (null: the dashboard's endpoint)
+
+// The live page and the poll report the session resource: keep where its STOP goes.
+export function noteSession(s) {
+  if (!s || !Number.isInteger(s.id)) return;
+  const url = typeof s.estop_url === "string" && s.estop_url ? s.estop_url : null;
+  estopUrls.set(s.id, url);
+}
+
+async function learnEstopUrl(id) {
+  if (estopUrls.has(id)) return;
+  try {
+    const response = await fetch(`${API}/sessions/${id}`, {
+      headers: { Authorization: `Bearer ${token() || ""}`, Accept: "application/json" },
+      cache: "no-store",
+    });
+    if (response.ok) noteSession(await response.json());
+  } catch {
+    // unknown for now: STOP uses the dashboard's endpoint
+  }
+}
+
+async function answer(response) {
+  const body = await response.json().catch(() => null);
+  if (!response.ok) {
+    const why = body && typeof body.detail === "string" ? body.detail : `error ${response.status}`;
+    throw new Error(why);
+  }
+  return body;
+}
+
+// The runtime's listener: a simple request (no preflight), the token in the body.
+async function pressListener(id, url) {
+  const response = await fetch(url, {
+    method: "POST",
+    headers: { "Content-Type": "text/plain" },
+    body: JSON.stringify({ token: token() || "" }),
+    keepalive: true,
+    mode: "cors",
+    credentials: "omit",
+    cache: "no-store",
+  });
+  const body = await answer(response);
+  if (!body || body.state === undefined) throw new Error("the stop listener gave no state");
+  return { ...body, id: Number.isInteger(body.session) ? body.session : id };
+}
+
+async function pressDashboard(id) {
+  const response = await fetch(`${API}/sessions/${id}/estop`, {
+    method: "POST",
+    headers: { Authorization: `Bearer ${token() || ""}`, Accept: "application/json" },
+    keepalive: true,
+    cache: "no-store",
+  });
+  return answer(response);
+}
 let onLivePage = false;
 let pollTimer = null;
 
@@ -60,17 +126,16 @@ export async function press() {
   b.classList.add("pressed");
   help().textContent = "Stopping…";
   try {
-    const response = await fetch(`${API}/sessions/${id}/estop`, {
-      method: "POST",
-      headers: { Authorization: `Bearer ${token() || ""}`, Accept: "application/json" },
-      keepalive: true,
-      cache: "no-store",
-    });
-    const body = await response.json().catch(() => null);
-    if (!response.ok) {
-      const why = body && typeof body.detail === "string" ? body.detail : `error ${response.status}`;
-      throw new Error(why);
+    const url = estopUrls.get(id);
+    let body = null;
+    if (url) {
+      try {
+        body = await pressListener(id, url);
+      } catch (e) {
+        console.warn(`STOP: the e-stop listener did not confirm (${e.message}); trying the dashboard`);
+      }
     }
+    if (body === null) body = await pressDashboard(id);
     help().textContent = body && body.latched ? "Stopped: torque off." : "Stop sent.";
     help().removeAttribute("role");
     setLatched(Boolean(body && (body.latched || body.state === "faulted")));
@@ -87,6 +152,7 @@ export async function press() {
 
 function show(id) {
   target = id;
+  learnEstopUrl(id);
   bar().hidden = false;
   document.body.classList.add("has-estop");
 }
@@ -110,6 +176,7 @@ async function checkStillLive() {
       sessionStorage.removeItem(LIVE_KEY);
     } else if (response.ok) {
       const s = await response.json();
+      noteSession(s);
       noteState(id, s.state);
       setLatched(Boolean(s.latched));
     }
@@ -148,19 +215,23 @@ export function forgetLive() {
   sessionStorage.removeItem(LIVE_KEY);
 }
 
-// Escape inside the 3D view's iframe (same origin) presses STOP too: key events there
-// never reach this document. Re-attached on every load of the frame (viser reloads).
+// Escape inside the 3D view presses STOP too. The view is a sandboxed iframe (opaque
+// origin, its own process: viewer.js), so its key events never reach this document:
+// the frame posts {exorehab: "escape"} (app/viewer/client.py). Only a message whose
+// source is the watched frame's window counts (its origin is "null", so the source is
+// the check); the frame's key events arrive only while it has focus, i.e. on the live
+// page. Watching a new frame drops the old one.
+let watched = null;
+
+function onFrameMessage(event) {
+  if (watched === null || event.source !== watched.contentWindow) return;
+  if (event.origin !== "null" && event.origin !== window.location.origin) return;
+  if (!event.data || event.data.exorehab !== "escape") return;
+  if (onLivePage && target !== null) press().catch(() => {});
+}
+
 export function watchFrame(frame) {
-  if (!frame) return;
-  const attach = () => {
-    try {
-      frame.contentWindow.addEventListener("keydown", onKey, true);
-    } catch (e) {
-      console.warn("STOP: cannot watch keys in the 3D view:", e);
-    }
-  };
-  frame.addEventListener("load", attach);
-  attach();
+  watched = frame || null;
 }
 
 export function installEstop() {
@@ -168,4 +239,5 @@ export function installEstop() {
     press().catch(() => {});
   });
   document.addEventListener("keydown", onKey, true);
+  window.addEventListener("message", onFrameMessage);
 }

@@ -151,7 +151,7 @@ def test_the_viser_page_gets_a_narrow_csp_of_its_own_and_may_be_framed_by_the_or
     assert script[0] == "'self'" and "'unsafe-inline'" not in script
     assert "'unsafe-eval'" not in script and "'wasm-unsafe-eval'" in script
     hashes = [s for s in script if s.startswith("'sha256-")]
-    assert len(hashes) == 2  # viser's loader, and the app script it inserts
+    assert len(hashes) == 3  # viser's loader, the app script it inserts, the Escape forwarder
     assert "http" not in csp and "*" not in csp  # nothing from another host
     assert r.headers["x-content-type-options"] == "nosniff"
 
@@ -167,7 +167,10 @@ def test_the_viser_page_is_the_installed_client_with_its_loader_hash_in_the_csp(
     r = client.get("/viser/")
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
     shipped = Path(viser.__file__).parent / "client" / "build" / "index.html"
-    assert r.content == shipped.read_bytes()
+    from app.viewer.client import FRAME_HEAD
+
+    # the shipped page, with the dashboard's Escape forwarder and notice CSS after <head>
+    assert r.content == shipped.read_bytes().replace(b"<head>", b"<head>" + FRAME_HEAD.encode(), 1)
     loader = re.search(r"<script[^>]*>(.*?)</script>", r.text, re.S)
     assert loader is not None
     digest = base64.b64encode(hashlib.sha256(loader.group(1).encode()).digest()).decode()

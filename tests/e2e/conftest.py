@@ -498,8 +498,7 @@ def viewer_iframe(tab: Tab) -> Any:
 
 
 VIEWER_NODES = """(prefix) => {
-  const f = document.querySelector("#viewer-box iframe#viewer");
-  const m = f && f.contentWindow && f.contentWindow.__viserMutable;
+  const m = window.__viserMutable;
   if (!m) return null;
   const names = Object.keys(m.nodeRefFromName)
     .filter((n) => n.startsWith(prefix) && m.nodeRefFromName[n]);
@@ -507,26 +506,34 @@ VIEWER_NODES = """(prefix) => {
 }"""
 
 
-def arm_nodes(tab: Tab, timeout_ms: int = 60_000) -> list[str]:
-    """Wait for the arm's scene nodes in the viser client; their names.
+def viewer_frame(tab: Tab) -> Any:
+    """The 3D view's frame (Playwright's ``Frame``). The iframe is sandboxed (an opaque
+    origin, its own renderer process where the browser isolates sites), so the page
+    cannot reach into it: the tests evaluate in the frame itself, as the browser's
+    debugger can. The ``Frame`` follows the iframe across its reloads."""
+    handle = viewer_iframe(tab).element_handle()
+    frame = handle.content_frame() if handle is not None else None
+    assert frame is not None, "the 3D view iframe has no frame"
+    return frame
 
-    Polled from the dashboard's page through the iframe's ``contentWindow`` (same
-    origin), so a frame that navigates or is re-created meanwhile is still followed.
-    """
-    viewer_iframe(tab)
-    handle = tab.page.wait_for_function(VIEWER_NODES, arg=ARM_NODE, timeout=timeout_ms)
-    return [str(n) for n in handle.json_value()]
+
+def arm_nodes(tab: Tab, timeout_ms: int = 60_000) -> list[str]:
+    """Wait for the arm's scene nodes in the viser client; their names. Polled with
+    ``Frame.evaluate`` (a bounded loop): ``wait_for_function`` compiles its predicate
+    from a string, which the view's CSP (no ``'unsafe-eval'``) refuses."""
+    frame = viewer_frame(tab)
+    deadline = time.monotonic() + timeout_ms / 1e3
+    while True:
+        names = frame.evaluate(VIEWER_NODES, ARM_NODE)
+        if names:
+            return [str(n) for n in names]
+        assert time.monotonic() < deadline, f"no {ARM_NODE} node in the 3D view"
+        tab.page.wait_for_timeout(200)
 
 
 def in_viewer(tab: Tab, function: str, arg: Any = None) -> Any:
-    """Evaluate ``function(win, arg)`` on the 3D view's window (``win``: the iframe's
-    ``contentWindow``, same origin), from the dashboard's page."""
-    return tab.page.evaluate(
-        "(arg) => { const f = document.querySelector('#viewer-box iframe#viewer');"
-        " if (!f || !f.contentWindow) throw new Error('no 3D view iframe');"
-        f" return ({function})(f.contentWindow, arg); }}",
-        arg,
-    )
+    """Evaluate ``function(win, arg)`` in the 3D view's frame (``win``: its window)."""
+    return viewer_frame(tab).evaluate(f"(arg) => ({function})(window, arg)", arg)
 
 
 def dismiss_viewer_notices(tab: Tab) -> None:

@@ -1,7 +1,8 @@
 """The 3D view in the live page: the arm can be seen, and nothing on screen hands out
 the therapist's login.
 
-The viser client runs in ``#viewer-box`` > ``iframe#viewer`` (same origin, ``/viser/``);
+The viser client runs in ``#viewer-box`` > ``iframe#viewer`` (``/viser/``, sandboxed:
+an opaque origin; the tests evaluate in the frame through Playwright);
 the tests read its scene through ``window.__viserMutable`` (``nodeRefFromName``, the
 camera, the canvas), as viser's own end-to-end tests do. Node names are
 ``app/viewer/scene.py``'s: ``/arm/sphere``, ``/arm/cylinder``, ``/arm/box``.
@@ -11,7 +12,7 @@ from __future__ import annotations
 
 import pytest
 
-from .conftest import Api, Tab, arm_nodes, dismiss_viewer_notices, in_viewer, login, open_live
+from .conftest import Api, Tab, arm_nodes, in_viewer, login, open_live
 
 pytestmark = pytest.mark.e2e
 
@@ -74,14 +75,14 @@ ARM_ON_SCREEN = """(win, prefix) => {
 
 def test_the_3d_arm_is_in_view_and_not_covered(ui: Tab, api: Api) -> None:
     """The arm's parts project inside the viser camera's view, onto a drawn canvas, with
-    nothing of viser's own over them (its control panel; its software-WebGL notice is
-    closed first: only this machine's SwiftShader causes it)."""
+    nothing of viser's own over them: its control panel and its notices (the
+    software-WebGL warning SwiftShader causes here) are hidden by the page the
+    dashboard serves (``app.viewer.client.FRAME_HEAD``), not closed by the test."""
     sid = api.session(api.patient()["id"])
     login(ui)
     open_live(ui, sid)
     arm_nodes(ui)
-    ui.page.wait_for_timeout(500)  # the panel and notices are drawn
-    dismiss_viewer_notices(ui)  # SwiftShader's "software WebGL" notice: a test artefact
+    ui.page.wait_for_timeout(500)  # the panel and notices would be drawn by now
     got = in_viewer(ui, ARM_ON_SCREEN, "/arm/")
     assert got["canvas"][0] > 0 and got["canvas"][1] > 0, got
     assert got["parts"], f"no mesh under /arm/: {got}"

@@ -17,7 +17,7 @@ import {
   pageTitle,
   STATE_WORDS,
 } from "../dom.js";
-import { noteState, setLatched, watchFrame } from "../estop.js";
+import { noteSession, noteState, setLatched, watchFrame } from "../estop.js";
 import { bandOptions, linesOptions, makePlot, Ring } from "../plots.js";
 import { liveTimeline } from "../timeline.js";
 import { mount3d } from "../view3d.js";
@@ -439,7 +439,9 @@ export async function render(main, params) {
   const poll = setInterval(async () => {
     if (busy) return;
     try {
-      apply(await get(`/sessions/${id}`));
+      const s = await get(`/sessions/${id}`);
+      noteSession(s); // where STOP goes (estop_url)
+      apply(s);
     } catch {
       // a lost request: the next one will do
     }
