@@ -24,6 +24,11 @@ services:
       EXOREHAB_DATABASE_PASSWORD_FILE: /run/secrets/db_password
       EXOREHAB_SECRET_KEY_FILE: /run/secrets/token_key
       EXOREHAB_TOKEN_MINUTES: "60"
+      # The control runtime's e-stop listener: the proxy routes /estop/* there, so the
+      # dashboard posts STOP to a relative /estop/<id> on its own origin.
+      EXOREHAB_ESTOP_HOST: 0.0.0.0
+      EXOREHAB_ESTOP_PORT: "8001"
+      EXOREHAB_ESTOP_PUBLIC_URL: /
       # Only the proxy reaches the app: trust its X-Forwarded-For for the client
       # address (login rate limiting per address, the access log).
       FORWARDED_ALLOW_IPS: "*"
@@ -34,6 +39,7 @@ services:
       - appdata:/data
     expose:
       - "8000"
+      - "8001"
     depends_on:
       db:
         condition: service_healthy

@@ -37,3 +37,45 @@ def test_control_never_depends_on_python_control() -> None:
     assert (
         '"control' not in text.split("[project.optional-dependencies]")[0].split("dependencies")[1]
     )
+
+
+def _absolute_imports(path: Path) -> set[str]:
+    """Every module ``path`` imports, relative imports resolved (``app.server.db``…)."""
+    package = ".".join(path.relative_to(ROOT).with_suffix("").parts[:-1])
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = package.split(".")[: len(package.split(".")) - node.level + 1]
+            prefix = ".".join(base) if node.level else ""
+            mod = ".".join(p for p in (prefix, node.module or "") if p)
+            out.add(mod)
+            out |= {f"{mod}.{a.name}" for a in node.names}
+    return out
+
+
+@pytest.mark.parametrize(
+    ("inner", "forbidden"),
+    [
+        # the runtime knows nothing of the web server, its database or the 3D views
+        (
+            "app/runtime",
+            ("app.server", "app.viewer", "fastapi", "starlette", "sqlalchemy", "viser"),
+        ),
+        # the safety layer sits between controller and plant, independent of both
+        ("app/safety.py", ("app.server", "app.viewer", "app.runtime", "control")),
+    ],
+)
+def test_inner_layers_of_app_import_nothing_of_the_outer(inner: str, forbidden) -> None:
+    root = ROOT / inner
+    files = [root] if root.is_file() else sorted(root.rglob("*.py"))
+    bad = {
+        str(p.relative_to(ROOT)): sorted(
+            m
+            for m in _absolute_imports(p)
+            if any(m == f or m.startswith(f + ".") for f in forbidden)
+        )
+        for p in files
+    }
+    assert {k: v for k, v in bad.items() if v} == {}

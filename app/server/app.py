@@ -34,9 +34,10 @@ from fastapi.responses import JSONResponse, Response
 from sqlalchemy import text
 from sqlalchemy.exc import SQLAlchemyError
 
+from ..runtime.manager import RuntimeManager as _RuntimeManager
 from . import errors, migrate, workers
 from .db import make_engine, make_sessionmaker
-from .headers import SecurityHeadersMiddleware
+from .headers import SecurityHeadersMiddleware, origin_of
 from .limits import BodyLimitMiddleware, Slots
 from .logs import REQUEST_ID_HEADER, RequestIdMiddleware
 from .metrics import CONTENT_TYPE, Metrics
@@ -126,9 +127,7 @@ def create_app(
     """
     settings = settings if settings is not None else Settings()
     if runtime is _DEFAULT_RUNTIME:
-        from ..runtime.manager import RuntimeManager
-
-        runtime = RuntimeManager(settings)
+        runtime = _RuntimeManager(settings)
     app = FastAPI(
         title="exorehab",
         summary="Robot-assisted upper-limb rehabilitation: patients, exercises, sessions.",
@@ -155,6 +154,11 @@ def create_app(
         SecurityHeadersMiddleware,
         csp=settings.content_security_policy,
         viser_csp=viser_csp_of_client,
+        # the page may post STOP to the runtime's own listener (another origin unless
+        # the proxy routes /estop/ on this one); its port is known once the runtime runs
+        connect_extra=(lambda: _estop_origins(runtime))
+        if isinstance(runtime, _RuntimeManager)
+        else None,
     )
     if settings.cors_origins:
         app.add_middleware(
@@ -173,6 +177,14 @@ def create_app(
     app.include_router(relay.page_router)  # /viser/: viser's client page
     mount_ui(app, settings.static_dir)  # the browser UI at /: what no route answers, not /api
     return app
+
+
+def _estop_origins(runtime: _RuntimeManager) -> list[str]:
+    """The e-stop listener's origin, for the page's CSP (none while its port is unknown)."""
+    if not runtime.estop_port and not runtime.settings.estop_public_url:
+        return []
+    origin = origin_of(runtime.estop_url(0))
+    return [origin] if origin else []
 
 
 _probes = APIRouter(tags=["health"])

@@ -71,6 +71,8 @@ class _RuntimeCollector(Collector):
         n_active = 0
         sessions = dict(getattr(rt, "sessions", {}) or {})
         for sid, proc in sessions.items():
+            if not getattr(proc, "alive", False):
+                continue  # its control process has ended: its last figures are in the database
             if proc.state in ("armed", "running", "paused"):
                 n_active += 1
             loop = (proc.status or {}).get("loop")

@@ -27,9 +27,13 @@ def test_metrics_show_lateness_own_cost_misses_and_rate() -> None:
         t += 1e-3 if k != 1500 else 8e-3
         st.record(late, 1.2e-4, t)
     loop = st.health(1e-3, t)
-    proc = SimpleNamespace(state="paused", status={"loop": loop})
-    old = SimpleNamespace(state="stopped", status={"loop": {"cycles": 5, "missed_deadlines": 0}})
-    rt = SimpleNamespace(sessions={7: proc, 8: old}, faults_total=0, estops_total=0)
+    proc = SimpleNamespace(state="paused", alive=True, status={"loop": loop})
+    old = SimpleNamespace(
+        state="stopped", alive=True, status={"loop": {"cycles": 5, "missed_deadlines": 0}}
+    )
+    # a session whose control process ended (the runtime died under it): not live
+    gone = SimpleNamespace(state="running", alive=False, status={"loop": loop})
+    rt = SimpleNamespace(sessions={7: proc, 8: old, 9: gone}, faults_total=0, estops_total=0)
     text = Metrics(SimpleNamespace(runtime=rt)).render().decode()
     sid = '{quantile="1",session="7"}'
     assert _value(text, "exorehab_loop_lateness_microseconds", sid) == 7500.0
@@ -42,3 +46,4 @@ def test_metrics_show_lateness_own_cost_misses_and_rate() -> None:
     # an older record without the new figures is shown for what it has
     assert _value(text, "exorehab_loop_cycles", '{session="8"}') == 5
     assert 'exorehab_loop_rate_hertz{session="8"}' not in text
+    assert 'session="9"' not in text

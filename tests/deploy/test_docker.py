@@ -297,7 +297,11 @@ def test_caddy_proxies_to_the_app_service_and_port():
     proxy = doc["services"]["proxy"]
     assert "./deploy/Caddyfile:/etc/caddy/Caddyfile:ro" in proxy["volumes"]
     targets = re.findall(r"^\s*reverse_proxy\s+(\S+)", caddy, flags=re.M)
-    assert targets == ["app:8000"]
+    assert targets == ["app:8001", "app:8000"]  # STOP to the runtime's listener, the rest
+    assert re.search(r"handle /estop/\*\s*\{\s*reverse_proxy app:8001", caddy)
+    env = doc["services"]["app"]["environment"]
+    assert env["EXOREHAB_ESTOP_PORT"] == "8001" and env["EXOREHAB_ESTOP_PUBLIC_URL"] == "/"
+    assert "8001" in [str(p) for p in doc["services"]["app"]["expose"]]
     assert re.search(r"^\s*tls\s+\S+", caddy, flags=re.M)
     assert "Strict-Transport-Security" in caddy
     assert {"443:443"} <= set(proxy["ports"])

@@ -330,3 +330,22 @@ def test_a_session_spec_survives_the_protocol() -> None:
     import json
 
     assert spec_from_dict(json.loads(json.dumps(spec_to_dict(spec)))) == spec
+
+
+def test_the_runtime_processes_load_no_web_framework_database_or_viewer() -> None:
+    """What the supervisor and a control process import (``plant.link`` too: a hardware
+    session's worker imports it) leaves out everything of the web side."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, app.runtime.supervisor, app.runtime.worker, app.runtime.estop, plant.link\n"
+        "web = {'fastapi', 'starlette', 'uvicorn', 'sqlalchemy', 'alembic', 'psycopg',"
+        " 'viser', 'pydantic', 'pydantic_settings', 'websockets'}\n"
+        "mods = {m.split('.')[0] for m in sys.modules}\n"
+        "print(sorted(mods & web), sorted(m for m in sys.modules if m.startswith"
+        "(('app.server', 'app.viewer'))))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[] []"
