@@ -16,7 +16,7 @@ The wire format is ``plant.link.protocol``; ``docs/link-protocol.md`` documents 
 from __future__ import annotations
 
 from .errors import LinkError
-from .hardware import HardwarePlant, LinkClock, realtime_priority
+from .hardware import HardwarePlant, LinkClock, is_stale, realtime_priority
 from .protocol import VERSION, ProtocolError
 
 __all__ = [
@@ -25,5 +25,6 @@ __all__ = [
     "LinkClock",
     "LinkError",
     "ProtocolError",
+    "is_stale",
     "realtime_priority",
 ]

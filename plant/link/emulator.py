@@ -15,7 +15,9 @@ if they carry the current enable id and a newer sequence number (duplicates, old
 reordered packets and other epochs are ignored). If no valid command arrives for
 the watchdog time (10 ms) it brakes: ``SimulatedPlant.deactivate()`` — torque off,
 brakes on, the arm stops where it is — and latches; the check runs every period and
-fires at the last period before the 10 ms are up (9–10 ms after the last command).
+fires at the last period before the 10 ms are up (:func:`watchdog_due`: 9–10 ms after
+the last command when the periods come on time; at the first period after a stall of
+the target itself).
 The latch (also set by the e-stop, a DISABLE command or a new handshake) clears only
 with a fresh enable request: a host that reconnects and simply resumes its torque
 commands gets no motion.
@@ -28,7 +30,15 @@ status as JSON): ``drop`` (each packet, both directions), ``delay_ms`` and
 (stop sending state; still obeys commands), ``disconnect`` (stop sending and ignore
 everything received), ``estop`` (pressed: brake and latch; released: stays latched).
 
+A request may carry an ``"id"``; the reply echoes it (so a client that retries can
+tell a late reply from the one it waits for).
+
 Bad datagrams are counted by reason and never stop the loop.
+
+**The clock is injected** (``Emulator(clock=…)``, default ``time.perf_counter``): the
+watchdog, enable and latch logic run on it, so tests drive them with a fake clock
+through :meth:`Emulator.handle` (one datagram in) and :meth:`Emulator.tick` (one
+period) without sockets' timing or sleeps; :meth:`Emulator.run` is the real-time loop.
 """
 
 from __future__ import annotations
@@ -43,7 +53,7 @@ import socket
 import sys
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,10 +62,21 @@ import numpy as np
 from ..types import JointCommand, Lifecycle
 from . import protocol as P
 
-__all__ = ["Emulator", "Impairments", "main"]
+__all__ = ["Emulator", "Impairments", "main", "watchdog_due"]
 
 WATCHDOG_S = 0.010
 SPIN_S = 2e-4
+
+
+def watchdog_due(now: float, last_cmd_rx_t: float, dt: float, watchdog_s: float) -> bool:
+    """The target's watchdog rule, checked once per period at ``now``: brake if the
+    *next* period would come ``watchdog_s`` or more after the last valid command.
+
+    So, with periods on time, it fires at the last period before ``watchdog_s`` is up
+    (between ``watchdog_s - dt`` and ``watchdog_s`` after the command), never later;
+    after a stall of the target's own loop it fires at the first period that runs.
+    """
+    return now + dt - last_cmd_rx_t >= watchdog_s
 
 
 @dataclass
@@ -97,6 +118,7 @@ class Emulator:
         impairments: Impairments | None = None,
         watchdog_s: float = WATCHDOG_S,
         seed: int = 0,
+        clock: Callable[[], float] = time.perf_counter,
     ) -> None:
         from .. import PatientProfile, SimConfig, SimulatedPlant, load_robot
 
@@ -142,11 +164,22 @@ class Emulator:
         self.in_q = _Queue()
         self.running = True
         self.parent_pid: int | None = None  # set: exit when the parent process changes
-        self.t0 = time.perf_counter()
+        self.clock = clock
+        self.t0 = clock()
 
     # ---------------------------------------------------------------- clock
     def now(self) -> float:
-        return time.perf_counter() - self.t0
+        """Target time [s]: the injected clock, re-zeroed at construction."""
+        return self.clock() - self.t0
+
+    # ---------------------------------------------------------------- one step
+    def tick(self) -> None:
+        """One period now (what :meth:`run` does each period, without the pacing)."""
+        self._tick(self.now())
+
+    def handle(self, data: bytes, addr: Any) -> None:
+        """One datagram from ``addr``, received now (no impairments applied)."""
+        self._handle(data, addr, self.now())
 
     # ---------------------------------------------------------------- main loop
     def run(self, duration: float | None = None) -> None:
@@ -195,7 +228,7 @@ class Emulator:
         self._receive()
         now = self.now()
         self._release(now)
-        if self.enabled and now + self.dt - self.last_cmd_rx_t >= self.watchdog_s:
+        if self.enabled and watchdog_due(now, self.last_cmd_rx_t, self.dt, self.watchdog_s):
             self.c["watchdog_trips"] += 1
             self._brake(P.Fault.WATCHDOG, now)
         sim = self.sim
@@ -364,11 +397,9 @@ class Emulator:
             self.rejected["peer"] += 1
             return
         last = self.last_cmd_seq
-        if last is not None:
-            d = (seq - last) & 0xFFFFFFFF
-            if d == 0 or d >= 1 << 31:
-                self.c["stale_cmds"] += 1
-                return
+        if last is not None and P.seq_ahead(seq, last) == 0:  # a duplicate or older
+            self.c["stale_cmds"] += 1
+            return
         self.last_cmd_seq = seq
         self.c["rx_cmd"] += 1
         if cmd.mode == P.Mode.DISABLE:
@@ -440,10 +471,12 @@ class Emulator:
         }
 
     def _control(self, data: bytes, addr: Any) -> None:
+        rid: Any = None
         try:
             msg = json.loads(data.decode("utf-8"))
             if not isinstance(msg, dict):
                 raise ValueError("not an object")
+            rid = msg.pop("id", None)
             op = msg.get("op", "status")
             if op == "set":
                 for k, v in msg.items():
@@ -467,6 +500,8 @@ class Emulator:
         except Exception as e:
             self.c["bad_control"] += 1
             reply = {"ok": False, "error": str(e)}
+        if rid is not None:
+            reply["id"] = rid
         try:
             self.ctl.sendto(json.dumps(reply).encode(), addr)
         except OSError:

@@ -25,6 +25,11 @@ Once faulted, ``write`` raises :class:`LinkError`; only a successful ``activate`
 ``JointState.t`` is the target's clock re-zeroed at the first sample read after
 ``configure``/``activate`` (as ``SimulatedPlant``'s time starts at 0), ``seq`` the
 target's state sequence number.
+
+**The clock is injected** (``clock=``, default ``time.perf_counter``): arrivals are
+time-stamped, staleness judged, and the handshake/enable deadlines and ``fault_t``
+measured on it, so tests drive the stale and fault logic with a fake clock (the
+socket waits are real ``select`` calls, bounded by the deadlines on that clock).
 """
 
 from __future__ import annotations
@@ -38,7 +43,7 @@ import select
 import socket
 import time
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import numpy.typing as npt
@@ -48,7 +53,7 @@ from ..types import JointCommand, JointState, Lifecycle
 from . import protocol as P
 from .errors import LinkError
 
-__all__ = ["HardwarePlant", "LinkClock", "realtime_priority"]
+__all__ = ["HardwarePlant", "LinkClock", "is_stale", "realtime_priority"]
 
 Vec = npt.NDArray[np.float64]
 
@@ -67,6 +72,7 @@ class HardwarePlant:
         stale_periods: int = 10,
         handshake_timeout: float = 1.0,
         enable_timeout: float = 0.2,
+        clock: Callable[[], float] = time.perf_counter,
     ) -> None:
         if not 1e-4 <= dt <= 0.02:
             raise InvalidParameter(f"dt = {dt!r} s is outside [1e-4, 0.02]")
@@ -81,8 +87,10 @@ class HardwarePlant:
         self.stale_s = self.stale_periods * self.dt
         self.handshake_timeout = float(handshake_timeout)
         self.enable_timeout = float(enable_timeout)
+        self.clock = clock
         self.fault: LinkError | None = None
-        self.fault_t = math.nan  # time.perf_counter() when ``fault`` was latched
+        self.fault_t = math.nan  # ``clock()`` when ``fault`` was latched
+        self.fault_state: P.State | None = None  # the newest target state at that moment
         self.robot_name = ""
         self.target_dt = math.nan
         self._lifecycle = Lifecycle.UNCONFIGURED
@@ -146,14 +154,14 @@ class HardwarePlant:
                 "stale",
             )
         self._enable_id = (self._enable_id % 0x7FFFFFFF) + 1
-        deadline = time.perf_counter() + self.enable_timeout
+        deadline = self.clock() + self.enable_timeout
         next_send = 0.0
         while True:
-            now = time.perf_counter()
+            now = self.clock()
             if now >= next_send:
                 self._send(P.Mode.HOLD, self._zero, P.Flag.ENABLE_REQUEST)
                 next_send = now + self.dt
-            self._wait(min(next_send, deadline) - time.perf_counter())
+            self._wait(min(next_send, deadline) - self.clock())
             self._poll()
             st = self._raw
             if st is not None and st.status & P.Status.ESTOP:
@@ -161,7 +169,7 @@ class HardwarePlant:
                 raise LinkError("cannot enable: the robot's e-stop is pressed", "estop")
             if st is not None and st.status & P.Status.ENABLED and st.enable_id == self._enable_id:
                 break
-            if time.perf_counter() >= deadline:
+            if self.clock() >= deadline:
                 self._send_disable()
                 raise LinkError(
                     f"the robot target did not confirm the enable within "
@@ -268,13 +276,13 @@ class HardwarePlant:
 
     def _handshake(self) -> None:
         nonce = random.randrange(1 << 32)
-        t_start = time.perf_counter()
+        t_start = self.clock()
         deadline = t_start + self.handshake_timeout
         next_hello = 0.0
         acked = False
         where = f"{self.host}:{self.port}"
         while True:
-            now = time.perf_counter()
+            now = self.clock()
             if now >= deadline:
                 what = "no first state" if acked else "no answer"
                 raise LinkError(
@@ -314,7 +322,7 @@ class HardwarePlant:
                     acked = True
                     self.robot_name, self.target_dt = ack.robot, ack.dt
                 elif acked and f.type is P.MsgType.STATE:
-                    self._on_state(f, time.perf_counter())
+                    self._on_state(f, self.clock())
             if acked and self._raw is not None:
                 return
 
@@ -342,7 +350,7 @@ class HardwarePlant:
     def _poll(self) -> None:
         """Drain the socket; then check staleness and the target's status."""
         for data in self._recv_all():
-            now = time.perf_counter()
+            now = self.clock()
             try:
                 f = P.decode(data)
             except P.ProtocolError as e:
@@ -388,8 +396,8 @@ class HardwarePlant:
         self._c["rx"] += 1
         seq = f.seq
         if self._newest is not None:
-            d = (seq - self._newest) & 0xFFFFFFFF
-            if d == 0 or d >= 1 << 31:  # a duplicate or an older (reordered) packet
+            d = P.seq_ahead(seq, self._newest)
+            if d == 0:  # a duplicate or an older (reordered) packet
                 self._c["late"] += 1
                 return
             self._c["gaps"] += d - 1
@@ -408,10 +416,10 @@ class HardwarePlant:
                 self._n_rtt += 1
 
     def _stale(self) -> bool:
-        return time.perf_counter() - self._last_fresh > self.stale_s
+        return is_stale(self.clock(), self._last_fresh, self.stale_s)
 
     def _age_ms(self) -> float:
-        age = time.perf_counter() - self._last_fresh
+        age = self.clock() - self._last_fresh
         return age * 1e3 if math.isfinite(age) else math.inf
 
     def _reject(self, reason: str) -> None:
@@ -422,7 +430,8 @@ class HardwarePlant:
         if self.fault is not None:
             return
         self.fault = err
-        self.fault_t = time.perf_counter()
+        self.fault_t = self.clock()
+        self.fault_state = self._raw
         self._c["faults"] += 1
         if self._lifecycle is Lifecycle.ACTIVE:
             self._lifecycle = Lifecycle.CONFIGURED
@@ -436,7 +445,7 @@ class HardwarePlant:
         seq = self._cmd_seq
         self._cmd_seq = (seq + 1) & 0xFFFFFFFF
         self._heartbeat = (self._heartbeat + 1) & 0xFFFFFFFF
-        now = time.perf_counter()
+        now = self.clock()
         data = P.encode_command(seq, now, tau, mode, flags, self._heartbeat, self._enable_id)
         i = seq % _RING
         self._send_t[i] = now
@@ -453,6 +462,12 @@ class HardwarePlant:
             self._c["unreachable"] += 1
         except OSError:
             self._c["tx_errors"] += 1
+
+
+def is_stale(now: float, last_fresh: float, limit_s: float) -> bool:
+    """The host's stale rule: no fresh state for *more* than ``limit_s`` (exactly
+    ``limit_s`` is still fresh; never a state: stale)."""
+    return now - last_fresh > limit_s
 
 
 class LinkClock:

@@ -55,6 +55,7 @@ __all__ = [
     "encode_hello_ack",
     "encode_state",
     "peek_version",
+    "seq_ahead",
 ]
 
 Vec = npt.NDArray[np.float64]
@@ -241,6 +242,17 @@ def encode_command(
         *tau, int(mode), int(flags), 0, heartbeat & 0xFFFFFFFF, enable_id & 0xFFFFFFFF
     )
     return _frame(MsgType.COMMAND, seq, t, payload)
+
+
+def seq_ahead(new: int, last: int) -> int:
+    """How far sequence number ``new`` is ahead of ``last``, modulo 2**32 (it wraps).
+
+    1 is the next frame, ``d > 1`` means ``d - 1`` frames are missing (a gap); 0 means
+    a duplicate or an older, reordered frame (a distance of 2**31 or more counts as
+    behind, not ahead). Both ends use it: the host for states, the target for commands.
+    """
+    d = (new - last) & 0xFFFFFFFF
+    return 0 if d >= 1 << 31 else d
 
 
 def peek_version(buf: bytes) -> int | None:

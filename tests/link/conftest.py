@@ -1,7 +1,10 @@
-"""Fixtures for the link tests: the emulator as a separate process on 127.0.0.1.
+"""Fixtures for the link tests: the emulator as a separate process on 127.0.0.1, and
+a fake clock for the watchdog and staleness logic.
 
 Each emulator binds port 0 (a free port) and reports the ports it got on its first
-stdout line; teardown kills every started process by its PID. Every wait is bounded.
+stdout line; teardown kills every started process by its PID. Every wait is bounded,
+and generously (:data:`WAIT_S`): these waits are for events on a possibly loaded
+machine, never timing windows.
 """
 
 from __future__ import annotations
@@ -22,6 +25,44 @@ from typing import Any
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
+WAIT_S = 30.0  # the bound on every wait for an event (a process, a reply, a brake)
+
+
+class FakeClock:
+    """A clock (a ``now()`` callable) that moves only when told: :meth:`advance`, or
+    by ``step`` on every call (``step=0``: frozen).
+
+    Hang guard: after ``guard_s`` of real time it raises, so code that would wait
+    for ever on a frozen clock fails the test instead of hanging it (a guard, not a
+    timing window: nothing is asserted about real time).
+    """
+
+    def __init__(self, t: float = 0.0, step: float = 0.0, guard_s: float = WAIT_S) -> None:
+        self.t = t
+        self.step = step
+        self._guard = time.monotonic() + guard_s
+
+    def __call__(self) -> float:
+        if time.monotonic() > self._guard:
+            raise RuntimeError("fake clock: the code under test waited too long (hang guard)")
+        t = self.t
+        self.t += self.step
+        return t
+
+    def advance(self, s: float) -> None:
+        self.t += s
+
+
+def wait_for(pred: Any, what: str, timeout: float = WAIT_S, poll: float = 0.005) -> Any:
+    """Poll ``pred()`` until it returns something truthy (returned); bounded."""
+    end = time.monotonic() + timeout
+    while True:
+        v = pred()
+        if v:
+            return v
+        if time.monotonic() > end:
+            raise AssertionError(f"never happened within {timeout:.0f} s: {what}")
+        time.sleep(poll)
 
 
 class Emu:
@@ -36,7 +77,7 @@ class Emu:
         )
         self.pid = self.proc.pid
         assert self.proc.stdout is not None
-        r, _, _ = select.select([self.proc.stdout], [], [], 20.0)
+        r, _, _ = select.select([self.proc.stdout], [], [], WAIT_S)
         line = self.proc.stdout.readline() if r else b""
         if not line:
             self.kill()
@@ -48,16 +89,24 @@ class Emu:
         self.t0: float = info["t0"]
         self._ctl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._ctl.settimeout(0.5)
+        self._id = 0
 
     def ctl(self, **msg: Any) -> dict[str, Any]:
-        """Send one control request; return the reply (bounded retries)."""
+        """Send one control request; return its reply. Retried every 0.5 s (every op
+        is idempotent) for up to :data:`WAIT_S`; the request id tells a late reply to
+        an earlier request from this one."""
         msg.setdefault("op", "set" if len(msg) else "status")
+        self._id += 1
+        msg["id"] = self._id
         data = json.dumps(msg).encode()
-        for _ in range(4):
+        end = time.monotonic() + WAIT_S
+        while time.monotonic() < end:
             self._ctl.sendto(data, ("127.0.0.1", self.control_port))
             try:
-                reply: dict[str, Any] = json.loads(self._ctl.recv(65536))
-                return reply
+                while True:
+                    reply: dict[str, Any] = json.loads(self._ctl.recv(65536))
+                    if reply.get("id") == self._id:
+                        return reply
             except TimeoutError:
                 continue
         raise TimeoutError("emulator control channel did not answer")

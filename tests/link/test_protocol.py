@@ -1,4 +1,9 @@
-"""The wire format: pack → unpack identity, and every corruption rejected."""
+"""The wire format: pack → unpack identity, and every corruption rejected.
+
+Every property test runs with ``deadline=None``: hypothesis's default 200 ms deadline
+per example is a wall-clock window, and a run beside a CPU hog here broke it (436 ms for one
+example of a 9 ms test). What is tested here is the format, not the speed.
+"""
 
 from __future__ import annotations
 
@@ -65,6 +70,7 @@ def any_frame() -> st.SearchStrategy[bytes]:
     )
 
 
+@settings(deadline=None)
 @given(state_frames())
 def test_state_round_trip(fk: tuple[bytes, dict[str, object]]) -> None:
     data, kw = fk
@@ -80,6 +86,7 @@ def test_state_round_trip(fk: tuple[bytes, dict[str, object]]) -> None:
     assert b.last_cmd_rx_t == kw["last_cmd_rx_t"] and b.brake_t == kw["brake_t"]
 
 
+@settings(deadline=None)
 @given(command_frames())
 def test_command_round_trip(fk: tuple[bytes, dict[str, object]]) -> None:
     data, kw = fk
@@ -96,6 +103,7 @@ def test_command_round_trip(fk: tuple[bytes, dict[str, object]]) -> None:
     )
 
 
+@settings(deadline=None)
 @given(u32, finite, u32, finite, st.booleans())
 def test_handshake_round_trip(seq: int, t: float, nonce: int, dt: float, ok: bool) -> None:
     h = P.decode(P.encode_hello(seq, t, nonce)).body
@@ -104,7 +112,7 @@ def test_handshake_round_trip(seq: int, t: float, nonce: int, dt: float, ok: boo
     assert a == P.HelloAck(P.VERSION, P.N_JOINTS, nonce, dt, ok, "ets-marse")
 
 
-@settings(max_examples=300)
+@settings(max_examples=300, deadline=None)
 @given(any_frame(), st.data())
 def test_any_single_byte_corruption_is_rejected(data: bytes, d: st.DataObject) -> None:
     i = d.draw(st.integers(0, len(data) - 1))
@@ -115,6 +123,7 @@ def test_any_single_byte_corruption_is_rejected(data: bytes, d: st.DataObject) -
         P.decode(bytes(bad))
 
 
+@settings(deadline=None)
 @given(any_frame(), st.data())
 def test_truncated_or_extended_frames_are_rejected(data: bytes, d: st.DataObject) -> None:
     cut = d.draw(st.integers(0, len(data) - 1))
@@ -127,7 +136,7 @@ def test_truncated_or_extended_frames_are_rejected(data: bytes, d: st.DataObject
     assert e.value.reason in ("length", "oversize")
 
 
-@settings(max_examples=500)
+@settings(max_examples=500, deadline=None)
 @given(st.binary(max_size=2 * P.MAX_FRAME))
 def test_random_bytes_only_ever_raise_protocol_error(data: bytes) -> None:
     try:
