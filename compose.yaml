@@ -29,6 +29,10 @@ services:
       EXOREHAB_ESTOP_HOST: 0.0.0.0
       EXOREHAB_ESTOP_PORT: "8001"
       EXOREHAB_ESTOP_PUBLIC_URL: /
+      # The 3D view's own listener (another origin, so browsers render it in another
+      # process): the proxy publishes it on port 8443 of the same site.
+      EXOREHAB_VIEWER_PORT: "8002"
+      EXOREHAB_VIEWER_PUBLIC_URL: https://${EXOREHAB_SITE:-localhost}:8443
       # Only the proxy reaches the app: trust its X-Forwarded-For for the client
       # address (login rate limiting per address, the access log).
       FORWARDED_ALLOW_IPS: "*"
@@ -40,6 +44,7 @@ services:
     expose:
       - "8000"
       - "8001"
+      - "8002"
     depends_on:
       db:
         condition: service_healthy
@@ -83,6 +88,7 @@ services:
       EXOREHAB_TLS: ${EXOREHAB_TLS:-internal}
     ports:
       - "443:443"
+      - "8443:8443" # the 3D view's own origin (deploy/Caddyfile)
       - "80:80"
     volumes:
       - ./deploy/Caddyfile:/etc/caddy/Caddyfile:ro

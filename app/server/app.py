@@ -6,8 +6,11 @@ The lifespan, in order:
 2. opens the engine and the session factory (``app.state.engine``/``.sessionmaker``);
 3. starts the control runtime, if one was given (``_start_runtime``, see below);
 4. starts the 3D viewer hub (``app.state.viewer``, ``app.viewer``), whose viser
-   servers (127.0.0.1 only) are made when someone watches, through the relays
-   ``WS /api/v1/{sessions|exercises}/{id}/viser`` and the client page at ``/viser/``;
+   servers (127.0.0.1 only) are made when someone watches, and the 3D view's own
+   listener (``app.state.viewer_listener``, ``app.viewer.listener``, on
+   ``EXOREHAB_VIEWER_PORT``: another origin, so the browser renders the view in another
+   process), which serves only the client page at ``/viser/`` and the relays
+   ``WS /api/v1/{sessions|exercises}/{id}/viser`` (``app.server.routers.viewer``);
 
 and undoes them in reverse at shutdown. Routers, one per domain, are mounted under
 ``/api/v1``; ``/healthz`` and ``/readyz`` sit at the root for probes; OpenAPI docs are
@@ -70,7 +73,11 @@ def _start_runtime(app: FastAPI) -> None:
     """Start the control runtime (its own process: ``app.runtime.supervisor``) and the
     3D views, after the database. The runtime's events are written to the database by
     ``runtime_sync.RuntimeSync`` (subscribed first, so none is missed); then sessions a
-    crash left live are caught up from the runtime's journal and marked ``aborted``."""
+    crash left live are caught up from the runtime's journal and marked ``aborted``.
+    The 3D view's listener binds its port first: a port in use fails before anything
+    runs."""
+    listener = app.state.viewer_listener
+    listener.bind()
     runtime: Runtime | None = app.state.runtime
     if runtime is not None:
         from ..runtime.manager import RuntimeManager
@@ -83,10 +90,12 @@ def _start_runtime(app: FastAPI) -> None:
         if sync is not None:
             sync.recover()
     app.state.viewer.start()  # the 3D views (app.viewer): none exists until watched
+    listener.start()  # their origin: viser's page and the relays (app.viewer.listener)
 
 
 def _stop_runtime(app: FastAPI) -> None:
     """HOOK: stop the runtime first at shutdown (protective stop before the DB closes)."""
+    app.state.viewer_listener.stop()  # no more browsers on the views
     app.state.viewer.stop()  # the views only read the runtime: stop them first
     runtime: Runtime | None = app.state.runtime
     if runtime is not None:
@@ -144,21 +153,34 @@ def create_app(
     # before the routing: a too large body is a 413 before parsing and authentication
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     app.add_middleware(RequestIdMiddleware, observe=app.state.metrics.observe)
-    from ..viewer import ViewerHub, relay, viser_csp_of_client
+    from ..viewer import ViewerHub
+    from ..viewer.listener import ViewerListener
+    from .headers import host_header, viewer_origin
+    from .routers import viewer
 
     app.state.streams = Slots("live streams", settings.max_streams_per_user, settings.max_streams)
     app.state.viewer = ViewerHub(
         runtime, max_views=settings.max_views, max_views_per_user=settings.max_views_per_user
     )
+    # the 3D view's own origin: its app shares this app's state; started by the lifespan
+    app.state.viewer_app = viewer.create_viewer_app(app)
+    listener = app.state.viewer_listener = ViewerListener(
+        app.state.viewer_app, settings.host, settings.viewer_port
+    )
     app.add_middleware(
         SecurityHeadersMiddleware,
         csp=settings.content_security_policy,
-        viser_csp=viser_csp_of_client,
         # the page may post STOP to the runtime's own listener (another origin unless
         # the proxy routes /estop/ on this one); its port is known once the runtime runs
         connect_extra=(lambda: _estop_origins(runtime))
         if isinstance(runtime, _RuntimeManager)
         else None,
+        # the page frames the 3D view from its own origin (its port is known once bound)
+        frame_extra=lambda scope: [
+            o
+            for o in [viewer_origin(settings.viewer_public_url, listener.port, host_header(scope))]
+            if o
+        ],
     )
     if settings.cors_origins:
         app.add_middleware(
@@ -170,11 +192,12 @@ def create_app(
         )
     errors.install(app)
     # the 3D views first: POST /sessions/{id}/view-token is not one of the sessions
-    # router's /{id}/{action} routes
-    app.include_router(relay.api_router, prefix=API_PREFIX)  # …/view-token, WS …/viser
+    # router's /{id}/{action} routes. The relays stay here for scripts; the browser's
+    # iframe (/viser/) and its relays are on the viewer's own origin only.
+    app.include_router(viewer.router, prefix=API_PREFIX)  # …/view-token (+ viewer_url)
+    app.include_router(viewer.socket_router, prefix=API_PREFIX)  # WS …/viser (scripts)
     app.include_router(api_router, prefix=API_PREFIX)
     app.include_router(_probes)
-    app.include_router(relay.page_router)  # /viser/: viser's client page
     mount_ui(app, settings.static_dir)  # the browser UI at /: what no route answers, not /api
     return app
 

@@ -22,6 +22,7 @@ import secrets
 import stat
 from pathlib import Path
 from typing import Annotated, Any, Literal
+from urllib.parse import urlsplit
 
 from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
@@ -129,6 +130,21 @@ class Settings(BaseSettings):
         "http://<estop_host>:<estop_port>; '/' when the proxy routes /estop/* to it on the "
         "dashboard's own origin (compose); or a full URL such as https://robot-pc:8443.",
     )
+    viewer_port: int = Field(
+        default=0,
+        ge=0,
+        le=65535,
+        description="Port of the 3D view's own listener (viser's page and its WebSocket "
+        "relays, on an origin of its own so the browser renders it in another process; "
+        "app.viewer.listener), on the dashboard's address; 0 picks a free one.",
+    )
+    viewer_public_url: str = Field(
+        default="",
+        max_length=300,
+        description="The 3D view's listener as browsers reach it: empty for "
+        "http://<the dashboard's host name>:<viewer_port>; behind the proxy its own origin, "
+        "such as https://exorehab.clinic.lan:8443 (compose). Never the dashboard's origin.",
+    )
     content_security_policy: str = Field(
         default="",
         description="Overrides the Content-Security-Policy header (empty: the built-in one).",
@@ -172,6 +188,20 @@ class Settings(BaseSettings):
         if isinstance(value, str):
             return [o.strip() for o in value.split(",") if o.strip()]
         return value
+
+    @field_validator("viewer_public_url")
+    @classmethod
+    def _check_viewer_public_url(cls, value: str) -> str:
+        value = value.strip()
+        if not value:
+            return ""
+        parts = urlsplit(value)
+        if parts.scheme not in ("http", "https") or not parts.hostname or parts.query:
+            raise ValueError(
+                "EXOREHAB_VIEWER_PUBLIC_URL must be an absolute http(s) URL of an origin of "
+                f"its own (e.g. https://exorehab.clinic.lan:8443), not {value!r}"
+            )
+        return value.rstrip("/")
 
     @field_validator("static_dir")
     @classmethod

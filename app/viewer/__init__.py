@@ -6,7 +6,9 @@
   session, one per previewed exercise), each a viser server on 127.0.0.1;
 - ``client``: viser's client page, served at ``/viser/``, and the hashes of its
   inline scripts for its narrow Content-Security-Policy;
-- ``relay``: ``GET /viser/`` and the authorised WebSocket relays
+- ``listener``: :class:`ViewerListener`, the 3D view's own origin (a second uvicorn
+  server of the dashboard's process, ``EXOREHAB_VIEWER_PORT``), serving the routes of
+  ``app.server.routers.viewer``: ``GET /viser/`` and the authorised WebSocket relays
   ``/api/v1/sessions/{id}/viser`` and ``/api/v1/exercises/{id}/viser`` (the URL
   contract is in its docstring; ``static/js/viewer.js`` builds it).
 
@@ -16,6 +18,8 @@ frames the runtime's supervisor already copied out of the shared-memory ring.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 from ..server.headers import viser_csp
 from .client import script_hashes
 from .hub import SessionSetup, ViewerError, ViewerHub
@@ -23,6 +27,7 @@ from .hub import SessionSetup, ViewerError, ViewerHub
 __all__ = ["SessionSetup", "ViewerError", "ViewerHub", "viser_csp_of_client"]
 
 
-def viser_csp_of_client() -> str:
-    """The Content-Security-Policy of ``/viser/`` for the installed viser client."""
-    return viser_csp(script_hashes())
+def viser_csp_of_client(frame_ancestors: Sequence[str] = ()) -> str:
+    """The Content-Security-Policy of ``/viser/`` for the installed viser client, framed
+    by ``frame_ancestors`` (origins) only."""
+    return viser_csp(script_hashes(), frame_ancestors)

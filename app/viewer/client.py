@@ -1,4 +1,4 @@
-"""viser's browser client, served under the dashboard's origin at ``/viser/``.
+"""viser's browser client, served on the 3D view's own origin at ``/viser/``.
 
 The installed viser package ships its client as one self-contained
 ``viser/client/build/index.html`` (its version must match the server's: the WebSocket
@@ -21,18 +21,19 @@ allows, exactly:
   and HDRI environment maps, when used, come from the package's ``_assets/hdri`` over
   the WebSocket. The share button (an outside tunnel) is hidden by the hub.
 
-The page reads its server from ``?websocket=``: see ``app.viewer.relay`` for the URL.
+The page reads its server from ``?websocket=``: see ``app.server.routers.viewer`` for the
+URL.
 
 **What the dashboard adds** (:data:`FRAME_HEAD`, inserted right after ``<head>``; its
 script is hashed like viser's own, so the CSP needs nothing new):
 
-- the dashboard shows the page in a *sandboxed* iframe (``sandbox="allow-scripts"``,
-  no ``allow-same-origin``: an opaque origin, which a site-isolating Chromium renders
-  in its own process, so the 3D view never holds up STOP; see ``static/js/viewer.js``).
-  The parent can no longer listen to the frame's keys, so the frame forwards Escape
-  itself: ``parent.postMessage({exorehab: "escape"}, "*")`` (the message holds nothing
-  secret; the parent checks ``event.source``). viser's ``localStorage`` use (colour
-  scheme, ``LocalStorage*Message``) is in ``try`` blocks and degrades to defaults;
+- the dashboard shows the page in an iframe from the 3D view's own origin (the viewer
+  listener, ``app.viewer.listener``: another port, ``Origin-Agent-Cluster: ?1``, so
+  Chromium renders it in its own process and the 3D view never holds up STOP; see
+  ``static/js/viewer.js``). The parent cannot listen to a cross-origin frame's keys,
+  so the frame forwards Escape itself: ``parent.postMessage({exorehab: "escape"}, "*")``
+  (the message holds nothing secret; the parent checks ``event.source`` and the
+  frame's origin, ``static/js/estop.js``);
 - CSS that hides viser's own notices and its floating control panel ("Connected" /
   "Connecting…", collapsed and empty here: the hub adds no controls), which cover
   the arm. The software-WebGL warning is one of those notices; the dashboard says

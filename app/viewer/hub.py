@@ -3,7 +3,7 @@ previewed exercise, created lazily and torn down when idle.
 
 Every view is a :class:`viser.ViserServer` bound to **127.0.0.1** on a free port (port
 0, read back with ``get_port()``): it has no authentication, so only the dashboard's
-relay (``app.viewer.relay``) talks to it. Its theme hides the share button (viser's
+relay (``app.server.routers.viewer``) talks to it. Its theme hides the share button (viser's
 share button tunnels the scene to an outside server) and the logo.
 
 - :class:`SessionView`: the live session's arm. Its own thread polls the runtime's

@@ -215,17 +215,25 @@ export function forgetLive() {
   sessionStorage.removeItem(LIVE_KEY);
 }
 
-// Escape inside the 3D view presses STOP too. The view is a sandboxed iframe (opaque
-// origin, its own process: viewer.js), so its key events never reach this document:
-// the frame posts {exorehab: "escape"} (app/viewer/client.py). Only a message whose
-// source is the watched frame's window counts (its origin is "null", so the source is
-// the check); the frame's key events arrive only while it has focus, i.e. on the live
-// page. Watching a new frame drops the old one.
+// Escape inside the 3D view presses STOP too. The view is an iframe from its own origin
+// (the viewer listener, another port: its own renderer process, viewer.js), so its key
+// events never reach this document: the frame posts {exorehab: "escape"}
+// (app/viewer/client.py). Only a message whose source is the watched frame's window
+// and whose origin is that frame's (its src's) counts; the frame's key events arrive
+// only while it has focus, i.e. on the live page. Watching a new frame drops the old one.
 let watched = null;
+
+function frameOrigin(frame) {
+  try {
+    return new URL(frame.src, window.location.href).origin;
+  } catch {
+    return null;
+  }
+}
 
 function onFrameMessage(event) {
   if (watched === null || event.source !== watched.contentWindow) return;
-  if (event.origin !== "null" && event.origin !== window.location.origin) return;
+  if (event.origin !== frameOrigin(watched)) return;
   if (!event.data || event.data.exorehab !== "escape") return;
   if (onLivePage && target !== null) press().catch(() => {});
 }

@@ -29,22 +29,30 @@
 
 const KINDS = { session: "sessions", exercise: "exercises" };
 
-/** The iframe src of the 3D view of a session (id: number) or an exercise (id: string). */
-export function viewerSrc(kind, id, token) {
+/** The iframe src of the 3D view of a session (id: number) or an exercise (id: string),
+ * on the viewer's own origin `base` (the view-token answer's `viewer_url`). */
+export function viewerSrc(kind, id, token, base) {
   const collection = KINDS[kind];
   if (!collection) throw new Error(`viewerSrc: kind must be "session" or "exercise", not ${kind}`);
   if (id === undefined || id === null || String(id) === "") throw new Error("viewerSrc: id is required");
   if (!token) throw new Error("viewerSrc: a bearer token is required");
-  const scheme = window.location.protocol === "https:" ? "wss:" : "ws:";
+  if (!base) throw new Error("viewerSrc: the viewer's base URL is required");
+  const root = new URL(base);
+  if (root.protocol !== "http:" && root.protocol !== "https:") {
+    throw new Error(`viewerSrc: the viewer's base URL must be http(s), not ${base}`);
+  }
+  const prefix = root.pathname.replace(/\/+$/, "");
+  const scheme = root.protocol === "https:" ? "wss:" : "ws:";
   const ws =
-    `${scheme}//${window.location.host}/api/v1/${collection}/` +
+    `${scheme}//${root.host}${prefix}/api/v1/${collection}/` +
     `${encodeURIComponent(String(id))}/viser?token=${encodeURIComponent(token)}`;
-  return `/viser/?websocket=${encodeURIComponent(ws)}`;
+  return `${root.origin}${prefix}/viser/?websocket=${encodeURIComponent(ws)}`;
 }
 
 /** A token that opens only this one 3D view (POST .../view-token with the login's
  * bearer): the iframe's URL carries it, never the login token, because viser's client
- * shows its server URL in its panel and logs it to the console. */
+ * shows its server URL in its panel and logs it to the console. Resolves to
+ * {token, base}: base is the viewer's own origin (viewer_url). */
 export async function viewToken(kind, id, token) {
   const collection = KINDS[kind];
   if (!collection) throw new Error(`viewToken: kind must be "session" or "exercise", not ${kind}`);
@@ -54,7 +62,8 @@ export async function viewToken(kind, id, token) {
     cache: "no-store",
   });
   if (!response.ok) throw new Error(`the 3D view was refused (${response.status})`);
-  return (await response.json()).token;
+  const body = await response.json();
+  return { token: body.token, base: body.viewer_url };
 }
 
 /** Put the 3D view in `container` (replacing an earlier one); resolves to the iframe. */
@@ -65,7 +74,7 @@ export async function mountViewer(container, kind, id, token) {
   const frame = document.createElement("iframe");
   frame.id = "viewer";
   frame.title = "3D view";
-  frame.src = viewerSrc(kind, id, view);
+  frame.src = viewerSrc(kind, id, view.token, view.base);
   frame.setAttribute("referrerpolicy", "no-referrer");
   frame.style.width = "100%";
   frame.style.height = "100%";

@@ -297,11 +297,20 @@ def test_caddy_proxies_to_the_app_service_and_port():
     proxy = doc["services"]["proxy"]
     assert "./deploy/Caddyfile:/etc/caddy/Caddyfile:ro" in proxy["volumes"]
     targets = re.findall(r"^\s*reverse_proxy\s+(\S+)", caddy, flags=re.M)
-    assert targets == ["app:8001", "app:8000"]  # STOP to the runtime's listener, the rest
+    # STOP to the runtime's listener, the rest to the dashboard, the 3D view to its own
+    assert targets == ["app:8001", "app:8000", "app:8002"]
     assert re.search(r"handle /estop/\*\s*\{\s*reverse_proxy app:8001", caddy)
     env = doc["services"]["app"]["environment"]
     assert env["EXOREHAB_ESTOP_PORT"] == "8001" and env["EXOREHAB_ESTOP_PUBLIC_URL"] == "/"
     assert "8001" in [str(p) for p in doc["services"]["app"]["expose"]]
+    # the 3D view's origin: a site of its own on port 8443, proxied to the listener
+    viewer_site = re.search(r"^\{\$EXOREHAB_SITE:localhost\}:8443 \{(.*?)^\}", caddy, re.M | re.S)
+    assert viewer_site and re.search(r"^\s*reverse_proxy app:8002\s*$", viewer_site.group(1), re.M)
+    assert re.search(r"^\s*tls\s+\S+", viewer_site.group(1), re.M)
+    assert env["EXOREHAB_VIEWER_PORT"] == "8002"
+    assert env["EXOREHAB_VIEWER_PUBLIC_URL"] == "https://${EXOREHAB_SITE:-localhost}:8443"
+    assert "8002" in [str(p) for p in doc["services"]["app"]["expose"]]
+    assert "8443:8443" in proxy["ports"]
     assert re.search(r"^\s*tls\s+\S+", caddy, flags=re.M)
     assert "Strict-Transport-Security" in caddy
     assert {"443:443"} <= set(proxy["ports"])

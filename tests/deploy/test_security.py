@@ -140,23 +140,34 @@ def test_the_docs_page_gets_the_csp_its_cdn_assets_need(client):
     assert "cdn.jsdelivr.net/npm/swagger-ui-dist" in r.text  # what FastAPI's page loads
 
 
-@pytest.mark.parametrize("path", ["/viser/", "/viser/anything"])
-def test_the_viser_page_gets_a_narrow_csp_of_its_own_and_may_be_framed_by_the_origin(client, path):
-    r = client.get(path)
-    assert r.headers["x-frame-options"] == "SAMEORIGIN"
+@pytest.fixture
+def viewer(client):
+    """The 3D view's own origin (``app.viewer.listener``'s app), in-process."""
+    with TestClient(client.app.state.viewer_app) as c:
+        yield c
+
+
+@pytest.mark.parametrize("path", ["/viser/", "/viser/anything", "/api/v1/patients"])
+def test_the_viser_origin_gets_a_narrow_csp_framed_by_the_dashboard_only(viewer, path):
+    r = viewer.get(path, headers={"Host": "clinic.lan:8002"})
+    assert r.headers["origin-agent-cluster"] == "?1"  # its own agent cluster and process
+    assert "x-frame-options" not in r.headers  # it cannot name the dashboard's origin
     csp = r.headers["content-security-policy"]
     directives = dict(d.strip().split(" ", 1) for d in csp.split(";"))
-    assert directives["frame-ancestors"] == "'self'"
+    # the dashboard on its own port (settings.port), or on the default one behind the proxy
+    assert directives["frame-ancestors"] == "http://clinic.lan:8000 http://clinic.lan"
     script = directives["script-src"].split()
     assert script[0] == "'self'" and "'unsafe-inline'" not in script
     assert "'unsafe-eval'" not in script and "'wasm-unsafe-eval'" in script
     hashes = [s for s in script if s.startswith("'sha256-")]
     assert len(hashes) == 3  # viser's loader, the app script it inserts, the Escape forwarder
-    assert "http" not in csp and "*" not in csp  # nothing from another host
+    rest = csp.replace(directives["frame-ancestors"], "")
+    assert "http" not in rest and "*" not in rest  # nothing from another host
+    assert directives["connect-src"] == "'self' data: blob:"  # its relays: its own origin
     assert r.headers["x-content-type-options"] == "nosniff"
 
 
-def test_the_viser_page_is_the_installed_client_with_its_loader_hash_in_the_csp(client):
+def test_the_viser_page_is_the_installed_client_with_its_loader_hash_in_the_csp(viewer):
     import base64
     import hashlib
     import re
@@ -164,7 +175,7 @@ def test_the_viser_page_is_the_installed_client_with_its_loader_hash_in_the_csp(
 
     import viser
 
-    r = client.get("/viser/")
+    r = viewer.get("/viser/")
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
     shipped = Path(viser.__file__).parent / "client" / "build" / "index.html"
     from app.viewer.client import FRAME_HEAD
@@ -175,13 +186,22 @@ def test_the_viser_page_is_the_installed_client_with_its_loader_hash_in_the_csp(
     assert loader is not None
     digest = base64.b64encode(hashlib.sha256(loader.group(1).encode()).digest()).decode()
     assert f"'sha256-{digest}'" in r.headers["content-security-policy"]
-    assert client.get("/viser", follow_redirects=False).headers["location"] == "/viser/"
+    assert viewer.get("/viser", follow_redirects=False).headers["location"] == "/viser/"
 
 
-def test_the_rest_stays_unframeable_next_to_the_viser_page(client):
-    r = client.get("/viserx")
+@pytest.mark.parametrize("path", ["/viser/", "/viser", "/viserx"])
+def test_the_dashboard_serves_no_viser_page_and_stays_unframeable(client, path):
+    r = client.get(path, follow_redirects=False)
+    assert r.status_code == 404
     assert r.headers["x-frame-options"] == "DENY"
     assert "frame-ancestors 'none'" in r.headers["content-security-policy"]
+
+
+def test_the_dashboard_frames_only_the_viewers_origin(client):
+    port = client.app.state.viewer_listener.port
+    csp = client.get("/", headers={"Host": "clinic.lan:8000"}).headers["content-security-policy"]
+    directives = dict(d.strip().split(" ", 1) for d in csp.split(";"))
+    assert directives["frame-src"] == f"http://clinic.lan:{port}"
 
 
 def test_the_csp_can_be_replaced_by_setting(tmp_path):

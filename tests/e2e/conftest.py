@@ -1,6 +1,7 @@
 """End-to-end fixtures: a real ``exorehab serve``, headless Chromium, screenshots.
 
-- ``server`` (one for the package): ``exorehab serve`` on a free 127.0.0.1 port with its
+- ``server`` (one for the package): ``exorehab serve`` on a free 127.0.0.1 port (and
+  its 3D view's own listener on another, ``EXOREHAB_VIEWER_PORT``) with its
   own temporary data directory (SQLite, ``env=development``) and a therapist created
   with ``exorehab admin create --role therapist``; ready when ``/readyz`` answers 200
   (within ``READY_S``); terminated by its PID after the last e2e test. Its log is kept
@@ -131,10 +132,15 @@ class Server:
     port: int
     data_dir: Path
     log: Path
+    viewer_port: int = 0  # the 3D view's own origin (app.viewer.listener)
 
     @property
     def origin(self) -> str:
         return f"http://127.0.0.1:{self.port}"
+
+    @property
+    def viewer_origin(self) -> str:
+        return f"http://127.0.0.1:{self.viewer_port}"
 
     @property
     def host(self) -> str:
@@ -177,6 +183,10 @@ def server() -> Iterator[Server]:
     )
     assert made.returncode == 0, made.stderr.decode()
     port = _free_port()
+    viewer_port = _free_port()
+    while viewer_port == port:  # bounded in practice: the kernel hands out ports in turn
+        viewer_port = _free_port()
+    env["EXOREHAB_VIEWER_PORT"] = str(viewer_port)
     log = ARTIFACTS / "server.log"
     with open(log, "wb") as out:
         proc = subprocess.Popen(
@@ -186,7 +196,7 @@ def server() -> Iterator[Server]:
             stdout=out,
             stderr=subprocess.STDOUT,
         )
-    srv = Server(proc, port, data_dir, log)
+    srv = Server(proc, port, data_dir, log, viewer_port)
     try:
         deadline = time.monotonic() + READY_S
         while True:
@@ -335,15 +345,15 @@ class Tab:
         return path
 
     def outside_urls(self) -> list[str]:
-        """Requests to anything but this server (data:/blob:/about: stay in the page)."""
+        """Requests to anything but this server, the dashboard or its 3D view's origin
+        (data:/blob:/about: stay in the page)."""
+        ours = {self.server.host, f"127.0.0.1:{self.server.viewer_port}"}
         out = []
         for url in self.urls:
             parts = urlsplit(url)
             if parts.scheme in ("data", "blob", "about"):
                 continue
-            if parts.scheme not in ("http", "https", "ws", "wss") or parts.netloc != (
-                self.server.host
-            ):
+            if parts.scheme not in ("http", "https", "ws", "wss") or parts.netloc not in ours:
                 out.append(url)
         return out
 
@@ -507,10 +517,10 @@ VIEWER_NODES = """(prefix) => {
 
 
 def viewer_frame(tab: Tab) -> Any:
-    """The 3D view's frame (Playwright's ``Frame``). The iframe is sandboxed (an opaque
-    origin, its own renderer process where the browser isolates sites), so the page
-    cannot reach into it: the tests evaluate in the frame itself, as the browser's
-    debugger can. The ``Frame`` follows the iframe across its reloads."""
+    """The 3D view's frame (Playwright's ``Frame``). The iframe comes from the view's own
+    origin (another port, ``Origin-Agent-Cluster: ?1``: its own renderer process), so
+    the page cannot reach into it: the tests evaluate in the frame itself, as the
+    browser's debugger can. The ``Frame`` follows the iframe across its reloads."""
     handle = viewer_iframe(tab).element_handle()
     frame = handle.content_frame() if handle is not None else None
     assert frame is not None, "the 3D view iframe has no frame"

@@ -1,8 +1,9 @@
 """The 3D view in the live page: the arm can be seen, and nothing on screen hands out
 the therapist's login.
 
-The viser client runs in ``#viewer-box`` > ``iframe#viewer`` (``/viser/``, sandboxed:
-an opaque origin; the tests evaluate in the frame through Playwright);
+The viser client runs in ``#viewer-box`` > ``iframe#viewer`` (``/viser/`` on the 3D
+view's own origin, another port: cross-origin, so the tests evaluate in the frame
+through Playwright);
 the tests read its scene through ``window.__viserMutable`` (``nodeRefFromName``, the
 camera, the canvas), as viser's own end-to-end tests do. Node names are
 ``app/viewer/scene.py``'s: ``/arm/sphere``, ``/arm/cylinder``, ``/arm/box``.
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 import pytest
 
-from .conftest import Api, Tab, arm_nodes, in_viewer, login, open_live
+from .conftest import Api, Tab, arm_nodes, in_viewer, login, open_live, viewer_iframe
 
 pytestmark = pytest.mark.e2e
 
@@ -88,3 +89,39 @@ def test_the_3d_arm_is_in_view_and_not_covered(ui: Tab, api: Api) -> None:
     assert got["parts"], f"no mesh under /arm/: {got}"
     hidden = [p for p in got["parts"] if not (p["inView"] and p["canvasOnTop"])]
     assert not hidden, f"parts of the arm out of view or covered: {hidden}"
+
+
+def test_the_3d_view_is_a_cross_origin_frame_with_its_own_agent_cluster(ui: Tab, api: Api) -> None:
+    """The view comes from its own origin (``app.viewer.listener``) with
+    ``Origin-Agent-Cluster: ?1``, which puts it in a renderer process of its own, so its
+    rendering never holds up STOP (issue 10; figures in ``static/js/viewer.js``): the
+    page cannot read the frame's document, and the frame's window is origin-keyed."""
+    sid = api.session(api.patient()["id"])
+    login(ui)
+    page_docs = []
+    ui.context.on(
+        "response",
+        lambda r: page_docs.append(r) if r.request.resource_type == "document" else None,
+    )
+    open_live(ui, sid)
+    arm_nodes(ui)
+    src = viewer_iframe(ui).get_attribute("src") or ""
+    assert src.startswith(f"{ui.server.viewer_origin}/viser/?websocket="), src
+    assert ui.server.viewer_origin != ui.server.origin
+    seen = ui.page.evaluate(
+        """() => {
+      const f = document.querySelector("#viewer-box iframe#viewer");
+      let href = "unreadable";
+      try { href = f.contentWindow.location.href; } catch (e) { href = "blocked"; }
+      return {doc: f.contentDocument === null, href};
+    }"""
+    )
+    assert seen == {"doc": True, "href": "blocked"}, seen
+    assert in_viewer(ui, "(win) => [win.origin, win.originAgentCluster]") == [
+        ui.server.viewer_origin,
+        True,
+    ]
+    framed = [r for r in page_docs if r.url.startswith(f"{ui.server.viewer_origin}/viser/")]
+    assert framed, [r.url for r in page_docs]
+    assert framed[-1].headers.get("origin-agent-cluster") == "?1"
+    assert not ui.outside_urls(), ui.outside_urls()

@@ -1,18 +1,16 @@
-"""Fixtures of the 3D view tests: the server fixtures, a real uvicorn on 127.0.0.1 (for
-bounded WebSocket reads), and a decoder of viser's wire format."""
+"""Fixtures of the 3D view tests: the server fixtures, the 3D view's own listener (a
+real uvicorn on 127.0.0.1, for bounded WebSocket reads) and its app in-process, and a
+decoder of viser's wire format."""
 
 from __future__ import annotations
 
-import socket
-import threading
-import time
 from collections.abc import Iterator
 from typing import Any
 
 import msgspec
 import pytest
-import uvicorn
 import zstandard
+from fastapi.testclient import TestClient
 
 from ..server.conftest import (  # noqa: F401  (fixtures)
     _no_exorehab_environment,
@@ -35,23 +33,19 @@ def decode(frame: bytes) -> list[dict[str, Any]]:
 
 
 @pytest.fixture
-def live(client) -> Iterator[str]:  # noqa: F811  (the fixtures above)
-    """``client``'s app (its runtime, users, database) also served by uvicorn on a free
-    127.0.0.1 port, without a second lifespan: a second app on the same data directory
-    would start a second runtime, which the journal's lock refuses (one runtime per data
-    directory); yields ``127.0.0.1:<port>``."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    server = uvicorn.Server(
-        uvicorn.Config(client.app, host="127.0.0.1", port=port, log_level="warning", lifespan="off")
-    )
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 30
-    while not server.started and time.monotonic() < deadline and thread.is_alive():
-        time.sleep(0.05)
-    assert server.started, "uvicorn did not start"
-    yield f"127.0.0.1:{port}"
-    server.should_exit = True
-    thread.join(30)
+def live(client) -> str:  # noqa: F811  (the fixtures above)
+    """The 3D view's own listener of ``client``'s app (``app.viewer.listener``: a real
+    uvicorn on 127.0.0.1, started by the app's lifespan, sharing its runtime, users and
+    database); ``127.0.0.1:<port>``. It serves viser's page and the relays only: the
+    REST calls go to ``client``."""
+    listener = client.app.state.viewer_listener
+    assert listener.running and listener.port > 0
+    return f"127.0.0.1:{listener.port}"
+
+
+@pytest.fixture
+def viewer(client) -> Iterator[TestClient]:  # noqa: F811
+    """The viewer app (the 3D view's origin) in-process, without a lifespan of its own
+    (it shares ``client``'s app state)."""
+    with TestClient(client.app.state.viewer_app) as c:
+        yield c

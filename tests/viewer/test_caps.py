@@ -77,9 +77,10 @@ def _wait(cond: Any) -> None:
 
 
 def test_one_user_cannot_use_up_everyones_views(served, team) -> None:
-    host, app = served
+    dashboard, app = served
     hub = app.state.viewer
-    http = httpx.Client(base_url=f"http://{host}", timeout=30)
+    http = httpx.Client(base_url=f"http://{dashboard}", timeout=30)
+    host = f"127.0.0.1:{app.state.viewer_listener.port}"  # the 3D view's own origin
     ids = [
         e["id"] for e in http.get("/api/v1/exercises", headers=team.alice.headers).json()["items"]
     ]

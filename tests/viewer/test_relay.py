@@ -1,4 +1,4 @@
-"""The relays: who may watch, and real viser traffic through the dashboard's origin."""
+"""The relays: who may watch, and real viser traffic through the 3D view's own origin."""
 
 from __future__ import annotations
 
@@ -6,7 +6,6 @@ import logging
 import time
 from typing import Any
 
-import httpx
 import numpy as np
 import pytest
 import websockets.sync.client as wsc
@@ -48,24 +47,28 @@ def _refused(client, url: str) -> int:
     return info.value.code
 
 
-def test_the_session_relay_refuses_before_any_data(client, team) -> None:
+@pytest.mark.parametrize("where", ["viewer", "client"])  # the view's origin; scripts
+def test_the_session_relay_refuses_before_any_data(request, where, client, team) -> None:
+    ws = request.getfixturevalue(where)
     sid = _session(client, team.alice)
     base = f"/api/v1/sessions/{sid}/viser"
-    assert _refused(client, base) == 4401
-    assert _refused(client, base + "?token=garbage") == 4401
-    assert _refused(client, f"{base}?token={_token(team.bob)}") == 4404  # alice's session
-    assert _refused(client, f"/api/v1/sessions/999/viser?token={_token(team.alice)}") == 4404
+    assert _refused(ws, base) == 4401
+    assert _refused(ws, base + "?token=garbage") == 4401
+    assert _refused(ws, f"{base}?token={_token(team.bob)}") == 4404  # alice's session
+    assert _refused(ws, f"/api/v1/sessions/999/viser?token={_token(team.alice)}") == 4404
     assert client.app.state.viewer.views == {}  # nothing was started for them
 
 
-def test_the_exercise_relay_refuses_strangers_and_others_custom_exercises(client, team) -> None:
+def test_the_exercise_relay_refuses_strangers_and_others_custom_exercises(
+    client, viewer, team
+) -> None:
     r = client.post("/api/v1/exercises", json=CUSTOM, headers=team.alice.headers)
     assert r.status_code == 201, r.text
     custom = r.json()["id"]
-    assert _refused(client, "/api/v1/exercises/elbow-flexion/viser") == 4401
-    assert _refused(client, "/api/v1/exercises/elbow-flexion/viser?token=x.y.z") == 4401
-    assert _refused(client, f"/api/v1/exercises/{custom}/viser?token={_token(team.bob)}") == 4404
-    assert _refused(client, f"/api/v1/exercises/no-such/viser?token={_token(team.bob)}") == 4404
+    assert _refused(viewer, "/api/v1/exercises/elbow-flexion/viser") == 4401
+    assert _refused(viewer, "/api/v1/exercises/elbow-flexion/viser?token=x.y.z") == 4401
+    assert _refused(viewer, f"/api/v1/exercises/{custom}/viser?token={_token(team.bob)}") == 4404
+    assert _refused(viewer, f"/api/v1/exercises/no-such/viser?token={_token(team.bob)}") == 4404
 
 
 def _collect(url: str, want: Any, timeout: float = 20.0, max_frames: int = 400) -> list[dict]:
@@ -118,8 +121,8 @@ def _pose_updates(msgs) -> list[dict]:
     ]
 
 
-def test_a_live_session_is_relayed_with_arm_ghost_and_trail_moving(live, team) -> None:
-    http = httpx.Client(base_url=f"http://{live}", timeout=60)
+def test_a_live_session_is_relayed_with_arm_ghost_and_trail_moving(client, live, team) -> None:
+    http = client
     sid = _session(http, team.alice)
     r = http.post(f"/api/v1/sessions/{sid}/start", headers=team.alice.headers)
     assert r.status_code == 200, r.text
@@ -134,7 +137,6 @@ def test_a_live_session_is_relayed_with_arm_ghost_and_trail_moving(live, team) -
     updates = _pose_updates(msgs)
     assert len(updates) >= 5  # the arm is re-posed from the frames as they come
     http.post(f"/api/v1/sessions/{sid}/stop", headers=team.alice.headers)
-    http.close()
 
 
 def test_websocket_handshake_lines_never_log_the_token(capsys) -> None:
@@ -190,10 +192,12 @@ def _view_token(client, actor, what: str) -> str:
     r = client.post(f"/api/v1/{what}/view-token", headers=actor.headers)
     assert r.status_code == 200, r.text
     assert r.json()["expires_in_s"] == 60 * 60  # as long as a login (token_minutes = 60)
+    port = client.app.state.viewer_listener.port
+    assert r.json()["viewer_url"] == f"http://testserver:{port}"  # the host name it used
     return str(r.json()["token"])
 
 
-def test_a_view_token_opens_its_own_view_and_nothing_else(client, team) -> None:
+def test_a_view_token_opens_its_own_view_and_nothing_else(client, viewer, team) -> None:
     sid = _session(client, team.alice)
     first = client.get(f"/api/v1/sessions/{sid}", headers=team.alice.headers).json()
     body = {"patient_id": first["patient_id"], "mode": "passive", "exercises": LONG}
@@ -211,17 +215,15 @@ def test_a_view_token_opens_its_own_view_and_nothing_else(client, team) -> None:
     assert r.status_code == 401
     assert _refused(client, f"/api/v1/sessions/{sid}/stream?token={view}") == 4401
     # ... and no other view: another session's, or an exercise's
-    assert _refused(client, f"/api/v1/sessions/{other}/viser?token={view}") == 4401
-    assert _refused(client, f"/api/v1/exercises/elbow-flexion/viser?token={view}") == 4401
+    assert _refused(viewer, f"/api/v1/sessions/{other}/viser?token={view}") == 4401
+    assert _refused(viewer, f"/api/v1/exercises/elbow-flexion/viser?token={view}") == 4401
     ex_view = _view_token(client, team.alice, "exercises/elbow-flexion")
-    assert _refused(client, f"/api/v1/sessions/{sid}/viser?token={ex_view}") == 4401
+    assert _refused(viewer, f"/api/v1/sessions/{sid}/viser?token={ex_view}") == 4401
     assert client.app.state.viewer.views == {}  # nothing was started for them
 
 
-def test_a_view_token_is_relayed_to_its_view(live, team) -> None:
-    http = httpx.Client(base_url=f"http://{live}", timeout=60)
-    view = _view_token(http, team.alice, "exercises/elbow-flexion")
+def test_a_view_token_is_relayed_to_its_view(client, live, team) -> None:
+    view = _view_token(client, team.alice, "exercises/elbow-flexion")
     url = f"ws://{live}/api/v1/exercises/elbow-flexion/viser?token={view}"
     msgs = _collect(url, lambda ms: "/arm/sphere" in _names(ms))
     assert "/arm/sphere" in _names(msgs)
-    http.close()

@@ -11,7 +11,7 @@
   ``GET /{id}/metrics``; ``GET /{id}/telemetry?format=csv|parquet`` (100 Hz);
   ``WS /{id}/stream?token=…``: live frames at ~30 Hz.
 
-WebSockets (this stream, and the 3D view's relay in ``app.viewer.relay``) are
+WebSockets (this stream, and the 3D view's relay in ``app.server.routers.viewer``) are
 authorised by :func:`socket_session`.
 """
 

@@ -1,15 +1,27 @@
-"""The browser's only way to the 3D views: viser's page at ``/viser/`` and WebSocket
-relays to the hub's local viser servers, behind the dashboard's login.
+"""The 3D views' routes (issue 10: the viewer's WebSocket relay lives with the routers):
+viser's page at ``/viser/`` and WebSocket relays to the hub's local viser servers
+(``app.viewer.hub``), behind the dashboard's login.
+
+**Where they are served.** The browser reaches the 3D view on an origin of its own, the
+viewer listener (``app.viewer.listener``, ``EXOREHAB_VIEWER_PORT``), whose app
+:func:`create_viewer_app` serves ``page_router`` (``/viser/``) and ``socket_router``
+(the relays) and nothing else, every answer with ``Origin-Agent-Cluster: ?1`` (so the
+iframe gets its own renderer process and never stalls STOP: ``static/js/viewer.js``).
+The dashboard serves ``router`` (``POST …/view-token``, which also names the viewer's
+base URL) and, for scripts and benches (``app.bench_soak``, ``app.bench_runtime``),
+``socket_router`` too (same tokens, same checks); it serves no ``/viser/`` page, so no
+same-origin (same-process) frame of the view can be made.
 
 **The URL contract** (what ``static/js/viewer.js`` puts in the iframe)::
 
-    /viser/?websocket=<ws-url, percent-encoded>
-    ws-url = ws[s]://<dashboard host>/api/v1/sessions/<id>/viser?token=<view token>
-           | ws[s]://<dashboard host>/api/v1/exercises/<exercise id>/viser?token=<view token>
+    <viewer_url>/viser/?websocket=<ws-url, percent-encoded>
+    ws-url = ws[s]://<viewer host>/api/v1/sessions/<id>/viser?token=<view token>
+           | ws[s]://<viewer host>/api/v1/exercises/<exercise id>/viser?token=<view token>
 
-The view token comes from ``POST /api/v1/{sessions|exercises}/<id>/view-token`` (with
-the login's bearer): it opens that one view and nothing else — no REST call, no other
-view (``app.server.security.create_view_token``). viser's client shows its server URL
+``viewer_url`` and the view token come from ``POST /api/v1/{sessions|exercises}/<id>/
+view-token`` (with the login's bearer; :func:`viewer_url`): the token opens that one
+view and nothing else — no REST call, no other view
+(``app.server.security.create_view_token``). viser's client shows its server URL
 in its panel and prints it to the console, so the login token must not be in it. (The
 login token itself is accepted too, for scripts.)
 
@@ -18,12 +30,12 @@ viser's client reads ``?websocket=`` and then rewrites its own URL *unescaped*
 That still parses back to the same value on a reload because the nested URL has one
 query parameter only and a bearer token is a JWT (base64url and dots: no ``&``, ``#``,
 ``+`` or ``%``). The URL must be absolute: the client opens the socket in a worker
-(a ``blob:`` URL), where a relative URL would not resolve to the dashboard. The token
-never leaves the origin (``Referrer-Policy: no-referrer``) and never reaches a log (the
-access log names route templates; ``app.server.logs.redact`` scrubs uvicorn's
-WebSocket lines). A one-time ticket was considered: viser's client reconnects on its own
-with the same URL, which a one-time ticket would break; the view token is reusable
-until it expires (as long as a login).
+(a ``blob:`` URL), where a relative URL would not resolve. The token never leaves the
+origin (``Referrer-Policy: no-referrer``) and never reaches a log (the access log names
+route templates; ``app.server.logs.redact`` scrubs uvicorn's WebSocket lines, the
+viewer listener's included). A one-time ticket was considered: viser's client
+reconnects on its own with the same URL, which a one-time ticket would break; the view
+token is reusable until it expires (as long as a login).
 
 **Authorisation** is the stream's: ``socket_session`` (4401 without a valid token,
 4404 for another therapist's session, before any data); an exercise the user may not
@@ -49,7 +61,7 @@ from typing import Any
 
 import jwt
 import websockets
-from fastapi import APIRouter, HTTPException, Request, WebSocket
+from fastapi import APIRouter, FastAPI, HTTPException, Request, WebSocket
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from pydantic import BaseModel
@@ -57,36 +69,46 @@ from starlette.websockets import WebSocketDisconnect, WebSocketState
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.typing import Subprotocol
 
-from ..server import exercises as ex
-from ..server.limits import TOO_MANY
-from ..server.models import User
-from ..server.routers.exercises import VisibleExercise
-from ..server.routers.sessions import OwnedSession, refuse_socket, socket_session
-from ..server.security import (
+from ...viewer.client import client_html, script_hashes
+from ...viewer.hub import SessionSetup, View, ViewerBusy, ViewerError, ViewerHub
+from .. import exercises as ex
+from ..headers import ViewerHeadersMiddleware, dashboard_origins, host_header, viewer_origin
+from ..limits import TOO_MANY
+from ..logs import RequestIdMiddleware
+from ..models import User
+from ..security import (
     CurrentUser,
     SettingsDep,
     create_view_token,
     decode_token,
     token_user,
 )
-from ..server.settings import Settings
-from .client import client_html
-from .hub import SessionSetup, View, ViewerBusy, ViewerError, ViewerHub
+from ..settings import Settings
+from .exercises import VisibleExercise
+from .sessions import OwnedSession, refuse_socket, socket_session
 
-__all__ = ["api_router", "page_router", "relay"]
+__all__ = [
+    "create_viewer_app",
+    "page_router",
+    "relay",
+    "router",
+    "socket_router",
+    "viewer_url",
+]
 
 log = logging.getLogger("exorehab.viewer")
 
 MAX_FRAME = 50 * 1024 * 1024  # viser's own limit (a mesh or a render can be large)
 OPEN_TIMEOUT_S = 10.0
 
-page_router = APIRouter(tags=["viewer"])
-api_router = APIRouter(tags=["viewer"])
+page_router = APIRouter(tags=["viewer"])  # GET /viser/: the viewer's origin only
+socket_router = APIRouter(tags=["viewer"])  # WS …/viser: the viewer's origin (and scripts)
+router = APIRouter(tags=["viewer"])  # POST …/view-token: the dashboard's REST API
 
 
 @page_router.get("/viser/", response_class=HTMLResponse, include_in_schema=False)
 def viser_page() -> Response:
-    """viser's client page, as installed (the CSP of ``/viser/`` is ``headers.viser_csp``)."""
+    """viser's client page, as installed (its CSP: ``headers.ViewerHeadersMiddleware``)."""
     return HTMLResponse(client_html(), headers={"Cache-Control": "no-cache"})
 
 
@@ -182,7 +204,7 @@ def _subject(websocket: WebSocket, token: str) -> str | None:
     return sub if isinstance(sub, str) else None
 
 
-@api_router.websocket("/sessions/{session_id}/viser")
+@socket_router.websocket("/sessions/{session_id}/viser")
 async def session_viser(websocket: WebSocket, session_id: int, token: str = "") -> None:
     """The live session's 3D view (arm, ghost at the reference, handle trail, limits)."""
     found = await socket_session(websocket, session_id, token, view=True)
@@ -219,39 +241,59 @@ def _exercise_preview(app: Any, exercise_id: str, token: str) -> tuple[int, Any]
 class ViewToken(BaseModel):
     token: str  # opens only this 3D view (app.server.security.create_view_token)
     expires_in_s: int
+    # the 3D view's base URL (its own origin): the iframe is <viewer_url>/viser/?websocket=…
+    viewer_url: str
+
+
+def viewer_url(request: Request) -> str:
+    """The viewer listener's base URL for the browser that sent ``request`` to the
+    dashboard: ``EXOREHAB_VIEWER_PUBLIC_URL`` (a proxy), else
+    ``http://<the host name it used>:<the listener's port>``; 503 while none runs."""
+    settings: Settings = request.app.state.settings
+    if settings.viewer_public_url:
+        return settings.viewer_public_url
+    listener = getattr(request.app.state, "viewer_listener", None)
+    port = listener.port if listener is not None and listener.running else 0
+    origin = viewer_origin("", port, host_header(request.scope))
+    if origin is None:
+        raise HTTPException(503, "the 3D view's listener is not running")
+    return origin
 
 
 def _view_token(
-    user: User, settings: Settings, target: str, hub: ViewerHub | None = None
+    user: User, settings: Settings, target: str, request: Request, hub: ViewerHub | None = None
 ) -> ViewToken:
     """429 when a cap on views would refuse this one now (``ViewerHub.refusal``)."""
     why = hub.refusal(target.replace("s/", "-", 1), str(user.id)) if hub is not None else None
     if why is not None:
         raise HTTPException(429, why)
     return ViewToken(
-        token=create_view_token(user, settings, target), expires_in_s=60 * settings.token_minutes
+        token=create_view_token(user, settings, target),
+        expires_in_s=60 * settings.token_minutes,
+        viewer_url=viewer_url(request),
     )
 
 
-@api_router.post("/sessions/{session_id}/view-token", response_model=ViewToken)
+@router.post("/sessions/{session_id}/view-token", response_model=ViewToken)
 def session_view_token(
     row: OwnedSession, user: CurrentUser, settings: SettingsDep, request: Request
 ) -> ViewToken:
     """A token for this session's 3D view only: the iframe's URL carries it, not the
-    login token (viser's client shows and logs its URL). 429 if a cap on views refuses
-    one more for this user now."""
-    return _view_token(user, settings, f"sessions/{row.id}", _hub(request))
+    login token (viser's client shows and logs its URL); and the 3D view's base URL
+    (``viewer_url``, its own origin). 429 if a cap on views refuses one more for this
+    user now; 503 if the 3D view's listener is not running."""
+    return _view_token(user, settings, f"sessions/{row.id}", request, _hub(request))
 
 
-@api_router.post("/exercises/{exercise_id}/view-token", response_model=ViewToken)
+@router.post("/exercises/{exercise_id}/view-token", response_model=ViewToken)
 def exercise_view_token(
     entry: VisibleExercise, user: CurrentUser, settings: SettingsDep, request: Request
 ) -> ViewToken:
     """A token for this exercise's 3D preview only (429 as for the sessions)."""
-    return _view_token(user, settings, f"exercises/{entry.id}", _hub(request))
+    return _view_token(user, settings, f"exercises/{entry.id}", request, _hub(request))
 
 
-@api_router.websocket("/exercises/{exercise_id}/viser")
+@socket_router.websocket("/exercises/{exercise_id}/viser")
 async def exercise_viser(websocket: WebSocket, exercise_id: str, token: str = "") -> None:
     """An exercise's reference, looped in 3D; 4401 / 4404 as for the sessions."""
     code, preview = await run_in_threadpool(_exercise_preview, websocket.app, exercise_id, token)
@@ -267,3 +309,34 @@ async def exercise_viser(websocket: WebSocket, exercise_id: str, token: str = ""
     view = await _open(websocket, hub.exercise_view, exercise_id, preview.t, preview.q, user)
     if view is not None:
         await _watch(websocket, hub, view, user)
+
+
+def _ancestors(state: Any) -> Any:
+    settings: Settings = state.settings
+
+    def ancestors(scope: Any) -> list[str]:
+        return dashboard_origins(
+            str(scope.get("scheme", "http")),
+            host_header(scope),
+            settings.port,
+            settings.cors_origins,
+        )
+
+    return ancestors
+
+
+def create_viewer_app(dashboard: FastAPI) -> FastAPI:
+    """The app of the 3D view's own origin (``app.viewer.listener``): ``/viser/`` and the
+    relays only (no REST API, no docs, no UI: anything else is a 404), sharing the
+    dashboard's ``state`` (settings, database, runtime, hub: its lifespan owns them).
+    Every answer carries ``Origin-Agent-Cluster: ?1`` and the view's CSP, framed by the
+    dashboard's origin(s) only (``app.server.headers.ViewerHeadersMiddleware``)."""
+    app = FastAPI(title="exorehab 3D view", docs_url=None, redoc_url=None, openapi_url=None)
+    app.state = dashboard.state
+    app.add_middleware(RequestIdMiddleware)
+    app.add_middleware(
+        ViewerHeadersMiddleware, script_hashes=script_hashes, ancestors=_ancestors(app.state)
+    )
+    app.include_router(page_router)
+    app.include_router(socket_router, prefix="/api/v1")
+    return app
