@@ -25,7 +25,10 @@ from typing import Any
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-WAIT_S = 30.0  # the bound on every wait for an event (a process, a reply, a brake)
+WAIT_S = 30.0  # the bound on every wait for an event (a reply, a brake, a fault)
+# an emulator's start (imports, robot model, compiled kernels: ~4 s idle) on a machine
+# loaded by a CI hog and other engineers' suites; a bound, not a timing window
+STARTUP_S = 120.0
 
 
 class FakeClock:
@@ -76,13 +79,16 @@ class Emu:
             cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT, env=dict(os.environ)
         )
         self.pid = self.proc.pid
+        self._ctl: socket.socket | None = None
         assert self.proc.stdout is not None
-        r, _, _ = select.select([self.proc.stdout], [], [], WAIT_S)
+        r, _, _ = select.select([self.proc.stdout], [], [], STARTUP_S)
         line = self.proc.stdout.readline() if r else b""
         if not line:
+            rc = self.proc.poll()
             self.kill()
             err = self.proc.stderr.read().decode() if self.proc.stderr else ""
-            raise RuntimeError(f"emulator did not start: {err[-2000:]}")
+            why = f"exited with {rc}" if rc is not None else f"no ready line in {STARTUP_S:.0f} s"
+            raise RuntimeError(f"emulator did not start ({why}): {err[-2000:]}")
         info = json.loads(line)
         self.port: int = info["port"]
         self.control_port: int = info["control_port"]
@@ -99,12 +105,14 @@ class Emu:
         self._id += 1
         msg["id"] = self._id
         data = json.dumps(msg).encode()
+        sock = self._ctl
+        assert sock is not None
         end = time.monotonic() + WAIT_S
         while time.monotonic() < end:
-            self._ctl.sendto(data, ("127.0.0.1", self.control_port))
+            sock.sendto(data, ("127.0.0.1", self.control_port))
             try:
                 while True:
-                    reply: dict[str, Any] = json.loads(self._ctl.recv(65536))
+                    reply: dict[str, Any] = json.loads(sock.recv(65536))
                     if reply.get("id") == self._id:
                         return reply
             except TimeoutError:
@@ -127,7 +135,8 @@ class Emu:
             return t
         with contextlib.suppress(subprocess.TimeoutExpired):
             self.proc.wait(timeout=5)
-        self._ctl.close()
+        if self._ctl is not None:
+            self._ctl.close()
         return t
 
 
