@@ -140,6 +140,14 @@ def _bench_browser() -> dict[str, object]:
     return bench_browser()
 
 
+def _bench_soak() -> dict[str, object]:
+    """See :mod:`app.bench_soak` (K realtime sessions under abuse, one e-stop each;
+    ``EXOREHAB_SOAK_SESSIONS``/``EXOREHAB_SOAK_SECONDS``, default 5 × 60 s)."""
+    from .bench_soak import bench_soak
+
+    return bench_soak()
+
+
 SECTIONS: dict[str, Callable[[], dict[str, object]]] = {
     "plant": bench_plant,  # type: ignore[dict-item]
     "control": bench_control,
@@ -147,6 +155,7 @@ SECTIONS: dict[str, Callable[[], dict[str, object]]] = {
     "link": _bench_link,
     "viewer": _bench_viewer,
     "browser": _bench_browser,
+    "soak": _bench_soak,
 }
 
 
