@@ -6,7 +6,10 @@ One JSON object per line in ``<data_dir>/runtime/journal.jsonl``::
      "state": "faulted", "from": "running", "reason": "J4 moving at 95°/s exceeds …",
      "who": null, "user_id": null, "via": null, "session_t": 12.345}
 
-- ``seq`` counts up over the file's whole life (a restarted runtime continues it);
+- ``seq`` counts up over the file's whole life (a restarted runtime continues it), and
+  never below the highest ``seq`` the database already holds (``floor``: a data
+  directory restored without its journal must not reuse numbers the web side would
+  take for entries it already has);
 - ``event`` is one of :data:`EVENTS`; ``state`` the state entered, ``from`` the one left;
 - ``who``/``user_id`` name who asked (a username and user id, or null for the
   runtime's own decisions); ``via`` is ``estop-listener`` for STOPs that came to the
@@ -48,12 +51,13 @@ class Journal:
         now: Callable[[], float] = time.time,
         sync_s: float = 1.0,
         lock_timeout_s: float = 10.0,
+        floor: int = 0,
     ) -> None:
         self.path, self.now, self.sync_s = path, now, sync_s
         path.parent.mkdir(parents=True, exist_ok=True)
         self._f = open(path, "a", encoding="utf-8")  # noqa: SIM115 - kept open
         self._own(lock_timeout_s)
-        self.seq = 0
+        self.seq = floor  # the web side's highest stored seq: a lost file never reuses one
         for entry in self._read():
             self.seq = max(self.seq, int(entry.get("seq", 0)))
         if path.stat().st_size:

@@ -126,6 +126,7 @@ class RuntimeManager:
         self.listeners: list[Callable[[dict[str, Any]], None]] = []
         self.proc: subprocess.Popen[bytes] | None = None
         self.estop_port = 0
+        self.journal_floor = 0  # the highest journal seq stored or seen (app.runtime.journal)
         self.faults_total = 0  # for /metrics
         self.estops_total = 0
         self._sock: Any = None
@@ -185,6 +186,7 @@ class RuntimeManager:
             "allowed_origins": origins,
             "web_timeout_s": s.web_timeout_s,
             "parent_pid": os.getpid(),
+            "journal_floor": self.journal_floor,
         }
 
     def _spawn(self, timeout: float = 60.0) -> None:
@@ -298,6 +300,7 @@ class RuntimeManager:
                     live.frames.append((first + i, row))
             return  # frames are not dispatched: only the stream and the views read them
         elif ev == "journal":
+            self.journal_floor = max(self.journal_floor, int(msg["entry"].get("seq", 0)))
             kind = msg["entry"].get("event")
             if kind == "fault":
                 self.faults_total += 1

@@ -75,6 +75,7 @@ class RuntimeConfig:
     allowed_origins: tuple[str, ...] = ()  # browser origins that may post STOP (CORS)
     web_timeout_s: float = 2.0
     parent_pid: int | None = None  # exit (after a protective stop) when it is gone
+    journal_floor: int = 0  # the highest journal seq the web side has stored
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -357,7 +358,9 @@ class Supervisor:
         self.data_dir = Path(config.data_dir)
         self.sessions: dict[int, SessionProcess] = {}
         self.leases = Leases()
-        self.journal = Journal(self.data_dir / "runtime" / "journal.jsonl")
+        self.journal = Journal(
+            self.data_dir / "runtime" / "journal.jsonl", floor=config.journal_floor
+        )
         self.clients: set[Client] = set()
         self._lock = threading.Lock()
         self._locks: dict[int, threading.RLock] = {}

@@ -86,6 +86,7 @@ def _start_runtime(app: FastAPI) -> None:
         sync = None
         if isinstance(runtime, RuntimeManager):
             sync = app.state.runtime_sync = RuntimeSync(runtime, app.state.sessionmaker)
+            runtime.journal_floor = sync.last_seq()
         runtime.start()
         if sync is not None:
             sync.recover()

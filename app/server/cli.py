@@ -94,14 +94,19 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     if rt is not None and pin(allowed_cpus() - {rt}):
         # the control processes pin themselves to ``rt`` when they start (app.runtime.cpu)
         print(f"exorehab: control loops on CPU {rt}, the server on the others", flush=True)
-    uvicorn.run(
-        app,
-        host=settings.host,
-        port=settings.port,
-        workers=1,  # one robot loop: never more than one worker
-        log_config=None,
-        access_log=False,
-    )
+    try:
+        uvicorn.run(
+            app,
+            host=settings.host,
+            port=settings.port,
+            workers=1,  # one robot loop: never more than one worker
+            log_config=None,
+            access_log=False,
+        )
+    finally:
+        from . import workers
+
+        workers.shutdown()  # the heavy-check workers end with the server, at once
     return 0
 
 

@@ -49,10 +49,14 @@ class RuntimeSync:
         runtime.subscribe(self.on_event)
 
     # ---------------------------------------------------------------- start-up
+    def last_seq(self) -> int:
+        """The highest journal ``seq`` stored: the runtime's journal starts above it."""
+        with self._lock, self.sessionmaker() as db:
+            return int(db.scalar(select(func.max(SessionEvent.seq))) or 0)
+
     def recover(self) -> int:
         """Catch up with the journal, then abort what a crash left live (returns how many)."""
-        with self._lock, self.sessionmaker() as db:
-            last = db.scalar(select(func.max(SessionEvent.seq))) or 0
+        last = self.last_seq()
         try:
             missed = self.rt.journal_since(int(last))
         except Exception as exc:  # the runtime is not up: recovery still aborts

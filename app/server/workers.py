@@ -36,13 +36,14 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import os
 import threading
 from collections.abc import Callable
 from concurrent.futures import Executor, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
-__all__ = ["active", "run", "start", "stop"]
+__all__ = ["active", "run", "shutdown", "start", "stop"]
 
 log = logging.getLogger("exorehab.server")
 
@@ -52,6 +53,20 @@ _lock = threading.Lock()
 _pool: Executor | None = None
 _size = 0
 _said_inline = False
+
+
+def _watch_parent(parent: int) -> None:
+    """In each worker: end when the web process is gone (a SIGKILL leaves no one to
+    shut the pool down; an orphaned worker would hold its pipes and the log open)."""
+    import os
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 def _warm() -> None:
@@ -71,7 +86,10 @@ def start(processes: int) -> None:
         if processes > 0:
             try:
                 pool = ProcessPoolExecutor(
-                    max_workers=processes, mp_context=multiprocessing.get_context("spawn")
+                    max_workers=processes,
+                    mp_context=multiprocessing.get_context("spawn"),
+                    initializer=_watch_parent,
+                    initargs=(os.getpid(),),
                 )
                 pool.submit(_warm)  # in the background: spawning takes ~1.3 s
                 _pool = pool
@@ -88,6 +106,25 @@ def start(processes: int) -> None:
 def stop() -> None:
     """An app stopped: nothing to do. The pool is kept for the next app of this process
     (it ends with the process: ``concurrent.futures`` joins its workers at exit)."""
+
+
+def shutdown() -> None:
+    """The process ends (``exorehab serve`` after uvicorn): end the workers now, without
+    waiting for a warm-up or a check under way (measured: a SIGTERM during the
+    warm-up otherwise kept the server alive > 30 s on the loaded 2-core VM, joining a
+    worker still importing Pinocchio). ``ProcessPoolExecutor`` has no public way to
+    terminate its workers before Python 3.14 (``terminate_workers``): its ``_processes``."""
+    global _pool, _size
+    with _lock:
+        pool, _pool, _size = _pool, None, 0
+    if pool is None:
+        return
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        proc.terminate()
+    for proc in procs:
+        proc.join(5)
 
 
 def active() -> bool:

@@ -22,7 +22,15 @@ from sqlalchemy.exc import DBAPIError
 from app.server import audit, migrate
 from app.server.backup import BackupError, backup, main, restore
 from app.server.db import make_engine, make_sessionmaker
-from app.server.models import AuditEntry, Base, Exercise, Patient, TherapySession, User
+from app.server.models import (
+    AuditEntry,
+    Base,
+    Exercise,
+    Patient,
+    SessionEvent,
+    TherapySession,
+    User,
+)
 
 from .conftest import PG_URL
 
@@ -85,6 +93,21 @@ def _fill(url: str, data_dir: Path) -> None:
                         telemetry_path=f"telemetry/session-{i + 1}/telemetry.bin",
                     )
                 )
+            s.flush()
+            for seq, kind, st in ((7, "start", "running"), (8, "fault", "faulted")):
+                s.add(
+                    SessionEvent(
+                        session_id=1,
+                        seq=seq,
+                        at=T0 + timedelta(seconds=seq),
+                        kind=kind,
+                        state=st,
+                        from_state="armed" if kind == "start" else "running",
+                        reason="J4 tracking error stayed outside its band" if seq == 8 else None,
+                        who="alice" if seq == 7 else None,
+                        session_t=1.25 * seq,
+                    )
+                )
             audit.record(s, None, "user.create", f"user:{admin.id}", {"via": "cli"})
             audit.record(s, admin, "patient.update", "patient:1", {"rom": [1, 2]})
             audit.record(s, alice, "auth.login_failed", None, None)
@@ -128,7 +151,14 @@ def test_backup_wipe_restore_gives_identical_rows_and_files(
     _fill(source, src_dir)
     out = tmp_path / "backups" / "b.tar.gz"
     summary = backup(source, src_dir, out)
-    assert summary.rows == {"users": 2, "patients": 1, "exercises": 1, "sessions": 2, "audit": 3}
+    assert summary.rows == {
+        "users": 2,
+        "patients": 1,
+        "exercises": 1,
+        "sessions": 2,
+        "session_events": 2,
+        "audit": 3,
+    }
     assert summary.files == 3
     assert stat.S_IMODE(out.stat().st_mode) == 0o600  # it holds health data
 

@@ -349,3 +349,16 @@ def test_the_runtime_processes_load_no_web_framework_database_or_viewer() -> Non
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[] []"
+
+
+def test_the_journal_never_reuses_a_seq_the_database_holds(tmp_path: Path) -> None:
+    """A data directory restored without its journal (or a fresh one beside an old
+    database): numbering starts above the database's highest seq, which the web side's
+    idempotent ingest would otherwise take for entries it already has."""
+    path = tmp_path / "journal.jsonl"
+    j = Journal(path, floor=100)
+    assert j.append(1, "start", "running", "armed")["seq"] == 101
+    j.close()
+    j = Journal(path, floor=50)  # the file is ahead of the database: the file wins
+    assert j.append(1, "stop", "stopped", "running")["seq"] == 102
+    j.close()
