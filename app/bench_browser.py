@@ -15,17 +15,24 @@ to the server receiving the e-stop request:
   0.2–0.5 s) press STOP on the stopped, latched session while the view still renders;
   then the session is re-armed and started again through the API.
 
-Cases (each its own browser): ``view_isolated`` (``--site-per-process``: site isolation
-as desktop Chrome has it, so the sandboxed 3D view runs in its own renderer process),
-``view_in_process`` (the headless shell's default: no site isolation, the frame shares
-the page's renderer and main thread, as on a browser that does not isolate frames) and
+Cases (each its own browser, the headless shell's defaults: no flags, no site
+isolation): ``view_isolated`` (the 3D view as served: from its own origin, the viewer
+listener on another port, with ``Origin-Agent-Cluster: ?1``, so Chromium gives it its
+own renderer process), ``view_in_process`` (the same frame with that header removed by
+the bench's server, :class:`_NoAgentCluster`: a same-site frame then shares the page's
+renderer process and main thread, as the same-origin ``/viser/`` frame did before) and
 ``no_view`` (``/viser/`` blocked). Each case reports ``click_to_receipt_ms``
-(p50/p99/max, n) and the page's worst main-thread gap (a 10 ms timer in the top frame).
+(p50/p99/max, n), the page's worst main-thread gap (a 10 ms timer in the top frame),
+whether the frame ran in a renderer process of its own (an ``iframe`` target of the
+browser's DevTools protocol: an out-of-process frame; ``window.originAgentCluster`` says
+nothing here, it is true by default in this Chromium) and whether the arm was in its
+scene at the end.
 
 Network only to 127.0.0.1; every wait is bounded. Needs the playwright wheel and
 Chromium (``EXOREHAB_CHROMIUM`` or Debian's ``chromium-headless-shell``); never
 ``playwright install``. Run: ``exorehab bench --only browser --json``, or
 ``python -m app.bench_browser --rounds 10 --clicks 5 --cases view_isolated,no_view``.
+Figures: ``static/js/viewer.js``.
 """
 
 from __future__ import annotations
@@ -44,6 +51,7 @@ import time
 from collections.abc import Awaitable, Callable, MutableMapping
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 import httpx
 import numpy as np
@@ -68,10 +76,14 @@ CHROMIUM_ARGS = [
     "--no-first-run",
 ]
 CASES: dict[str, dict[str, Any]] = {
-    "view_isolated": {"view": True, "args": ["--site-per-process"]},
-    "view_in_process": {"view": True, "args": []},
-    "no_view": {"view": False, "args": ["--site-per-process"]},
+    "view_isolated": {"view": True, "args": [], "agent_cluster": True},
+    "view_in_process": {"view": True, "args": [], "agent_cluster": False},
+    "no_view": {"view": False, "args": []},
 }
+ARM_SHOWN = """() => !!(window.__viserMutable
+  && Object.keys(window.__viserMutable.nodeRefFromName)
+    .some((n) => n.startsWith("/arm/") && window.__viserMutable.nodeRefFromName[n]))"""
+NO_AGENT_CLUSTER = "no-agent-cluster"  # in the data directory: _NoAgentCluster's flag
 LOG_COPY = Path(os.environ.get("EXOREHAB_ARTIFACTS") or "artifacts") / "bench_browser_server.log"
 RECEIPT_WAIT_S = 60.0  # [s] a click the server never receives counts as this, and is flagged
 START_WAIT_S = 120.0
@@ -126,6 +138,30 @@ class _Receipts:
         await self.app(scope, receive, send)
 
 
+class _NoAgentCluster:
+    """ASGI middleware around the 3D view's app: while the file ``flag`` exists, its
+    answers lose ``Origin-Agent-Cluster`` (the ``view_in_process`` case)."""
+
+    def __init__(self, app: ASGI, flag: Path) -> None:
+        self.app, self.flag = app, flag
+
+    async def __call__(self, scope: Scope, receive: Any, send: Any) -> None:
+        if scope["type"] != "http" or not self.flag.exists():
+            await self.app(scope, receive, send)
+            return
+
+        async def send_without(message: MutableMapping[str, Any]) -> None:
+            if message["type"] == "http.response.start":
+                message["headers"] = [
+                    (k, v)
+                    for k, v in message.get("headers", [])
+                    if k.lower() != b"origin-agent-cluster"
+                ]
+            await send(message)
+
+        await self.app(scope, receive, send_without)
+
+
 def _serve(port: int, receipts: Path) -> None:
     """``exorehab serve``, wrapped in :class:`_Receipts` (run in the bench's child)."""
     import uvicorn
@@ -139,6 +175,8 @@ def _serve(port: int, receipts: Path) -> None:
     migrate.upgrade(settings.database_url)
     configure_logging()
     app = create_app(settings)
+    listener = app.state.viewer_listener  # the 3D view's origin (app.viewer.listener)
+    listener.app = _NoAgentCluster(listener.app, receipts.parent / NO_AGENT_CLUSTER)
     uvicorn.run(
         _Receipts(app, receipts),
         host="127.0.0.1",
@@ -225,6 +263,14 @@ class _Server:
         }
         return int(self.ok("POST", "/sessions", json=body)["id"])
 
+    def agent_cluster(self, on: bool) -> None:
+        """The 3D view's answers with (default) or without ``Origin-Agent-Cluster``."""
+        flag = self.receipts.parent / NO_AGENT_CLUSTER
+        if on:
+            flag.unlink(missing_ok=True)
+        else:
+            flag.touch()
+
     def receipts_ms(self) -> list[float]:
         return [float(line.split()[0]) for line in self.receipts.read_text().splitlines() if line]
 
@@ -251,6 +297,24 @@ def _chromium() -> str:
         "exorehab bench --only browser needs headless Chromium: "
         "`apt-get install chromium-headless-shell` (or EXOREHAB_CHROMIUM=/path)"
     )
+
+
+def _is_viser_page(url: str) -> bool:
+    return urlsplit(url).path == "/viser/"
+
+
+def _viewer_frame(page: Any) -> Any:
+    return next((f for f in page.frames if _is_viser_page(f.url)), None)
+
+
+def _out_of_process_frames(browser: Any) -> int:
+    """The 3D view's frames that are out-of-process (DevTools ``iframe`` targets)."""
+    cdp = browser.new_browser_cdp_session()
+    try:
+        targets = cdp.send("Target.getTargets")["targetInfos"]
+    finally:
+        cdp.detach()
+    return sum(1 for t in targets if t["type"] == "iframe" and _is_viser_page(t["url"]))
 
 
 def _wait_state(page: Any, want: str, timeout_s: float) -> None:
@@ -291,7 +355,8 @@ def _case(
         context = browser.new_context(viewport={"width": 1280, "height": 800})
         context.set_default_timeout(30_000)
         if not cfg["view"]:
-            context.route("**/viser/**", lambda route: route.abort())
+            context.route(_is_viser_page, lambda route: route.abort())
+        server.agent_cluster(cfg.get("agent_cluster", True))
         context.add_init_script(GAP_MONITOR)
         page = context.new_page()
         page.goto(f"{server.base}/#/login")
@@ -349,6 +414,9 @@ def _case(
             answered.append(server.ok("GET", f"/sessions/{sid}")["state"])
             log(f"  {name} round {r + 1}/{rounds}: {[round(v) for v in latencies[-clicks:]]} ms")
         gaps = page.evaluate("() => window.__gaps")
+        frame = _viewer_frame(page)
+        arm = bool(frame.evaluate(ARM_SHOWN)) if frame is not None else None
+        own_process = _out_of_process_frames(browser) > 0 if frame is not None else None
         context.close()
     finally:
         browser.close()
@@ -360,6 +428,8 @@ def _case(
         "received_via": via,
         "stopped_after_each_round": all(s == "stopped" for s in answered),
         "rounds_not_running_at_click": faulted_before_click,
+        "frame_own_process": own_process,
+        "arm_shown": arm,
     }
 
 

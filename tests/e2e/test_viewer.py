@@ -91,11 +91,13 @@ def test_the_3d_arm_is_in_view_and_not_covered(ui: Tab, api: Api) -> None:
     assert not hidden, f"parts of the arm out of view or covered: {hidden}"
 
 
-def test_the_3d_view_is_a_cross_origin_frame_with_its_own_agent_cluster(ui: Tab, api: Api) -> None:
+def test_the_3d_view_is_a_cross_origin_frame_in_its_own_process(ui: Tab, api: Api) -> None:
     """The view comes from its own origin (``app.viewer.listener``) with
     ``Origin-Agent-Cluster: ?1``, which puts it in a renderer process of its own, so its
     rendering never holds up STOP (issue 10; figures in ``static/js/viewer.js``): the
-    page cannot read the frame's document, and the frame's window is origin-keyed."""
+    page cannot read the frame's document, the frame's document was answered with the
+    header, and the browser runs the frame out of process (a DevTools ``iframe``
+    target; without the header this headless Chromium keeps it in the page's process)."""
     sid = api.session(api.patient()["id"])
     login(ui)
     page_docs = []
@@ -111,17 +113,23 @@ def test_the_3d_view_is_a_cross_origin_frame_with_its_own_agent_cluster(ui: Tab,
     seen = ui.page.evaluate(
         """() => {
       const f = document.querySelector("#viewer-box iframe#viewer");
-      let href = "unreadable";
+      let href;
       try { href = f.contentWindow.location.href; } catch (e) { href = "blocked"; }
       return {doc: f.contentDocument === null, href};
     }"""
     )
     assert seen == {"doc": True, "href": "blocked"}, seen
-    assert in_viewer(ui, "(win) => [win.origin, win.originAgentCluster]") == [
-        ui.server.viewer_origin,
-        True,
-    ]
+    assert in_viewer(ui, "(win) => win.origin") == ui.server.viewer_origin
     framed = [r for r in page_docs if r.url.startswith(f"{ui.server.viewer_origin}/viser/")]
     assert framed, [r.url for r in page_docs]
     assert framed[-1].headers.get("origin-agent-cluster") == "?1"
+    browser = ui.context.browser
+    assert browser is not None
+    cdp = browser.new_browser_cdp_session()
+    try:
+        targets = cdp.send("Target.getTargets")["targetInfos"]
+    finally:
+        cdp.detach()
+    oopif = [t["url"] for t in targets if t["type"] == "iframe"]
+    assert any(u.startswith(f"{ui.server.viewer_origin}/viser/") for u in oopif), targets
     assert not ui.outside_urls(), ui.outside_urls()
