@@ -137,3 +137,12 @@ def patient_body(code: str = "P-001", **changes) -> dict:
     }
     body.update(changes)
     return body
+
+
+def tolerant_settings(tmp_path, database_url: str, **changes) -> Settings:
+    """Settings whose deadline policy is the most tolerant the settings allow: for tests
+    of real-time sessions whose subject is not the VM's scheduling (the policy itself is
+    tested where it is the subject: tests/app/test_safety.py,
+    tests/runtime/test_worker_policy.py; the real figures are `exorehab bench`'s)."""
+    base = {"deadline_max_missed_per_s": 500, "deadline_max_gap_ms": 100.0}
+    return Settings(data_dir=tmp_path / "data", database_url=database_url, **{**base, **changes})

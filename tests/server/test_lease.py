@@ -10,36 +10,21 @@ import pytest
 
 from app.server import Settings
 
+from .conftest import tolerant_settings
 from .test_sessions import LONG, _act, _patient
-from .test_sessions_link import STALE_MS, emulator
+from .test_sessions_link import _hardware_session, emulator
 
 __all__ = ["emulator"]  # a fixture, used by name
 
 
 @pytest.fixture
 def settings(tmp_path, database_url: str) -> Settings:
-    # as test_sessions_link (the VM's scheduling is not the subject), and a stopped
-    # session's process ends after 1 s, so the robot's lease is released in the test
-    return Settings(
-        data_dir=tmp_path / "data",
-        database_url=database_url,
-        deadline_max_missed_per_s=500,
-        deadline_max_gap_ms=50.0,
-        braked_linger_s=1.0,
-    )
+    # a stopped session's process ends after 1 s: the robot's lease is freed in the test
+    return tolerant_settings(tmp_path, database_url, braked_linger_s=1.0)
 
 
 def _on_robot(client, actor, pid: int, host: str, port: int) -> int:
-    body = {
-        "patient_id": pid,
-        "exercises": LONG,
-        "controller": "rbf-ftsmc-pp",
-        "clock": "realtime",
-        "plant": {"kind": "hardware", "host": host, "port": port, "stale_ms": STALE_MS},
-    }
-    r = client.post("/api/v1/sessions", json=body, headers=actor.headers)
-    assert r.status_code == 201, r.text
-    return r.json()["id"]
+    return _hardware_session(client, actor, pid, port, host=host, exercises=LONG)
 
 
 def test_a_second_session_on_a_leased_robot_is_409_naming_the_holder(

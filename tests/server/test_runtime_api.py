@@ -18,19 +18,14 @@ import pytest
 
 from app.server import Settings
 
+from .conftest import tolerant_settings
 from .test_sessions import LONG, _act, _patient, _session, _telemetry, _wait
 
 
 @pytest.fixture
 def settings(tmp_path, database_url: str) -> Settings:
-    # the real-time test below is about the path, not the VM's scheduling: a tolerant
-    # deadline policy (the policy is tested where it is the subject: tests/app)
-    return Settings(
-        data_dir=tmp_path / "data",
-        database_url=database_url,
-        deadline_max_missed_per_s=500,
-        deadline_max_gap_ms=100.0,
-    )
+    # the real-time test below is about the path, not the VM's scheduling
+    return tolerant_settings(tmp_path, database_url)
 
 
 def _control_processes(runtime_pid: int) -> list[int]:

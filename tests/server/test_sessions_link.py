@@ -21,6 +21,7 @@ from app.runtime.cpu import resolve_rt_cpu
 from app.server import Settings
 from tests.link.conftest import Emu, wait_for
 
+from .conftest import tolerant_settings
 from .test_sessions import _act, _patient, _telemetry, _wait
 
 ELBOW = [{"exercise_id": "elbow-flexion", "repetitions": 1, "speed": 1.0}]
@@ -36,10 +37,9 @@ def settings(tmp_path, database_url: str) -> Settings:
     # missed periods in one second (the clinical limit is 50) while the link itself was
     # fine. Both limits are at the settings' maximum. The policy is tested where it is
     # the subject (tests/app/test_safety.py, tests/runtime/test_worker_policy.py).
-    return Settings(
-        data_dir=tmp_path / "data",
-        database_url=database_url,
-        deadline_max_missed_per_s=500,
+    return tolerant_settings(
+        tmp_path,
+        database_url,
         deadline_max_gap_ms=float(STALE_MS),  # = the link's stale limit below
         rt_cpu="auto",  # checked below: the loop is pinned to the last CPU
     )
@@ -61,13 +61,13 @@ def emulator():
         emu.kill()
 
 
-def _hardware_session(client, actor, pid, port) -> int:
+def _hardware_session(client, actor, pid, port, host="127.0.0.1", exercises=ELBOW) -> int:
     body = {
         "patient_id": pid,
-        "exercises": ELBOW,
+        "exercises": exercises,
         "controller": "rbf-ftsmc-pp",
         "clock": "realtime",
-        "plant": {"kind": "hardware", "host": "127.0.0.1", "port": port, "stale_ms": STALE_MS},
+        "plant": {"kind": "hardware", "host": host, "port": port, "stale_ms": STALE_MS},
     }
     r = client.post("/api/v1/sessions", json=body, headers=actor.headers)
     assert r.status_code == 201, r.text
