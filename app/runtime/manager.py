@@ -250,9 +250,19 @@ class RuntimeManager:
             self._lost(proc)
 
     def _lost(self, proc: subprocess.Popen[bytes]) -> None:
-        """The runtime died under us: tell the listeners, then start a new one."""
+        """The runtime died under us (or its connection did): tell the listeners, then
+        start a new one. A runtime still alive without its connection has stopped its
+        moving sessions by then (its web watchdog); it is ended first, since it holds
+        the data directory's journal (one runtime per data directory)."""
         with contextlib.suppress(subprocess.TimeoutExpired):
             proc.wait(5)
+        if proc.poll() is None:
+            proc.terminate()  # by its PID: the process this manager started
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5)
         live = [s.id for s in self.sessions.values() if s.alive]
         for s in self.sessions.values():
             s.alive = False
