@@ -156,6 +156,7 @@ MAX_STALLS = 50_000
 MAX_RESTARTS = 3  # re-arms after a session's own fault
 REST_IN_FLIGHT = 64  # REST requests in flight at most
 VIEW_RECONNECTS = 5
+DRIVE_SLACK_S = 150.0  # a session's driver gives up this long after its length
 HOST_FRACTION = 0.8  # the baseline's stall must be this share of the fault's size
 WINDOW_BEFORE_S, WINDOW_AFTER_S = 2.0, 0.25
 HEARTBEAT_S = 0.5  # app.runtime.spec.SessionSpec.heartbeat_timeout_s
@@ -301,6 +302,24 @@ def classify(
     if kind == "missed" and worst_missed >= HOST_FRACTION * x:
         return "host", evidence
     return "software", evidence
+
+
+def _telemetry_file(path: Path) -> list[tuple[float, str, list[float]]]:
+    """The rows of the runtime's telemetry file itself (``app.runtime.telemetry``)."""
+    from .runtime.states import STATES
+    from .runtime.telemetry import GROUPS, read_telemetry
+
+    try:
+        _cols, raw = read_telemetry(path)
+    except (OSError, ValueError):
+        return []
+    tau0 = 2 + GROUPS.index("tau") * 7
+    out = []
+    for row in raw:
+        code = int(row[1])
+        state = STATES[code] if 0 <= code < len(STATES) else "?"
+        out.append((float(row[0]), state, [float(x) for x in row[tau0 : tau0 + 7]]))
+    return out
 
 
 def _telemetry_rows(text: str) -> list[tuple[float, str, list[float]]]:
@@ -452,7 +471,7 @@ def _big_body(port: int, size: int, chunked: bool) -> tuple[str, int]:
 def _web(args: dict[str, Any], stop: Any, out: Any) -> None:
     """REST at a rate, the big body, one session viewer, views up to the cap."""
     import websockets.sync.client as wsc
-    from websockets.exceptions import ConnectionClosed
+    from websockets.exceptions import ConnectionClosed, WebSocketException
 
     from .viewer.client import subprotocol
 
@@ -565,7 +584,7 @@ def _web(args: dict[str, Any], stop: Any, out: Any) -> None:
                             into["bytes"] = into.get("bytes", 0) + len(frame)
                         if first is not None:
                             first.set()
-            except (ConnectionClosed, OSError, TimeoutError) as exc:
+            except (WebSocketException, OSError, TimeoutError) as exc:  # e.g. a 500
                 with lock:
                     if len(into["errors"]) < 20:
                         t_s = round(time.time() - float(args["t0_unix"]), 1)
@@ -653,7 +672,7 @@ def _web(args: dict[str, Any], stop: Any, out: Any) -> None:
         except ConnectionClosed as exc:
             rc = exc.rcvd
             return "closed" if rc is None else f"{rc.code} {rc.reason}"[:200]
-        except (OSError, TimeoutError) as exc:
+        except (WebSocketException, OSError, TimeoutError) as exc:
             return f"{type(exc).__name__}: {exc}"[:200]
 
     main = [threading.Thread(target=f, daemon=True) for f in (rest, body, viewer, views)]
@@ -927,7 +946,7 @@ class _Soak:
 
     # ------------------------------------------------------------- the drivers
     def _client(self) -> httpx.Client:
-        return httpx.Client(base_url=self.server.base, headers=self.server.h, timeout=180)
+        return httpx.Client(base_url=self.server.base, headers=self.server.h, timeout=60)
 
     def _act(self, c: httpx.Client, s: _Soaked, action: str) -> str | None:
         p0 = time.monotonic()
@@ -966,7 +985,7 @@ class _Soak:
     def drive(self, s: _Soaked) -> None:
         """Start; after the STOP (or a fault of its own) re-arm and start; stop at the end."""
         cfg = self.cfg
-        limit = time.monotonic() + cfg.seconds + 600  # a bound on everything below
+        limit = time.monotonic() + cfg.seconds + DRIVE_SLACK_S  # a bound on everything below
         with self._client() as c:
             if self._act(c, s, "start") is None:
                 s.final_state = "start failed"
@@ -1147,7 +1166,7 @@ def _soak(server: _Server, cfg: SoakConfig, data: Path) -> dict[str, Any]:
         for t in drivers:
             t.start()
         for t in drivers:
-            t.join(cfg.seconds + 660)
+            t.join(cfg.seconds + DRIVE_SLACK_S + 120)
         soak.done.set()
         watcher.join(5)
         _progress("sessions done; collecting")
@@ -1157,12 +1176,13 @@ def _soak(server: _Server, cfg: SoakConfig, data: Path) -> dict[str, Any]:
             r = _collect(proc, queue, 90)
             if r is not None:
                 results[name].append(r)
-    return _report(server, cfg, soak, results, t0_unix)
+    return _report(server, cfg, data, soak, results, t0_unix)
 
 
 def _report(
     server: _Server,
     cfg: SoakConfig,
+    data: Path,
     soak: _Soak,
     results: dict[str, list[dict[str, Any]]],
     t0_unix: float,
@@ -1173,13 +1193,22 @@ def _report(
     answers: list[float] = []
     receipts: list[float] = []
     per_session = []
-    with httpx.Client(base_url=server.base, headers=server.h, timeout=120) as c:
+    with httpx.Client(base_url=server.base, headers=server.h, timeout=30) as c:
         for s in soak.sessions:
             # the timeline as the runtime journalled it (exact times; the API's
             # GET /sessions/{id}/events is the same entries, ingested: counted as a check)
-            api_events = c.get(f"/api/v1/sessions/{s.id}/events").json().get("events", [])
-            r = c.get(f"/api/v1/sessions/{s.id}/telemetry", params={"format": "csv"})
-            rows = _telemetry_rows(r.text) if r.status_code == 200 else []
+            api_events: list[Any] | None = None
+            rows: list[tuple[float, str, list[float]]] = []
+            source = "api"
+            with contextlib.suppress(httpx.HTTPError, ValueError):
+                ev = c.get(f"/api/v1/sessions/{s.id}/events")
+                api_events = list(ev.json().get("events", []))
+            try:
+                r = c.get(f"/api/v1/sessions/{s.id}/telemetry", params={"format": "csv"})
+                rows = _telemetry_rows(r.text) if r.status_code == 200 else []
+            except (httpx.HTTPError, ValueError):
+                # the web server does not answer: the runtime's own telemetry file
+                rows, source = _telemetry_file(data / "telemetry" / f"session-{s.id}"), "file"
             press = dict(s.press or {})
             matched = None
             if "t_send" in press:
@@ -1232,7 +1261,11 @@ def _report(
                     "final_state": s.final_state,
                     "completed": completed,
                     "telemetry_rows": len(rows),
-                    "events": {"journal": len(s.journal), "api": len(api_events)},
+                    "events": {
+                        "journal": len(s.journal),
+                        "api": None if api_events is None else len(api_events),
+                    },
+                    "telemetry_from": source,
                     "loop": {
                         k: s_loop[k]
                         for k in (
