@@ -114,7 +114,8 @@ the soak's start, as the faults' ``t_s``).
   Each fault carries its ``evidence`` (the baseline's worst in the window).
 
 ``completed``: sessions that ran their whole length with no fault but the injected
-e-stop and ended ``stopped`` (or ``completed``) after the bench's stop.
+e-stop, were moving at their end (re-armed and started again after the e-stop) and
+ended ``stopped`` (or ``completed``) after the bench's stop.
 
 With ``--json`` stdout carries only the JSON; progress goes to stderr. With
 ``EXOREHAB_ARTIFACTS`` set, the server's log is copied there (``bench_soak_server.log``).
@@ -832,6 +833,7 @@ class _Soaked:
     final_state: str | None = None
     ran_s: float = 0.0
     actions: list[list[Any]] = field(default_factory=list)  # [t_s, what, result, took_s]
+    reached_end: bool = False  # moving at its end (the bench stopped it) or completed
 
     def log(self, what: str, result: Any, took: float) -> None:
         if len(self.actions) < 100:
@@ -1018,6 +1020,7 @@ class _Soak:
                     continue
                 if state == "completed":
                     break
+            s.reached_end = s.jstate in ("running", "paused", "completed")
             if s.jstate in ("running", "paused"):
                 self._act(c, s, "stop")
                 self._end_run(c, s)
@@ -1246,7 +1249,8 @@ def _report(
                 press["t_s"] = round(press.pop("t_send") - t0_unix, 3)
             own = [f for f in faults if f["session"] == s.id and f["cause"] != "injected"]
             completed = (
-                s.ran_s >= cfg.seconds - 0.5
+                s.reached_end
+                and s.ran_s >= cfg.seconds - 0.5
                 and not own
                 and s.final_state in ("stopped", "completed")
             )
