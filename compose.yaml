@@ -36,6 +36,12 @@ services:
       # Only the proxy reaches the app: trust its X-Forwarded-For for the client
       # address (login rate limiting per address, the access log).
       FORWARDED_ALLOW_IPS: "*"
+    # The control loops ask for SCHED_FIFO (priority 40) and the control runtime for nice
+    # -10, so that neither waits behind the web server on a busy host; these limits
+    # allow that to the image's non-root user (no capability needed).
+    ulimits:
+      rtprio: 40
+      nice: 30
     secrets:
       - token_key
       - db_password

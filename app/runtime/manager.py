@@ -61,6 +61,7 @@ __all__ = [
 log = logging.getLogger("exorehab.runtime")
 
 HEARTBEAT_S = 0.5
+TICK_S = 2.0  # an idle dispatcher still calls the listeners this often ({"ev": "tick"})
 
 
 def loop_health(old: dict[str, Any] | None, status: dict[str, Any]) -> dict[str, Any]:
@@ -320,7 +321,10 @@ class RuntimeManager:
 
     def _dispatch(self) -> None:
         while True:
-            msg = self._events.get()
+            try:
+                msg = self._events.get(timeout=TICK_S)
+            except queue.Empty:
+                msg = {"ev": "tick"}  # lets the listeners retry what they could not store
             if msg is None:
                 return
             for fn in list(self.listeners):

@@ -656,9 +656,28 @@ def _not_zombie(pid: int) -> bool:
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
+RUNTIME_NICE = -10
+
+
+def _outrank_the_web() -> None:
+    """Run this process (every thread it starts, and the control processes it spawns,
+    which then ask for SCHED_FIFO) at nice -10: on a machine the web process saturates,
+    the heartbeat to the control processes and the e-stop listener must not wait behind
+    it (the soak bench, 5 sessions under a flood: one session lost its 0.5 s heartbeat
+    with the supervisor at nice 0 while the bare-loop baseline saw no stall that long).
+    Needs CAP_SYS_NICE or an RLIMIT_NICE ≥ 30 (compose: ``ulimits: nice``); without, the
+    runtime runs at the web's priority and says so. Called before any thread starts:
+    Linux's nice value is per thread, inherited at creation."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, RUNTIME_NICE)
+    except OSError as exc:
+        log.warning("the runtime could not raise its priority (%s): it runs at the web's", exc)
+
+
 def main() -> int:
     """``python -m app.runtime.supervisor``: read the config (JSON) from stdin, serve."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s runtime %(message)s")
+    _outrank_the_web()
     raw = json.loads(sys.stdin.readline())
     raw["allowed_origins"] = tuple(raw.get("allowed_origins") or ())
     config = RuntimeConfig(**raw)

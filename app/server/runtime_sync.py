@@ -38,6 +38,7 @@ __all__ = ["RuntimeSync"]
 log = logging.getLogger("exorehab.runtime.sync")
 
 QUIET_EVERY_S = 2.0
+RETRY_S = 2.0
 ENDED = ("completed", "stopped", "faulted", "aborted")
 
 
@@ -46,6 +47,8 @@ class RuntimeSync:
         self.rt, self.sessionmaker = runtime, sessionmaker
         self._last_quiet: dict[int, float] = {}
         self._lock = threading.Lock()
+        self._behind = False  # a journal entry could not be stored: catch up
+        self._tried = 0.0
         runtime.subscribe(self.on_event)
 
     # ---------------------------------------------------------------- start-up
@@ -91,6 +94,23 @@ class RuntimeSync:
 
     # ---------------------------------------------------------------- events
     def on_event(self, msg: dict[str, Any]) -> None:
+        """One runtime event. A database error (a full pool, a restart) loses nothing:
+        the journal is read again from the last stored ``seq`` once the database
+        answers (at most every ``RETRY_S``); statuses are only the latest anyway."""
+        try:
+            if self._behind and time.monotonic() - self._tried >= RETRY_S:
+                self._tried = time.monotonic()
+                for entry in self.rt.journal_since(self.last_seq()):
+                    self._journal(entry)
+                self._behind = False
+                log.info("runtime journal caught up")
+            self._event(msg)
+        except Exception as exc:
+            if not self._behind:
+                log.error("runtime event not stored (%s): will catch up from the journal", exc)
+            self._behind, self._tried = True, time.monotonic()
+
+    def _event(self, msg: dict[str, Any]) -> None:
         ev = msg.get("ev")
         if ev == "journal":
             self._journal(msg["entry"])

@@ -158,6 +158,20 @@ SERVICE = {
         "tmpfs": {"oneOf": [{"type": "string"}, _string_list]},
         "cap_drop": _string_list,
         "cap_add": _string_list,
+        "ulimits": {
+            "type": "object",
+            "additionalProperties": {
+                "oneOf": [
+                    {"type": "integer"},
+                    {
+                        "type": "object",
+                        "properties": {"soft": {"type": "integer"}, "hard": {"type": "integer"}},
+                        "required": ["soft", "hard"],
+                        "additionalProperties": False,
+                    },
+                ]
+            },
+        },
         "security_opt": _string_list,
         "labels": _env,
         "networks": {"oneOf": [_string_list, {"type": "object"}]},

@@ -289,6 +289,8 @@ def test_compose_runs_the_app_as_the_settings_and_image_expect():
     assert any(m.endswith(":/data") for m in app["volumes"])  # the image's VOLUME
     assert "/readyz" in " ".join(app["healthcheck"]["test"])
     assert "8000" in [str(p) for p in app["expose"]]
+    # the loop's SCHED_FIFO 40 and the runtime's nice -10 (20 - 30) for the non-root user
+    assert app["ulimits"] == {"rtprio": 40, "nice": 30}
 
 
 def test_caddy_proxies_to_the_app_service_and_port():

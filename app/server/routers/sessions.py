@@ -321,15 +321,21 @@ def act(
             f"cannot {action} a session that is {state}; {action} is "
             f"allowed when {' or '.join(ACTIONS[action])}",
         )
+    spec = None
+    if action in ("start", "rearm") and proc is None:
+        spec = _spec(row, db, user, rt, (row.loop_health or {}).get("q"))
     audit.record(db, user, f"session.{action}", f"session:{row.id}", {"from": state})
     db.commit()
-    who, uid = user.username, user.id
+    # give the connection back while the runtime works (arming can take many seconds):
+    # held, a few concurrent starts emptied the pool and stalled every other request
+    # and the journal's ingest (the soak bench's measurement)
+    sid, who, uid = row.id, user.username, user.id
+    db.close()
     try:
-        if action in ("start", "rearm") and proc is None:
-            last_q = (row.loop_health or {}).get("q")
-            rt.launch(_spec(row, db, user, rt, last_q), action, state, who=who, user_id=uid)
+        if spec is not None:
+            rt.launch(spec, action, state, who=who, user_id=uid)
         elif action == "estop" or proc is not None:
-            rt.command(row.id, action, who=who, user_id=uid)  # estop: whatever the state
+            rt.command(sid, action, who=who, user_id=uid)  # estop: whatever the state
         else:
             raise RuntimeUnavailable("the session has no live control process")
     except (IllegalTransition, LeaseConflict) as exc:
@@ -338,8 +344,10 @@ def act(
         raise HTTPException(
             503, f"the control runtime could not {action} the session: {exc}"
         ) from None
-    db.refresh(row)
-    return _public(row, rt)
+    fresh = db.get(TherapySession, sid)
+    if fresh is None:  # deleted (with its patient) meanwhile
+        raise HTTPException(404, f"session {sid} not found")
+    return _public(fresh, rt)
 
 
 @router.get("/{session_id}/metrics")
