@@ -86,7 +86,16 @@ def subprotocol() -> str:
 FRAME_HEAD = (
     "<script>/* exorehab: Escape in the 3D view presses STOP (static/js/estop.js) */"
     'addEventListener("keydown",function(e){if(e.key==="Escape"&&!e.repeat){'
-    'try{parent.postMessage({exorehab:"escape"},"*")}catch(_){}}},true);</script>'
+    'try{parent.postMessage({exorehab:"escape"},"*")}catch(_){}}},true);'
+    # the scene changes at most 30 times a second (app.viewer.hub.RATE_HZ): render no more
+    "/* exorehab: at most 30 frames a second (the hub's rate) */"
+    "(function(){var w=window,raf=w.requestAnimationFrame.bind(w),"
+    "caf=w.cancelAnimationFrame.bind(w),P=1000/30,next=0,n=0,m=new Map();"
+    "w.requestAnimationFrame=function(cb){var id=++n,d=Math.max(0,next-performance.now());"
+    "var e={t:0,r:0};m.set(id,e);e.t=setTimeout(function(){if(!m.has(id))return;"
+    "e.r=raf(function(ts){m.delete(id);if(ts+1>next)next=ts+P;cb(ts)})},d);return id};"
+    "w.cancelAnimationFrame=function(id){var e=m.get(id);if(!e)return;m.delete(id);"
+    "clearTimeout(e.t);if(e.r)caf(e.r)}})();</script>"
     "<style>/* exorehab: nothing of viser's own over the arm */"
     ".mantine-Notifications-root,[data-floating-window]"
     "{display:none!important}</style>"

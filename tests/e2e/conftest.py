@@ -133,6 +133,7 @@ class Server:
     data_dir: Path
     log: Path
     viewer_port: int = 0  # the 3D view's own origin (app.viewer.listener)
+    estop_port: int = 0  # the control runtime's e-stop listener (app.runtime.estop)
 
     @property
     def origin(self) -> str:
@@ -183,10 +184,12 @@ def server() -> Iterator[Server]:
     )
     assert made.returncode == 0, made.stderr.decode()
     port = _free_port()
-    viewer_port = _free_port()
-    while viewer_port == port:  # bounded in practice: the kernel hands out ports in turn
-        viewer_port = _free_port()
+    viewer_port, estop_port = _free_port(), _free_port()
+    # bounded in practice: the kernel hands out ephemeral ports in turn
+    while len({port, viewer_port, estop_port}) < 3:
+        viewer_port, estop_port = _free_port(), _free_port()
     env["EXOREHAB_VIEWER_PORT"] = str(viewer_port)
+    env["EXOREHAB_ESTOP_PORT"] = str(estop_port)
     log = ARTIFACTS / "server.log"
     with open(log, "wb") as out:
         proc = subprocess.Popen(
@@ -196,7 +199,7 @@ def server() -> Iterator[Server]:
             stdout=out,
             stderr=subprocess.STDOUT,
         )
-    srv = Server(proc, port, data_dir, log, viewer_port)
+    srv = Server(proc, port, data_dir, log, viewer_port, estop_port)
     try:
         deadline = time.monotonic() + READY_S
         while True:
@@ -345,9 +348,13 @@ class Tab:
         return path
 
     def outside_urls(self) -> list[str]:
-        """Requests to anything but this server, the dashboard or its 3D view's origin
-        (data:/blob:/about: stay in the page)."""
-        ours = {self.server.host, f"127.0.0.1:{self.server.viewer_port}"}
+        """Requests to anything but this server: the dashboard, its 3D view's origin or
+        its e-stop listener (data:/blob:/about: stay in the page)."""
+        ours = {
+            self.server.host,
+            f"127.0.0.1:{self.server.viewer_port}",
+            f"127.0.0.1:{self.server.estop_port}",
+        }
         out = []
         for url in self.urls:
             parts = urlsplit(url)
