@@ -1,30 +1,48 @@
-// The 3D view (viser) in an iframe of the dashboard's own origin (/viser/).
+// The 3D view (viser) in an iframe from an origin of its own: the viewer listener
+// (app/viewer/listener.py, EXOREHAB_VIEWER_PORT; behind the proxy, port 8443 of the site),
+// which serves only viser's page (/viser/) and its WebSocket relays, every answer with
+// `Origin-Agent-Cluster: ?1` (app/server/headers.py ViewerHeadersMiddleware).
 //
-// Issue 10, "STOP waits behind the 3D view": a same-origin iframe shares the page's
-// renderer process and main thread, and viser renders continuously (three.js); with
-// software WebGL (SwiftShader, headless Chromium on the 2-core VM) the page's main
-// thread stalled for up to 2.6 s and one STOP click reached the server 15 s late.
-// What was tried (this session; figures from `python -m app.bench_browser`, see there):
-// - sandbox="allow-scripts" without allow-same-origin (an opaque origin): Chromium
-//   puts such a frame in its own renderer process only with site isolation on
-//   (desktop Chrome; headless shell needs --site-per-process: without it a 3 s busy
-//   loop in the frame stalled the parent 3.0 s, with it 21 ms). But viser's client
-//   then cannot connect: it opens its WebSocket in a *module* worker from a blob: URL,
-//   which an opaque origin may not start (classic blob: workers do start), so the arm
-//   never arrives. NOT enabled. What is left to make it work: a Worker shim in the
-//   page the dashboard serves (app/viewer/client.py FRAME_HEAD), or /viser/ on an
-//   origin of its own (another port) framed with allow-same-origin.
-// - STOP itself goes to the runtime's listener (estop.js), and Escape in the frame
-//   reaches STOP by postMessage (FRAME_HEAD's forwarder; estop.js checks event.source),
-//   which works the same once the frame is isolated.
-// Measured with this (same-origin) frame, 3 rounds x 5 clicks, realtime session, the
-// arm moving, 2-core VM shared with other work, click -> server receipt (dashboard's
-// endpoint): view open p50 9 / p99 63 / max 67 ms, but the page's main thread stalled
-// up to 18.8 s (55 gaps > 100 ms): a click in such a stall waits it out; no view: p50
-// 36 / p99 104 / max 108 ms (the VM's load), main thread max gap 0.22 s.
+// Why (issue 10, "STOP waits behind the 3D view"): a same-origin iframe shares the
+// page's renderer process and main thread, and viser renders continuously (three.js);
+// with software WebGL (SwiftShader, headless Chromium on the 2-core VM) the page's main
+// thread stalled for seconds (2.6 s, 18.8 s measured) and one STOP click reached the
+// server 15 s late. What was tried:
+// - sandbox="allow-scripts" (an opaque origin): its own process only with site
+//   isolation on (--site-per-process in the headless shell), and viser's client cannot
+//   start its module blob: worker there, so the arm never arrives. Not used.
+// - another origin (another port of the same host) WITHOUT the header: same site, so
+//   the same process (a 3 s busy loop in the frame stalled the parent 3.0 s, with or
+//   without --site-per-process).
+// - another origin WITH `Origin-Agent-Cluster: ?1`: origin-keyed agent cluster, its own
+//   renderer process with no browser flag (busy loop: parent's worst gap 19 ms); desktop
+//   Chrome the same. CHOSEN. The dashboard's CSP frame-src names that origin; the view's
+//   frame-ancestors names the dashboard's. The page cannot reach into the frame.
+// - and the frame renders at most 30 frames a second (app/viewer/client.py FRAME_HEAD
+//   caps requestAnimationFrame: the hub changes the scene 30 times a second), less
+//   software-WebGL work competing with the page for the CPU.
+// - STOP itself goes to the runtime's listener (estop.js); Escape in the frame reaches
+//   STOP by postMessage (FRAME_HEAD's forwarder; estop.js checks event.source and the
+//   frame's origin).
+// Measured: `exorehab bench --only browser --json` (app/bench_browser.py: 10 rounds x 5
+// real mouse clicks on STOP, realtime session, the arm moving, headless shell with no
+// flags, software WebGL; click -> receipt at the runtime's e-stop listener), 2-core VM
+// shared with other engineers' work (load average 3.5 falling to 0.4 during the run):
+//   view_isolated (as served):          p50 14.7 / p99 136 / max 176 ms,
+//                                       page main thread worst gap 0.20 s (5 > 100 ms),
+//                                       frame out of process, arm shown
+//   view_in_process (header removed):   p50 12.3 / p99 76 / max 77 ms, but the main
+//                                       thread stalled up to 7.8 s (125 gaps > 100 ms):
+//                                       a click in such a stall waits it out
+//   no_view (/viser/ blocked):          p50 30.6 / p99 117 / max 145 ms, worst gap 0.24 s
+// So with the view isolated the page behaves as with no view at all; the p99 <= 100 ms
+// target was missed by the no-view baseline too on this loaded VM (host load, not the
+// view). Under load average ~8 (an earlier run, before the 30 fps cap): view_isolated
+// p99 193 ms, worst gap 1.6 s; view_in_process worst gap 18.5 s; no_view p99 123 ms.
 //
-// URL contract (app/viewer/relay.py):
-//   /viser/?websocket=<encodeURIComponent(ws[s]://<host>/api/v1/<sessions|exercises>/<id>/viser?token=<bearer>)>
+// URL contract (app/server/routers/viewer.py): POST .../view-token answers
+// {token, viewer_url}; the iframe is
+//   <viewer_url>/viser/?websocket=<encodeURIComponent(ws[s]://<viewer host>/api/v1/<sessions|exercises>/<id>/viser?token=<view token>)>
 // The WebSocket URL must be absolute: viser opens it from a worker.
 
 const KINDS = { session: "sessions", exercise: "exercises" };
