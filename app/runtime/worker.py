@@ -14,8 +14,9 @@ holds, then turns torque off (``faulted``). ``rearm`` clears the latch and retur
 ``armed``: nothing moves until ``start``. A session left ``stopped`` or ``faulted``
 stays braked for ``braked_linger_s`` (``EXOREHAB_BRAKED_LINGER_S``), then its process
 ends; a later ``rearm`` starts a new one where the arm is. Braked frames are recorded
-for ``BRAKED_RECORD_S`` after torque off only: the record covers the exercise and its
-stop, not the linger.
+for ``BRAKED_RECORD_S`` after torque off (and after each later change of state while
+braked, e.g. a re-arm) only: the record covers the exercise and its stop, not the
+linger.
 
 Heartbeat: the runtime supervisor (``app.runtime.supervisor``) sends ``hb`` every
 100 ms. If none arrives for ``heartbeat_timeout_s``, or the pipe breaks (the
@@ -235,6 +236,7 @@ class Worker:
         self._exit = False
         self._braked_since: float | None = None  # monotonic [s]: stopped/faulted since
         self._record_until: float | None = None  # session time [s]: braked frames until
+        self._record_state = ""  # the braked state the record window was opened in
         self.idle: Any = time.sleep  # a braked tick's wait [s] (tests inject simulated time)
         self.sched = "other"
         self.cpu: int | None = None  # the CPU the loop is pinned to, if it is
@@ -352,8 +354,11 @@ class Worker:
                 # the record shows the stop (q, zero torque) for ``BRAKED_RECORD_S``
                 # after torque off, not the whole braked linger: the session's record
                 # and plots cover the exercise; the session's clock runs on
-                if self._record_until is None:
+                if self._record_until is None or st != self._record_state:
+                    # torque off, and every later change while braked (a re-arm: the
+                    # record shows that nothing moved)
                     self._record_until = self.session_t + BRAKED_RECORD_S
+                    self._record_state = st
                 if self.session_t < self._record_until - 1e-9:
                     s = self.plant.read()
                     nan = np.full(self.robot.n, np.nan)

@@ -79,6 +79,22 @@ def test_braked_frames_stop_a_second_after_torque_off(rig: Rig) -> None:
     assert rig.w.session_t == pytest.approx(t_off + 5.0, abs=1e-6)  # its clock runs on
 
 
+def test_a_rearm_while_braked_is_recorded_for_a_second_too(rig: Rig) -> None:
+    """The record shows that a re-arm moved nothing: a second of armed frames."""
+    rig.cmd("start")
+    rig.ticks(200)
+    rig.cmd("estop")
+    rig.ticks(3000)  # long past the stop's own second
+    before = rig.ring.written
+    rig.cmd("rearm")
+    assert rig.w.state == "armed"
+    rig.ticks(3000)
+    n = round(BRAKED_RECORD_S / DT)
+    assert rig.ring.written - before == n
+    states = {rig.ring.frames[k % rig.ring.capacity][1] for k in range(before, before + n)}
+    assert states == {CODE["armed"]}
+
+
 def test_recording_resumes_when_the_session_runs_again(rig: Rig) -> None:
     rig.cmd("start")
     rig.ticks(200)
@@ -86,7 +102,8 @@ def test_recording_resumes_when_the_session_runs_again(rig: Rig) -> None:
     rig.ticks(3000)
     before = rig.ring.written
     rig.cmd("rearm")
-    rig.ticks(2000)  # armed, braked: nothing recorded
+    rig.ticks(2000)  # armed, braked: its first second recorded (nothing moved), no more
+    before += round(BRAKED_RECORD_S / DT)
     assert rig.w.state == "armed" and rig.ring.written == before
     rig.cmd("start")
     rig.ticks(100)
