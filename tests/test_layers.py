@@ -79,3 +79,11 @@ def test_inner_layers_of_app_import_nothing_of_the_outer(inner: str, forbidden) 
         for p in files
     }
     assert {k: v for k, v in bad.items() if v} == {}
+
+
+def test_routers_live_with_the_routers() -> None:
+    """The viewer's WebSocket relay is a router: it lives in app/server/routers, and
+    nothing outside the server defines routes."""
+    outside = [p for d in ("app/viewer", "app/runtime") for p in (ROOT / d).rglob("*.py")]
+    bad = [str(p.relative_to(ROOT)) for p in outside if "APIRouter(" in p.read_text()]
+    assert bad == []
