@@ -28,6 +28,10 @@ SQLITE_BUSY_TIMEOUT_MS = 5000
 """How long a writer waits for another writer's lock before failing [ms]."""
 
 
+POOL_SIZE = 10
+POOL_OVERFLOW = 35  # 45 in all: 40 request threads, the runtime's sync thread, headroom
+
+
 def is_sqlite(url: str) -> bool:
     return make_url(url).get_backend_name() == "sqlite"
 
@@ -41,6 +45,15 @@ def make_engine(url: str, *, transactional_ddl: bool = False, **kwargs: Any) -> 
     DDL is transactional already. The app's own engine keeps the driver's default,
     which begins only at the first write and so never has to upgrade a read lock.
     """
+    # One connection for each thread that may hold one at once: FastAPI runs sync
+    # endpoints in a pool of 40 threads (anyio's default), and the runtime's events are
+    # stored from a thread of their own. With SQLAlchemy's default (5 + 10 overflow) the
+    # soak bench's flood (200 streams, 50 REST/s) left requests waiting 30 s for a
+    # connection and failed with a TimeoutError. The pool only grows when used.
+    database = make_url(url).database
+    if not is_sqlite(url) or database not in (None, "", ":memory:"):  # a queue pool
+        kwargs.setdefault("pool_size", POOL_SIZE)
+        kwargs.setdefault("max_overflow", POOL_OVERFLOW)
     if is_sqlite(url):
         # FastAPI runs sync endpoints in a thread pool: connections move between threads.
         kwargs.setdefault("connect_args", {"check_same_thread": False})

@@ -152,3 +152,19 @@ def test_the_migration_engine_makes_sqlite_ddl_transactional(tmp_path):
         assert "half_done" not in inspect(engine).get_table_names()  # rolled back whole
     finally:
         engine.dispose()
+
+
+def test_the_pool_holds_a_connection_for_every_request_thread(database_url, tmp_path) -> None:
+    """40 request threads (anyio's default) and the runtime's sync thread may each hold a
+    connection at once: none of them waits for one (the soak bench saw 30 s waits)."""
+    import contextlib
+
+    from app.server.db import make_engine
+
+    engine = make_engine(database_url, pool_timeout=1)
+    try:
+        with contextlib.ExitStack() as stack:
+            for _ in range(41):
+                stack.enter_context(engine.connect())
+    finally:
+        engine.dispose()
