@@ -73,7 +73,11 @@ TABLET = (800, 1280)
 # seconds, so a test always has a motion to stop (each is e-stopped at its end).
 REPETITIONS = 100
 READY_S = 60.0  # [s] for `exorehab serve` to answer /readyz
-TIMEOUT_MS = 15_000  # default Playwright timeout of every action and expectation
+# Default Playwright timeout of every action and expectation: a bound, not a measure
+# (how fast STOP is: exorehab bench --only browser). CI runs the suite beside a CPU hog;
+# there a STOP click waited over 15 s for the page to be stable while software WebGL,
+# the fast-clock loop and the hog shared the 2 cores.
+TIMEOUT_MS = 60_000
 USERNAME = "therapist-e2e"
 PASSWORD = "a long enough therapist password"
 _codes = itertools.count(1)

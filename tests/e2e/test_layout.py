@@ -113,14 +113,14 @@ def test_tab_from_the_top_of_the_live_page_reaches_stop_first(ui: Tab, api: Api)
     page = ui.page
     live_running(ui, api)
     page.reload()  # the live page, freshly loaded: focus at the top of the document
-    expect(state(ui)).to_have_text("running", timeout=30_000)
+    expect(state(ui)).to_have_text("running", timeout=60_000)
     expect(page.locator("#estop")).to_be_visible()
     page.keyboard.press("Tab")
     focused = page.evaluate("() => document.activeElement && document.activeElement.id")
     assert focused == "estop", f"the first Tab stop is #{focused}, not #estop"
     expect(page.locator("#estop")).to_be_focused()
     page.keyboard.press("Enter")  # a keyboard press of the focused STOP stops
-    expect(state(ui)).to_have_text("stopped", timeout=10_000)
+    expect(state(ui)).to_have_text("stopped")
 
 
 CONTRACT_LABELS = {

@@ -85,7 +85,7 @@ def create_session(tab: Tab, code: str, clock: str = "fast", reps: int = REPETIT
     page.get_by_label("Repetitions", exact=True).fill(str(reps))
     page.get_by_label("Speed", exact=True).fill("1")
     page.get_by_role("button", name="Create session", exact=True).click()
-    expect(page).to_have_url(re.compile(r"#/sessions/\d+$"), timeout=30_000)
+    expect(page).to_have_url(re.compile(r"#/sessions/\d+$"), timeout=60_000)
     m = re.search(r"#/sessions/(\d+)$", page.url)
     assert m, page.url
     return int(m.group(1))
@@ -157,7 +157,7 @@ def test_main_flow_login_patient_session_viewer_plots_stop(ui: Tab, api: Api) ->
     expect(stop).to_have_text("STOP")
     expect(stop).to_have_attribute("aria-keyshortcuts", "Escape")
     stop.click()
-    expect(state(ui)).to_have_text("stopped", timeout=10_000)
+    expect(state(ui)).to_have_text("stopped")
     expect(page.get_by_text(re.compile("latched", re.I)).filter(visible=True).first).to_be_visible()
     expect(page.locator("#fault")).to_contain_text(re.compile("emergency stop", re.I))
     s = api.ok("GET", f"/sessions/{sid}")
@@ -170,7 +170,7 @@ def test_escape_key_is_the_emergency_stop(ui: Tab, api: Api) -> None:
     sid = live_running(ui, api)
     wait_streaming(ui)
     ui.page.locator("body").press("Escape")  # focus anywhere on the page, not on STOP
-    expect(state(ui)).to_have_text("stopped", timeout=10_000)
+    expect(state(ui)).to_have_text("stopped")
     s = api.ok("GET", f"/sessions/{sid}")
     assert s["state"] == "stopped" and s["latched"], s
     assert_torque_off_after_stop(telemetry(api, sid, "stopped"))
@@ -180,7 +180,7 @@ def test_rearm_after_stop_does_not_start_motion(ui: Tab, api: Api) -> None:
     page = ui.page
     sid = live_running(ui, api)
     page.locator("#estop").click()
-    expect(state(ui)).to_have_text("stopped", timeout=10_000)
+    expect(state(ui)).to_have_text("stopped")
     rearm = page.get_by_role("button", name="Re-arm", exact=True)
     expect(rearm).to_be_visible()
     expect(rearm).to_be_enabled()

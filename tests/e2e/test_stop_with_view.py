@@ -28,7 +28,7 @@ def _is_estop(response: Any) -> bool:
 
 
 def _assert_stopped(tab: Tab, api: Api, sid: int) -> None:
-    expect(state(tab)).to_have_text("stopped", timeout=10_000)
+    expect(state(tab)).to_have_text("stopped")
     s = api.ok("GET", f"/sessions/{sid}")
     assert s["state"] == "stopped" and s["latched"], s
     assert_torque_off_after_stop(telemetry(api, sid, "stopped"))
@@ -45,7 +45,7 @@ def test_stop_clicks_are_received_while_the_3d_view_renders(ui: Tab, api: Api) -
     x, y = b["x"] + b["width"] / 2, b["y"] + b["height"] / 2
     answers = []
     for _ in range(3):  # the first stops the motion; the others press a latched stop
-        with page.expect_response(_is_estop, timeout=30_000) as got:
+        with page.expect_response(_is_estop, timeout=60_000) as got:
             page.mouse.click(x, y)
         r = got.value
         assert r.status == 200, (r.url, r.status, r.text()[:200])
@@ -64,7 +64,7 @@ def test_escape_inside_the_3d_view_presses_stop(ui: Tab, api: Api) -> None:
     assert arm_nodes(ui)
     wait_streaming(ui)
     frame = viewer_frame(ui)
-    with ui.page.expect_response(_is_estop, timeout=30_000) as got:
+    with ui.page.expect_response(_is_estop, timeout=60_000) as got:
         frame.locator("body").press("Escape")
     assert got.value.status == 200
     _assert_stopped(ui, api, sid)
