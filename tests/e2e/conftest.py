@@ -168,6 +168,9 @@ def _free_port() -> int:
 def _env(data_dir: Path) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if not k.startswith("EXOREHAB_")}
     env.update(EXOREHAB_DATA_DIR=str(data_dir), EXOREHAB_ENV="development")
+    # the web watchdog (2 s by default) is tested where it is the subject
+    # (tests/runtime/test_crash.py): a loaded CI run must not stop these sessions
+    env["EXOREHAB_WEB_TIMEOUT_S"] = "10"
     return env
 
 

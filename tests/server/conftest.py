@@ -59,7 +59,8 @@ def database_url(request: pytest.FixtureRequest, tmp_path) -> Iterator[str]:
 
 @pytest.fixture
 def settings(tmp_path, database_url: str) -> Settings:
-    return Settings(data_dir=tmp_path / "data", database_url=database_url)
+    # the web watchdog's 2 s is tested where it is the subject (tolerant_settings below)
+    return Settings(data_dir=tmp_path / "data", database_url=database_url, web_timeout_s=10.0)
 
 
 @pytest.fixture
@@ -144,5 +145,13 @@ def tolerant_settings(tmp_path, database_url: str, **changes) -> Settings:
     of real-time sessions whose subject is not the VM's scheduling (the policy itself is
     tested where it is the subject: tests/app/test_safety.py,
     tests/runtime/test_worker_policy.py; the real figures are `exorehab bench`'s)."""
-    base = {"deadline_max_missed_per_s": 500, "deadline_max_gap_ms": 100.0}
+    # the web watchdog too (the dashboard silent 2 s = a protective stop): here the
+    # "web process" is the test process, and a loaded CI run saw its heartbeat thread
+    # starved 2 s; the watch is tested where it is the subject (test_runtime_logic.py
+    # on an injected clock, tests/runtime/test_crash.py with SIGSTOP)
+    base = {
+        "deadline_max_missed_per_s": 500,
+        "deadline_max_gap_ms": 100.0,
+        "web_timeout_s": 10.0,
+    }
     return Settings(data_dir=tmp_path / "data", database_url=database_url, **{**base, **changes})

@@ -353,7 +353,11 @@ def act(
 @router.get("/{session_id}/metrics")
 def session_metrics(row: OwnedSession, request: Request) -> dict[str, Any]:
     rt = request.app.state.runtime
-    proc = rt.live(row.id) if isinstance(rt, RuntimeManager) else None
+    # the runtime's last status (live, or its process just ended) is newer than the row,
+    # which the runtime's events reach a moment later (app.server.runtime_sync)
+    proc = rt.get(row.id) if isinstance(rt, RuntimeManager) else None
+    if proc is not None and not (proc.alive or proc.ended.is_set()):
+        proc = None  # the runtime died under it: the row is the record
     m = (
         proc.status.get("metrics")
         if proc is not None and proc.status.get("metrics")
