@@ -546,7 +546,7 @@ class Supervisor:
         who: str | None = None,
         user_id: int | None = None,
         via: str | None = "dashboard",
-        timeout: float = 5.0,
+        timeout: float = 12.0,  # a bound (the client waits 15 s): a loaded CI run took > 5
     ) -> dict[str, Any]:
         """``action`` on a live session, serialised and idempotent; returns its state."""
         if action not in ACTIONS:
