@@ -55,6 +55,41 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def launch_serve(
+    data: Path, env: dict[str, str], password: str, ready_s: float = 90.0
+) -> tuple[subprocess.Popen[bytes], int, Any]:
+    """A real ``exorehab serve`` on 127.0.0.1 (a free port) with the admin ``bench``:
+    ``(process, port, log file)`` once ``/readyz`` answers 200 (the benches' one way
+    to start a server). Raises ``RuntimeError`` with the log's tail if it exits."""
+    port = _free_port()
+    exe = [sys.executable, "-m", "app.cli"]
+    subprocess.run(
+        [*exe, "admin", "create", "--username", "bench", "--password-stdin"],
+        input=password.encode(),
+        env=env,
+        check=True,
+        capture_output=True,
+    )
+    log = open(data / "server.log", "ab")  # noqa: SIM115 - the child's stdout
+    proc = subprocess.Popen(
+        [*exe, "serve", "--host", "127.0.0.1", "--port", str(port)],
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    deadline = time.monotonic() + ready_s
+    while time.monotonic() < deadline:
+        with contextlib.suppress(httpx.HTTPError):
+            if httpx.get(f"http://127.0.0.1:{port}/readyz", timeout=2).status_code == 200:
+                return proc, port, log
+        if proc.poll() is not None:
+            log.close()
+            tail = (data / "server.log").read_text(errors="replace")[-2000:]
+            raise RuntimeError(f"exorehab serve exited ({proc.returncode}):\n{tail}")
+        time.sleep(0.2)
+    return proc, port, log  # not ready in time: the caller's first request says so
+
+
 class _Server:
     def __init__(self, data: Path) -> None:
         # the machine's EXOREHAB_* stay out, except the real-time settings under study
@@ -67,29 +102,8 @@ class _Server:
             k: v for k, v in os.environ.items() if not k.startswith("EXOREHAB_") or k in keep
         }
         self.env.update(EXOREHAB_DATA_DIR=str(data), EXOREHAB_ENV="development")
-        self.port = _free_port()
+        self.proc, self.port, self.log = launch_serve(data, self.env, PASSWORD, 60.0)
         self.base = f"http://127.0.0.1:{self.port}"
-        exe = [sys.executable, "-m", "app.cli"]
-        subprocess.run(
-            [*exe, "admin", "create", "--username", "bench", "--password-stdin"],
-            input=PASSWORD.encode(),
-            env=self.env,
-            check=True,
-            capture_output=True,
-        )
-        self.log = open(data / "server.log", "ab")  # noqa: SIM115 - the child's stdout
-        self.proc = subprocess.Popen(
-            [*exe, "serve", "--host", "127.0.0.1", "--port", str(self.port)],
-            env=self.env,
-            stdout=self.log,
-            stderr=subprocess.STDOUT,
-        )
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            with contextlib.suppress(httpx.HTTPError):
-                if httpx.get(f"{self.base}/readyz", timeout=1).status_code == 200:
-                    break
-            time.sleep(0.2)
         tok = httpx.post(
             f"{self.base}/api/v1/auth/token",
             data={"username": "bench", "password": PASSWORD},

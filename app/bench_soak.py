@@ -149,6 +149,8 @@ from urllib.parse import urlsplit
 import httpx
 import numpy as np
 
+from .bench_runtime import launch_serve
+
 __all__ = ["SoakConfig", "bench_soak", "classify", "estop_latency"]
 
 PASSWORD = "bench soak password, long enough"
@@ -724,35 +726,8 @@ class _Server:
             EXOREHAB_MAX_STREAMS=cap,
             EXOREHAB_MAX_VIEWS_PER_USER=str(cfg.views_per_user),
         )
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            self.port = int(s.getsockname()[1])
+        self.proc, self.port, self.log = launch_serve(data, self.env, PASSWORD)
         self.base = f"http://127.0.0.1:{self.port}"
-        exe = [sys.executable, "-m", "app.cli"]
-        subprocess.run(
-            [*exe, "admin", "create", "--username", "bench", "--password-stdin"],
-            input=PASSWORD.encode(),
-            env=self.env,
-            check=True,
-            capture_output=True,
-        )
-        self.log = open(data / "server.log", "ab")  # noqa: SIM115 - the child's stdout
-        self.proc = subprocess.Popen(
-            [*exe, "serve", "--host", "127.0.0.1", "--port", str(self.port)],
-            env=self.env,
-            stdout=self.log,
-            stderr=subprocess.STDOUT,
-        )
-        deadline = time.monotonic() + 90
-        while time.monotonic() < deadline:
-            with contextlib.suppress(httpx.HTTPError):
-                if httpx.get(f"{self.base}/readyz", timeout=2).status_code == 200:
-                    break
-            if self.proc.poll() is not None:
-                self.log.close()
-                tail = (data / "server.log").read_text(errors="replace")[-2000:]
-                raise RuntimeError(f"exorehab serve exited ({self.proc.returncode}):\n{tail}")
-            time.sleep(0.2)
         self.token = self.login("bench")
         self.h = {"Authorization": f"Bearer {self.token}"}
         r = httpx.post(

@@ -35,7 +35,6 @@ import subprocess
 import sys
 import tempfile
 import threading
-import time
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future
@@ -384,12 +383,6 @@ class RuntimeManager:
     def journal_since(self, after: int) -> list[dict[str, Any]]:
         return list(self.request("journal", after=after)["entries"])
 
-    def refresh(self) -> None:
-        """Reload every session's status from the runtime (after a reconnect)."""
-        for key, st in self.request("sessions")["sessions"].items():
-            live = self.sessions.setdefault(int(key), LiveSession(int(key)))
-            live.status, live.alive = st, bool(st.get("live"))
-
     # ---------------------------------------------------------------- reads
     def get(self, session_id: int) -> LiveSession | None:
         return self.sessions.get(session_id)
@@ -420,14 +413,3 @@ class RuntimeManager:
             return after, []
         rows = [(k, r) for k, r in list(live.frames) if k > after]
         return (rows[-1][0] if rows else after), [r for _, r in rows]
-
-    def wait_state(self, session_id: int, states: tuple[str, ...], timeout: float) -> str | None:
-        """Poll the pushed status until one of ``states`` (tests, benches)."""
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            s = self.sessions.get(session_id)
-            if s is not None and s.state in states:
-                return s.state
-            time.sleep(0.01)
-        s = self.sessions.get(session_id)
-        return None if s is None else s.state

@@ -39,7 +39,7 @@ import sys
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -76,7 +76,6 @@ class RuntimeConfig:
     web_timeout_s: float = 2.0
     parent_pid: int | None = None  # exit (after a protective stop) when it is gone
     journal_floor: int = 0  # the highest journal seq the web side has stored
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 class RuntimeError_(Exception):
