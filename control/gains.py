@@ -9,6 +9,36 @@ Every field carries its valid range in its metadata; construction raises
 :class:`~control.base.InvalidGain` naming the gain and the range on any violation
 (negative, NaN, exponent outside its range, wrong length, unknown name).
 
+**Ranges.** Every gain has a finite range (``inf`` is accepted only where it means
+"off", and only from Python: JSON carries no infinity), checked at construction and so
+at session creation (the API's 422 names the gain, the joint, the value and the range).
+The upper bounds follow three rules, written once here and cited in each field's doc:
+
+- *sampled rate* (:data:`RATE_MAX` = 2/dt = 2000 [1/s] at the 1 kHz loop): a gain that
+  acts as a rate on the surface or the error (K, Λ of eq 10; β1, β2 of eq 26; λ3, K1..K3
+  of eq 50; K1..K3 of eq 49) is bounded by the stability limit of its sampled
+  first-order law, ``x[k+1] = (1 − g·dt) x[k]``, which diverges for ``g·dt > 2``.
+  Computed torque's error dynamics ``ë = −Kd ė − Kp e`` keep half that margin:
+  ``Kd ≤ 1e3 [1/s]`` (``Kd·dt ≤ 1``) and ``Kp ≤ 1e5 [1/s²]`` (ω ≤ 316 rad/s).
+  The paper's largest, K = 600, is 0.3 of 2/dt; the 2-DoF tuning's largest × 2 (the
+  tuner's top factor) is 400.
+- *torque* (the device's largest torque limit, 40 N·m, ``plant`` ETS-MARSE efforts):
+  PD gains above :data:`KP_MAX` = 1e5 N·m/rad command the full 40 N·m from an error of
+  0.4 mrad (0.02°) and a Kd above 1e3 N·m·s/rad from 0.04 rad/s: a bang-bang law in
+  disguise, which the safety layer's torque clip then hides. 1e5 is 8 × the tuner's
+  largest (6400 × 2 on the 2-DoF plant).
+- *geometry*: the envelope φ0, φf is a tracking-error band [rad], at most π (wider
+  than any joint's range); the RBF boxes are within one turn (±2π rad) and ±20 rad/s
+  (13 × the device's π/2 rad/s velocity limit). Exponents keep their definitions
+  (γ1*, ν1*, α1*, δ2* in (1, 10]; γ2*, ν2*, δ1*, μ in (0, 1)).
+
+Others are stated at the field: β3 (a switching *magnitude*, not a rate) up to 1e4,
+enough to dominate an uncompensated gravity load near the settled band
+(``R Φ D⁻¹ N ≈ (1/φf)(τg/D) ≈ 100 · 40`` = 4e3, ``control.md`` §4); β4 (the adaptation
+rate) up to 10, 33 × the paper's 0.3 and above the probe's divergence at 5 (``control.md``
+§7), so a study can still show it; ``w_max`` up to 1e5, 60 × the sessions' projection
+radius on the pretrained network (3 · 553 + 1 ≈ 1660).
+
 Every config also carries the *reporting* envelope ``phi0, phif, alpha`` (eq 4): the
 proposed law uses it in its transform; the others only report band violations against
 it, so "time outside the band" compares like with like.
@@ -29,6 +59,8 @@ import numpy as np
 from .base import InvalidGain
 
 __all__ = [
+    "KP_MAX",
+    "RATE_MAX",
     "ComputedTorqueGains",
     "FtsmcGains",
     "FxtsmcGains",
@@ -41,6 +73,16 @@ __all__ = [
 ]
 
 INF = math.inf
+DT = 1e-3
+"""[s] the control loop's period (1 kHz: sessions and the studies alike)."""
+RATE_MAX = 2.0 / DT
+"""[1/s] the bound of every rate-like gain (see "Ranges" above)."""
+KP_MAX = 1e5
+"""[N·m/rad] the bound of a PD's Kp (see "Ranges" above)."""
+KD_MAX = 1e3
+"""[N·m·s/rad] the bound of a PD's Kd (see "Ranges" above)."""
+BETA3_MAX = 1e4
+PHI_MAX = math.pi
 
 J7 = tuple[float, ...]
 
@@ -55,9 +97,13 @@ def _m(
     kind: str = "float",
     choices: tuple[Any, ...] = (),
     optional: bool = False,
+    off: float | None = None,
     doc: str = "",
 ) -> dict[str, Any]:
-    """A gain field's metadata: valid range ``lo ≤ (<) x ≤ (<) hi``, kind and meaning."""
+    """A gain field's metadata: valid range ``lo ≤ (<) x ≤ (<) hi``, kind and meaning.
+
+    ``off`` is one more accepted value outside the range that turns the feature off
+    (``inf``: no saturation, no projection)."""
     return dict(
         lo=lo,
         hi=hi,
@@ -67,6 +113,7 @@ def _m(
         kind=kind,
         choices=choices,
         optional=optional,
+        off=off,
         doc=doc,
     )
 
@@ -76,12 +123,15 @@ def _range_text(m: Mapping[str, Any]) -> str:
         return "one of " + ", ".join(repr(c) for c in m["choices"])
     lo = ("(" if m["lo_open"] else "[") + (f"{m['lo']:g}" if m["lo"] > -INF else "-inf")
     hi = (f"{m['hi']:g}" if m["hi"] < INF else "inf") + (")" if m["hi_open"] else "]")
-    return f"{lo}, {hi}"
+    off = f" or {m['off']:g} (off)" if m.get("off") is not None else ""
+    return f"{lo}, {hi}{off}"
 
 
 def _in_range(x: float, m: Mapping[str, Any]) -> bool:
     if math.isnan(x):
         return False
+    if m.get("off") is not None and x == m["off"]:
+        return True
     lo_ok = x > m["lo"] if m["lo_open"] else x >= m["lo"]
     hi_ok = x < m["hi"] if m["hi_open"] else x <= m["hi"]
     return lo_ok and hi_ok
@@ -112,13 +162,16 @@ class GainConfig:
                     n = len(v)
                 elif len(v) != n:
                     raise InvalidGain(f"{where} has {len(v)} values; the other gains have {n}")
-            for x in vals:
+            for i, x in enumerate(vals):
                 if isinstance(x, bool) or not isinstance(x, int | float | np.floating | np.integer):
                     raise InvalidGain(f"{where} = {v!r}: not a number")
                 if m["kind"] == "int" and float(x) != int(x):
                     raise InvalidGain(f"{where} = {v!r}: must be an integer")
                 if not _in_range(float(x), m):
-                    raise InvalidGain(f"{where} = {v!r}: must be in {_range_text(m)} ({m['doc']})")
+                    at = f"J{i + 1} = {float(x):g} " if m["joint"] else ""
+                    raise InvalidGain(
+                        f"{where} = {v!r}: {at}must be in {_range_text(m)} ({m['doc']})"
+                    )
         self._check()
 
     def _check(self) -> None:
@@ -144,8 +197,8 @@ def _j(*v: float) -> J7:
 
 # shared by every config (each class gets its own Field objects)
 _PHI0_D, _PHIF_D, _ALPHA_D = _j(*[0.1] * 7), _j(*[0.01] * 7), _j(*[2.0] * 7)
-_PHI0_M = _m(0.0, lo_open=True, doc="envelope start φ0 [rad], eq 4")
-_PHIF_M = _m(0.0, lo_open=True, doc="envelope floor φf [rad], eq 4")
+_PHI0_M = _m(0.0, PHI_MAX, lo_open=True, doc="envelope start φ0 [rad], eq 4; ≤ π: geometry")
+_PHIF_M = _m(0.0, PHI_MAX, lo_open=True, doc="envelope floor φf [rad], eq 4; ≤ π: geometry")
 _ALPHA_M = _m(0.0, 1e4, lo_open=True, doc="envelope rate α [1/s], eq 4")
 _HOLD_M = _m(
     0.0,
@@ -175,10 +228,11 @@ class FtsmcGains(GainConfig):
 
     k: J7 = field(
         default=_j(100, 100, 100, 150, 500, 400, 600),
-        metadata=_m(0.0, lo_open=True, doc="K of eq 10"),
+        metadata=_m(0.0, RATE_MAX, lo_open=True, doc="K of eq 10 [1/s]; ≤ 2/dt: sampled rate"),
     )
     lam: J7 = field(
-        default=_j(45, 45, 45, 35, 20, 20, 10), metadata=_m(0.0, lo_open=True, doc="Λ of eq 10")
+        default=_j(45, 45, 45, 35, 20, 20, 10),
+        metadata=_m(0.0, RATE_MAX, lo_open=True, doc="Λ of eq 10 [1/s]; ≤ 2/dt: sampled rate"),
     )
     gamma1: J7 = field(
         default=_j(*[1.2] * 7), metadata=_m(1.0, 10.0, lo_open=True, doc="γ1* of eq 11, > 1")
@@ -199,14 +253,20 @@ class FtsmcGains(GainConfig):
         metadata=_m(0.0, 1.0, lo_open=True, hi_open=True, doc="ν2* of eq 28, in (0, 1)"),
     )
     beta1: J7 = field(
-        default=_j(*[1.0] * 7), metadata=_m(0.0, lo_open=True, doc="β1 of eq 26, > 0")
+        default=_j(*[1.0] * 7),
+        metadata=_m(0.0, RATE_MAX, lo_open=True, doc="β1 of eq 26 [1/s]; ≤ 2/dt: sampled rate"),
     )
     beta2: J7 = field(
-        default=_j(*[1.0] * 7), metadata=_m(0.0, lo_open=True, doc="β2 of eq 26, > 0")
+        default=_j(*[1.0] * 7),
+        metadata=_m(0.0, RATE_MAX, lo_open=True, doc="β2 of eq 26 [1/s]; ≤ 2/dt: sampled rate"),
     )
-    beta3: J7 = field(default=_j(*[1.0] * 7), metadata=_m(0.0, doc="β3 of eq 26, >= 0"))
+    beta3: J7 = field(
+        default=_j(*[1.0] * 7),
+        metadata=_m(0.0, BETA3_MAX, doc="β3 of eq 26 [1/s]; ≤ 1e4: dominates gravity"),
+    )
     beta4: J7 = field(
-        default=_j(*[0.3] * 7), metadata=_m(0.0, 1e6, doc="adaptation rate Γ of eq 44, >= 0")
+        default=_j(*[0.3] * 7),
+        metadata=_m(0.0, 10.0, doc="adaptation rate Γ of eq 44; ≤ 10: the probe diverged at 5"),
     )
     rate_normalise: bool = field(
         default=True,
@@ -219,7 +279,12 @@ class FtsmcGains(GainConfig):
     s_max: J7 = field(
         default=_j(*[INF] * 7),
         metadata=_m(
-            0.0, lo_open=True, doc="|s| saturation where s enters eq 26 and eq 44 (inf = none)"
+            0.0,
+            1e4,
+            lo_open=True,
+            off=INF,
+            doc="|s| saturation where s enters eq 26 and eq 44 (inf = none); |s| ≲ 4e3 "
+            "inside the ranges of K and φ",
         ),
     )
     phi0: J7 = field(default=_PHI0_D, metadata=_PHI0_M)
@@ -248,7 +313,15 @@ class FtsmcGains(GainConfig):
         default=0.0, metadata=_m(0.0, 1e4, joint=False, doc="σ-modification rate [1/s]")
     )
     w_max: float = field(
-        default=INF, metadata=_m(0.0, lo_open=True, joint=False, doc="projection radius of ‖Ŵ‖_F")
+        default=INF,
+        metadata=_m(
+            0.0,
+            1e5,
+            lo_open=True,
+            joint=False,
+            off=INF,
+            doc="projection radius of ‖Ŵ‖_F (inf = none); ≤ 1e5: 60 × the sessions' radius",
+        ),
     )
     rbf_layout: str = field(
         default="structured",
@@ -274,16 +347,23 @@ class FtsmcGains(GainConfig):
         default=None,
         metadata=_m(
             0.0,
+            20.0,
             lo_open=True,
             optional=True,
-            doc="velocity box ±[rad/s] (None: 0.5 × velocity limit)",
+            doc="velocity box ±[rad/s] (None: 0.5 × velocity limit); ≤ 20: geometry",
         ),
     )
     rbf_q_lo: J7 | None = field(
-        default=None, metadata=_m(optional=True, doc="position box low [rad] (None: limits)")
+        default=None,
+        metadata=_m(
+            -2 * PHI_MAX, 2 * PHI_MAX, optional=True, doc="position box low [rad] (None: limits)"
+        ),
     )
     rbf_q_hi: J7 | None = field(
-        default=None, metadata=_m(optional=True, doc="position box high [rad] (None: limits)")
+        default=None,
+        metadata=_m(
+            -2 * PHI_MAX, 2 * PHI_MAX, optional=True, doc="position box high [rad] (None: limits)"
+        ),
     )
     nan_hold_s: float = field(default=0.05, metadata=_HOLD_M)
 
@@ -300,8 +380,13 @@ class NftsmcGains(GainConfig):
     ``|ė|^(1−α2)`` multiplying the reaching terms uses ``max(|ė|, ed_floor)``.
     """
 
-    lam1: J7 = field(default=_j(*[1.0] * 7), metadata=_m(0.0, doc="λ1 of s̄, >= 0"))
-    lam2: J7 = field(default=_j(*[0.05] * 7), metadata=_m(0.0, lo_open=True, doc="λ2 of s̄, > 0"))
+    lam1: J7 = field(
+        default=_j(*[1.0] * 7), metadata=_m(0.0, 1e3, doc="λ1 of s̄; ≤ 1e3: 1000 × the default")
+    )
+    lam2: J7 = field(
+        default=_j(*[0.05] * 7),
+        metadata=_m(0.0, 1e3, lo_open=True, doc="λ2 of s̄; ≤ 1e3: 5000 × the 2-DoF 0.2"),
+    )
     alpha1: J7 = field(
         default=_j(*[2.0] * 7), metadata=_m(1.0, 10.0, lo_open=True, doc="α1* > α2*")
     )
@@ -309,11 +394,17 @@ class NftsmcGains(GainConfig):
         default=_j(*[1.5] * 7),
         metadata=_m(1.0, 2.0, lo_open=True, hi_open=True, doc="α2* in (1, 2)"),
     )
-    k1: J7 = field(default=_j(*[5.0] * 7), metadata=_m(0.0, doc="K1 (sig^0.5), >= 0"))
-    k2: J7 = field(default=_j(*[5.0] * 7), metadata=_m(0.0, doc="K2 (sig^1.5), >= 0"))
-    k3: J7 = field(default=_j(*[0.5] * 7), metadata=_m(0.0, doc="K3 (sign), >= 0"))
+    k1: J7 = field(
+        default=_j(*[5.0] * 7), metadata=_m(0.0, RATE_MAX, doc="K1 (sig^0.5); ≤ 2/dt: sampled rate")
+    )
+    k2: J7 = field(
+        default=_j(*[5.0] * 7), metadata=_m(0.0, RATE_MAX, doc="K2 (sig^1.5); ≤ 2/dt: sampled rate")
+    )
+    k3: J7 = field(
+        default=_j(*[0.5] * 7), metadata=_m(0.0, RATE_MAX, doc="K3 (sign); ≤ 2/dt: sampled rate")
+    )
     ed_floor: J7 = field(
-        default=_j(*[1e-3] * 7), metadata=_m(0.0, lo_open=True, doc="|ė| floor [rad/s]")
+        default=_j(*[1e-3] * 7), metadata=_m(0.0, 1.0, lo_open=True, doc="|ė| floor [rad/s]")
     )
     phi0: J7 = field(default=_PHI0_D, metadata=_PHI0_M)
     phif: J7 = field(default=_PHIF_D, metadata=_PHIF_M)
@@ -333,19 +424,33 @@ class FxtsmcGains(GainConfig):
     the singularity guard: ``|e|^(δ1−1)`` uses ``max(|e|, e_floor)``.
     """
 
-    lam1: J7 = field(default=_j(*[2.0] * 7), metadata=_m(0.0, doc="λ1 (sig^δ1), >= 0"))
-    lam2: J7 = field(default=_j(*[2.0] * 7), metadata=_m(0.0, doc="λ2 (sig^δ2), >= 0"))
-    lam3: J7 = field(default=_j(*[10.0] * 7), metadata=_m(0.0, doc="λ3 (linear), >= 0"))
+    lam1: J7 = field(
+        default=_j(*[2.0] * 7), metadata=_m(0.0, RATE_MAX, doc="λ1 (sig^δ1); ≤ 2/dt: sampled rate")
+    )
+    lam2: J7 = field(
+        default=_j(*[2.0] * 7), metadata=_m(0.0, RATE_MAX, doc="λ2 (sig^δ2); ≤ 2/dt: sampled rate")
+    )
+    lam3: J7 = field(
+        default=_j(*[10.0] * 7),
+        metadata=_m(0.0, RATE_MAX, doc="λ3 (linear) [1/s]; ≤ 2/dt: sampled rate"),
+    )
     delta1: J7 = field(
         default=_j(*[0.5] * 7),
         metadata=_m(0.0, 1.0, lo_open=True, hi_open=True, doc="δ1* in (0, 1)"),
     )
     delta2: J7 = field(default=_j(*[1.5] * 7), metadata=_m(1.0, 10.0, lo_open=True, doc="δ2* > 1"))
-    k1: J7 = field(default=_j(*[5.0] * 7), metadata=_m(0.0, doc="K1 (sig^0.5), >= 0"))
-    k2: J7 = field(default=_j(*[5.0] * 7), metadata=_m(0.0, doc="K2 (sig^1.5), >= 0"))
-    k3: J7 = field(default=_j(*[10.0] * 7), metadata=_m(0.0, doc="K3 (linear), >= 0"))
+    k1: J7 = field(
+        default=_j(*[5.0] * 7), metadata=_m(0.0, RATE_MAX, doc="K1 (sig^0.5); ≤ 2/dt: sampled rate")
+    )
+    k2: J7 = field(
+        default=_j(*[5.0] * 7), metadata=_m(0.0, RATE_MAX, doc="K2 (sig^1.5); ≤ 2/dt: sampled rate")
+    )
+    k3: J7 = field(
+        default=_j(*[10.0] * 7),
+        metadata=_m(0.0, RATE_MAX, doc="K3 (linear) [1/s]; ≤ 2/dt: sampled rate"),
+    )
     e_floor: J7 = field(
-        default=_j(*[1e-3] * 7), metadata=_m(0.0, lo_open=True, doc="|e| floor [rad]")
+        default=_j(*[1e-3] * 7), metadata=_m(0.0, 1.0, lo_open=True, doc="|e| floor [rad]")
     )
     phi0: J7 = field(default=_PHI0_D, metadata=_PHI0_M)
     phif: J7 = field(default=_PHIF_D, metadata=_PHIF_M)
@@ -360,9 +465,13 @@ class FxtsmcGains(GainConfig):
 class PdGravityGains(GainConfig):
     """PD + gravity compensation: ``τ = −Kp e − Kd ė + G(q)`` (a reference baseline)."""
 
-    kp: J7 = field(default=_j(400, 400, 200, 200, 50, 50, 50), metadata=_m(0.0, doc="Kp [N·m/rad]"))
+    kp: J7 = field(
+        default=_j(400, 400, 200, 200, 50, 50, 50),
+        metadata=_m(0.0, KP_MAX, doc="Kp [N·m/rad]; ≤ 1e5: torque"),
+    )
     kd: J7 = field(
-        default=_j(20, 20, 10, 10, 2.5, 2.5, 2.5), metadata=_m(0.0, doc="Kd [N·m·s/rad]")
+        default=_j(20, 20, 10, 10, 2.5, 2.5, 2.5),
+        metadata=_m(0.0, KD_MAX, doc="Kd [N·m·s/rad]; ≤ 1e3: torque"),
     )
     phi0: J7 = field(default=_PHI0_D, metadata=_PHI0_M)
     phif: J7 = field(default=_PHIF_D, metadata=_PHIF_M)
@@ -378,8 +487,14 @@ class ComputedTorqueGains(GainConfig):
     ``friction`` adds the model's ``F(q̇)``.
     """
 
-    kp: J7 = field(default=_j(*[400.0] * 7), metadata=_m(0.0, doc="Kp [1/s²]"))
-    kd: J7 = field(default=_j(*[40.0] * 7), metadata=_m(0.0, doc="Kd [1/s]"))
+    kp: J7 = field(
+        default=_j(*[400.0] * 7),
+        metadata=_m(0.0, KP_MAX, doc="Kp = ω² [1/s²]; ≤ 1e5: ω ≤ 316 rad/s, ω·dt ≤ 0.32"),
+    )
+    kd: J7 = field(
+        default=_j(*[40.0] * 7),
+        metadata=_m(0.0, KD_MAX, doc="Kd = 2ω [1/s]; ≤ 1e3: Kd·dt ≤ 1, sampled rate"),
+    )
     friction: bool = field(
         default=True, metadata=_m(joint=False, choices=(True, False), doc="add F(q̇)")
     )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 
@@ -18,7 +19,7 @@ from control.controllers import (
     make_controller,
     pretrained_rbf,
 )
-from control.gains import FtsmcGains, NftsmcGains, default_gains
+from control.gains import GAIN_TYPES, FtsmcGains, NftsmcGains, default_gains, with_overrides
 from control.performance import Envelope, inverse_transform, transform
 from control.reaching import reaching
 from control.surface import sig
@@ -116,7 +117,11 @@ def test_variants_are_one_law(arm: plant.Robot) -> None:
     ("name", "overrides", "match"),
     [
         ("rbf-ftsmc-pp", dict(kk=1.0), r"unknown gain\(s\) \['kk'\]"),
-        ("rbf-ftsmc-pp", dict(k=-1.0), r"FtsmcGains.k .* must be in \(0, inf\]"),
+        ("rbf-ftsmc-pp", dict(k=-1.0), r"FtsmcGains.k .* J1 = -1 must be in \(0, 2000\]"),
+        ("rbf-ftsmc-pp", dict(k=1e300), r"FtsmcGains.k .* J1 = 1e\+300 must be in \(0, 2000\]"),
+        ("rbf-ftsmc-pp", dict(w_max=1e6), r"w_max .* must be in \(0, 100000\] or inf \(off\)"),
+        ("rbf-ftsmc-pp", dict(s_max=1e5), r"s_max .* must be in \(0, 10000\] or inf \(off\)"),
+        ("pd-gravity", dict(kp=1e9), r"kp .* must be in \[0, 100000\] \(Kp \[N·m/rad\]"),
         ("rbf-ftsmc-pp", dict(lam=math.nan), r"lam"),
         ("rbf-ftsmc-pp", dict(gamma1=1.0), r"gamma1 .* must be in \(1, 10\]"),
         ("rbf-ftsmc-pp", dict(gamma2=1.0), r"gamma2 .* must be in \(0, 1\)"),
@@ -142,6 +147,22 @@ def test_variants_are_one_law(arm: plant.Robot) -> None:
 def test_gain_validation(arm: plant.Robot, name: str, overrides: dict, match: str) -> None:
     with pytest.raises(InvalidGain, match=match):
         make_controller(name, arm, **overrides)
+
+
+@pytest.mark.parametrize("name", sorted(GAIN_TYPES))
+def test_every_gain_has_a_finite_range(name: str) -> None:
+    """Issue 11: no gain is unbounded (``inf`` only as a documented "off" value)."""
+    cls = GAIN_TYPES[name]
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        m = f.metadata
+        assert m, f"{name}.{f.name} has no range"
+        if m["choices"]:
+            continue
+        assert math.isfinite(m["lo"]) and math.isfinite(m["hi"]), f"{name}.{f.name}"
+        assert m["doc"], f"{name}.{f.name} has no documented meaning"
+        if m["off"] is None:
+            with pytest.raises(InvalidGain, match=f.name):
+                with_overrides(cls(), **{f.name: m["hi"] * 2 + 1})
 
 
 def test_other_construction_errors(arm: plant.Robot, ets: plant.Robot) -> None:
