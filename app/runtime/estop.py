@@ -77,14 +77,18 @@ def authorise(token: str, secret: str, session_id: int) -> tuple[int, str]:
 
 
 class _Handler(BaseHTTPRequestHandler):
-    server_version = "exorehab-runtime"
-    sys_version = ""
     protocol_version = "HTTP/1.1"
     supervisor: Supervisor
     config: RuntimeConfig
 
     def log_message(self, format: str, *args: Any) -> None:  # no tokens in any log
         pass
+
+    def send_response(self, code: int, message: str | None = None) -> None:
+        """The stdlib's, without its ``Server`` header: no banner (issue 11)."""
+        self.log_request(code)
+        self.send_response_only(code, message)
+        self.send_header("Date", self.date_time_string())
 
     def _cors(self) -> None:
         origin = self.headers.get("Origin")

@@ -13,9 +13,11 @@ The lifespan, in order:
    ``WS /api/v1/{sessions|exercises}/{id}/viser`` (``app.server.routers.viewer``);
 
 and undoes them in reverse at shutdown. Routers, one per domain, are mounted under
-``/api/v1``; ``/healthz`` and ``/readyz`` sit at the root for probes; OpenAPI docs are
-at ``/docs``. Every answer carries the security headers of ``headers``; failed logins
-are rate limited by ``app.state.login_limiter`` (``ratelimit``). Overload guards
+``/api/v1``; ``/healthz`` and ``/readyz`` sit at the root for probes, ``/metrics``
+beside them (a scrape or admin token); OpenAPI docs at ``/docs`` (off in production
+unless ``EXOREHAB_API_DOCS``). Every answer carries the security headers of
+``headers``; failed logins are rate limited by ``app.state.login_limiter``
+(``ratelimit``). Overload guards
 (``limits``): request bodies over ``max_body_bytes`` are a 413 before parsing and
 authentication; live streams are capped per user and in all by ``app.state.streams``,
 3D views by the hub; heavy checks run in worker processes (``workers``). Run it with one
@@ -28,12 +30,13 @@ from __future__ import annotations
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from importlib.metadata import PackageNotFoundError, version
-from typing import Any, Protocol
+from typing import Annotated, Any, Protocol
 
 import anyio.to_thread
-from fastapi import APIRouter, FastAPI, Request
+from fastapi import APIRouter, Depends, FastAPI, HTTPException, Request
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse, Response
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import text
 from sqlalchemy.exc import SQLAlchemyError
 
@@ -43,7 +46,7 @@ from .db import make_engine, make_sessionmaker
 from .headers import SecurityHeadersMiddleware, origin_of
 from .limits import BodyLimitMiddleware, Slots
 from .logs import REQUEST_ID_HEADER, RequestIdMiddleware
-from .metrics import CONTENT_TYPE, Metrics
+from .metrics import CONTENT_TYPE, Metrics, scrape_allowed
 from .ratelimit import LoginLimiter
 from .routers import api_router
 from .schemas import Readiness
@@ -143,6 +146,11 @@ def create_app(
         summary="Robot-assisted upper-limb rehabilitation: patients, exercises, sessions.",
         version=_version(),
         lifespan=_lifespan,
+        # off in production unless EXOREHAB_API_DOCS says so (app.openapi() still builds
+        # the schema, for the tests)
+        docs_url="/docs" if settings.docs_enabled else None,
+        redoc_url="/redoc" if settings.docs_enabled else None,
+        openapi_url="/openapi.json" if settings.docs_enabled else None,
     )
     app.state.settings = settings
     app.state.runtime = runtime
@@ -244,14 +252,33 @@ def readyz(request: Request) -> JSONResponse:
     return JSONResponse(body.model_dump(), status_code=200 if ready else 503)
 
 
+_scraper = HTTPBearer(
+    auto_error=False,
+    scheme_name="MetricsToken",
+    description="The scrape token (EXOREHAB_METRICS_TOKEN) or an admin's login token.",
+)
+
+
 @_probes.get(
     "/metrics",
     response_class=Response,
-    responses={200: {"content": {CONTENT_TYPE: {}}, "description": "Prometheus text"}},
+    responses={
+        200: {"content": {CONTENT_TYPE: {}}, "description": "Prometheus text"},
+        401: {"description": "no scrape token or admin token"},
+    },
 )
-def metrics(request: Request) -> Response:
-    """Prometheus metrics: loop lateness and misses, sessions, faults, e-stops, latency."""
-    return Response(request.app.state.metrics.render(), media_type=CONTENT_TYPE)
+def metrics(
+    request: Request,
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_scraper)],
+) -> Response:
+    """Prometheus metrics: loop lateness and misses, sessions, faults, e-stops, latency
+    (``app.server.metrics``: a scrape token or an admin's token)."""
+    state = request.app.state
+    if credentials is None or not scrape_allowed(
+        credentials.credentials, state.settings, state.sessionmaker
+    ):
+        raise HTTPException(401, "not authenticated", headers={"WWW-Authenticate": "Bearer"})
+    return Response(state.metrics.render(), media_type=CONTENT_TYPE)
 
 
 def _version() -> str:

@@ -86,7 +86,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             "  exorehab admin create --username NAME --password-stdin",
             file=sys.stderr,
         )
-    print(f"exorehab: serving on http://{settings.host}:{settings.port} (API docs at /docs)")
+    docs = " (API docs at /docs)" if settings.docs_enabled else ""
+    print(f"exorehab: serving on http://{settings.host}:{settings.port}{docs}")
     sys.stdout.flush()
     configure_logging()
     app = create_app(settings)  # with the control runtime
@@ -102,6 +103,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             workers=1,  # one robot loop: never more than one worker
             log_config=None,
             access_log=False,
+            server_header=False,  # no `server: uvicorn` banner (issue 11)
         )
     finally:
         from . import workers

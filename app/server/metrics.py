@@ -13,20 +13,31 @@
 - ``exorehab_sessions_active`` (armed, running or paused), and the counters
   ``exorehab_session_faults_total`` and ``exorehab_session_estops_total``.
 
-Like ``/healthz`` it needs no login (a scraper on the clinic's network); it carries
-no patient data.
+It carries no patient data, but session ids and fault counts are nobody else's
+business: ``GET /metrics`` answers only a bearer token that is either the scrape token
+(``EXOREHAB_METRICS_TOKEN`` or ``EXOREHAB_METRICS_TOKEN_FILE``, at least 32 characters,
+compared in constant time: :func:`scrape_allowed`) or the login token of an active
+admin; anything else is a bare 401 (``{"detail": "not authenticated"}``, whatever was
+wrong). Prometheus sends the scrape token with ``authorization: {credentials_file: …}``
+(``deploy/prometheus.yml``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import hashlib
+import hmac
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager
 from typing import Any
 
 from prometheus_client import CollectorRegistry, Histogram, generate_latest
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 from prometheus_client.registry import Collector
 
-__all__ = ["CONTENT_TYPE", "Metrics"]
+from .security import token_user
+from .settings import Settings
+
+__all__ = ["CONTENT_TYPE", "Metrics", "scrape_allowed"]
 
 CONTENT_TYPE = "text/plain; version=0.0.4; charset=utf-8"
 
@@ -114,3 +125,24 @@ class Metrics:
 
     def render(self) -> bytes:
         return generate_latest(self.registry)
+
+
+def _digest(token: str) -> bytes:
+    return hashlib.sha256(token.encode("utf-8", "surrogatepass")).digest()
+
+
+def scrape_allowed(
+    token: str, settings: Settings, sessions: Callable[[], AbstractContextManager[Any]]
+) -> bool:
+    """Whether a bearer ``token`` may read ``/metrics``: the scrape token (compared as
+    SHA-256 digests with :func:`hmac.compare_digest`: constant time, whatever the
+    lengths), else an active admin's login token (``sessions``: the app's sessionmaker;
+    a view token or a therapist's is refused)."""
+    expected = settings.metrics_token
+    if expected is not None and hmac.compare_digest(
+        _digest(token), _digest(expected.get_secret_value())
+    ):
+        return True
+    with sessions() as session:
+        user = token_user(token, settings, session)
+        return user is not None and user.role == "admin"

@@ -149,6 +149,21 @@ class Settings(BaseSettings):
         default="",
         description="Overrides the Content-Security-Policy header (empty: the built-in one).",
     )
+    # -- exposure (app.server.metrics, app.server.app) ------------------------------------
+    metrics_token: SecretStr | None = Field(
+        default=None,
+        description="A scraper's token for GET /metrics (sent as 'Authorization: Bearer "
+        "<token>', at least MIN_SECRET_LENGTH characters); without it only an admin's "
+        "login token opens /metrics.",
+    )
+    metrics_token_file: Path | None = Field(
+        default=None, description="A file holding the metrics token (compose secret)."
+    )
+    api_docs: bool | None = Field(
+        default=None,
+        description="Serve /docs, /redoc and /openapi.json; unset: on in development, off "
+        "in production (env=production).",
+    )
     static_dir: Path | None = Field(
         default=None,
         description="The browser UI's folder (index.html and its assets); unset: the "
@@ -256,6 +271,16 @@ class Settings(BaseSettings):
                 f"random value of at least {MIN_SECRET_LENGTH} characters, e.g. from "
                 f"`{_HOW_TO}`"
             )
+        if self.metrics_token_file is not None:
+            if self.metrics_token is not None:
+                raise InsecureSettings(
+                    "both EXOREHAB_METRICS_TOKEN and EXOREHAB_METRICS_TOKEN_FILE are set: give "
+                    "the metrics token one way only"
+                )
+            token = _read_secret_file(self.metrics_token_file, "METRICS_TOKEN")
+            self.metrics_token = SecretStr(token)
+        if self.metrics_token is not None:
+            _check_secret(self.metrics_token.get_secret_value(), "EXOREHAB_METRICS_TOKEN")
         if self.env != "development" and "*" in self.cors_origins:
             raise InsecureSettings(
                 "EXOREHAB_CORS_ORIGINS='*' is refused outside development: list the "
@@ -269,16 +294,27 @@ class Settings(BaseSettings):
         assert self.secret_key is not None
         return self.secret_key.get_secret_value()
 
+    @property
+    def production(self) -> bool:
+        """Production mode: ``EXOREHAB_ENV=production`` (the image's default)."""
+        return self.env == "production"
 
-def _check_secret(key: str) -> None:
+    @property
+    def docs_enabled(self) -> bool:
+        """Whether ``/docs``, ``/redoc`` and ``/openapi.json`` are served: ``api_docs``
+        when set, else outside production only."""
+        return self.api_docs if self.api_docs is not None else not self.production
+
+
+def _check_secret(key: str, name: str = "EXOREHAB_SECRET_KEY") -> None:
     if key.strip().lower() in _PLACEHOLDERS or len(set(key)) < 8:
         raise InsecureSettings(
-            f"EXOREHAB_SECRET_KEY is a placeholder or has too little variety: use a random "
+            f"{name} is a placeholder or has too little variety: use a random "
             f"value, e.g. from `{_HOW_TO}`"
         )
     if len(key) < MIN_SECRET_LENGTH:
         raise InsecureSettings(
-            f"EXOREHAB_SECRET_KEY has {len(key)} characters; at least {MIN_SECRET_LENGTH} "
+            f"{name} has {len(key)} characters; at least {MIN_SECRET_LENGTH} "
             f"are required, e.g. from `{_HOW_TO}`"
         )
 

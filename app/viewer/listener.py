@@ -63,6 +63,7 @@ class ViewerListener:
             lifespan="off",
             log_config=None,  # the dashboard's logging (token redaction included)
             access_log=False,  # as `exorehab serve`: the app logs one line per request
+            server_header=False,  # as `exorehab serve`: no `server: uvicorn` banner
             timeout_graceful_shutdown=3,
         )
         self._server = uvicorn.Server(config)
