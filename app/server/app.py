@@ -44,7 +44,7 @@ from ..runtime.manager import RuntimeManager as _RuntimeManager
 from . import errors, migrate, workers
 from .db import make_engine, make_sessionmaker
 from .headers import SecurityHeadersMiddleware, origin_of
-from .limits import BodyLimitMiddleware, Slots
+from .limits import BodyLimitMiddleware, InflightLimit, Slots
 from .logs import REQUEST_ID_HEADER, RequestIdMiddleware
 from .metrics import CONTENT_TYPE, Metrics, scrape_allowed
 from .ratelimit import LoginLimiter
@@ -161,6 +161,11 @@ def create_app(
     # first, so innermost of the middlewares (none of which reads a body) but still
     # before the routing: a too large body is a 413 before parsing and authentication
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    # outside it: a refused body never waits for a place; inside the rest, so a busy
+    # answer carries the request id and security headers
+    app.add_middleware(
+        InflightLimit, limit=settings.max_inflight_requests, wait_s=settings.busy_wait_s
+    )
     app.add_middleware(RequestIdMiddleware, observe=app.state.metrics.observe)
     from ..viewer import ViewerHub
     from ..viewer.listener import ViewerListener

@@ -17,6 +17,20 @@ It is installed inside the request-id, security-header and CORS middlewares (non
 them reads a body), so a 413 carries the same headers, request id and access-log line
 as every other answer; WebSocket and lifespan scopes pass through.
 
+**Requests in flight** (:class:`InflightLimit`, a pure ASGI middleware): at most
+``EXOREHAB_MAX_INFLIGHT_REQUESTS`` API requests (``/api/…``) are inside the application
+at once; more wait for a place (asynchronously, holding nothing) up to
+``EXOREHAB_BUSY_WAIT_S``, then get ``503 {"detail": "the server is busy …"}`` with
+``Retry-After``. Why: FastAPI runs each sync dependency and the endpoint in separate
+hops to its thread pool (40 threads); a request checks its database connection out in
+the first hop (the login check) and keeps it through the others. With more requests in
+flight than the pool has connections, every thread can be waiting for a connection
+that a request waiting for a thread holds: a circular wait that only the pool's 30 s
+timeout breaks (measured: the soak bench's 50 REST/s flood jammed the dashboard for
+five minutes, 500s with ``TimeoutError`` and re-arms that failed). With fewer requests
+in flight than connections (``app.server.db``: 45), a request always gets its
+connection. An e-stop (``POST …/estop``) never waits: it passes the limit.
+
 **Caps** (:class:`Slots`): a per-user and a global count of something held open (a
 live stream, a 3D view). ``take(user)`` answers ``None`` (taken; ``give_back`` later)
 or the refusal in words, which the WebSocket endpoints send with close code
@@ -27,7 +41,9 @@ Imports nothing from the project.
 
 from __future__ import annotations
 
+import asyncio
 import json
+import math
 import threading
 from collections.abc import Awaitable, Callable, Mapping, MutableMapping
 from typing import Any
@@ -40,6 +56,7 @@ __all__ = [
     "TOO_MANY",
     "BodyLimitMiddleware",
     "BodyTooLarge",
+    "InflightLimit",
     "Slots",
 ]
 
@@ -155,6 +172,66 @@ async def _answer_413(send: Send, limit: int) -> None:
                 (b"content-type", b"application/json"),
                 (b"content-length", str(len(body)).encode()),
                 (b"connection", b"close"),  # the rest of the body is not read
+            ],
+        }
+    )
+    await send({"type": "http.response.body", "body": body})
+
+
+class InflightLimit:
+    """At most ``limit`` API requests inside the app; more wait ``wait_s``, then 503.
+
+    Only ``http`` scopes under ``prefix`` count (health probes, static files and
+    WebSockets pass); a path ending in ``/estop`` passes too (STOP never queues).
+    """
+
+    def __init__(
+        self, app: ASGIApp, limit: int, wait_s: float = 10.0, prefix: str = "/api/"
+    ) -> None:
+        if limit < 1 or not wait_s > 0:
+            raise ValueError(f"limit must be ≥ 1 and wait_s > 0, got {limit}, {wait_s}")
+        self.app, self.limit, self.wait_s, self.prefix = app, limit, wait_s, prefix
+        self._sem: asyncio.Semaphore | None = None  # made on the server's event loop
+        self.inside = 0  # requests inside the application now (for tests and /metrics)
+        self.refused = 0  # answered 503 busy since start
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        path = scope.get("path", "")
+        if (
+            scope["type"] != "http"
+            or not path.startswith(self.prefix)
+            or path.rstrip("/").endswith("/estop")
+        ):
+            await self.app(scope, receive, send)
+            return
+        if self._sem is None:
+            self._sem = asyncio.Semaphore(self.limit)
+        try:
+            await asyncio.wait_for(self._sem.acquire(), self.wait_s)
+        except TimeoutError:
+            self.refused += 1
+            await _answer_busy(send, self.wait_s)
+            return
+        self.inside += 1
+        try:
+            await self.app(scope, receive, send)
+        finally:
+            self.inside -= 1
+            self._sem.release()
+
+
+async def _answer_busy(send: Send, wait_s: float) -> None:
+    body = json.dumps(
+        {"detail": f"the server is busy (no place for this request in {wait_s:g} s): try again"}
+    ).encode()
+    await send(
+        {
+            "type": "http.response.start",
+            "status": 503,
+            "headers": [
+                (b"content-type", b"application/json"),
+                (b"content-length", str(len(body)).encode()),
+                (b"retry-after", str(max(1, math.ceil(wait_s / 10))).encode()),
             ],
         }
     )

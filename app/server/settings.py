@@ -177,6 +177,20 @@ class Settings(BaseSettings):
         description="A request body larger than this is refused with 413 before it is read "
         "or authenticated (the CSV upload has its own, slightly larger limit).",
     )
+    max_inflight_requests: int = Field(
+        default=32,
+        ge=1,
+        le=40,
+        description="API requests inside the server at once; more wait (see busy_wait_s). "
+        "Kept below the database pool (45 connections) and the thread pool (40): "
+        "app.server.limits.InflightLimit says why.",
+    )
+    busy_wait_s: float = Field(
+        default=10.0,
+        gt=0,
+        le=120,
+        description="How long a request waits for a place before a 503 'busy' answer.",
+    )
     max_streams_per_user: int = Field(
         default=8, ge=1, le=10_000, description="Live session streams one user may hold open."
     )

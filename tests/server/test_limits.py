@@ -10,18 +10,22 @@ import socket
 import threading
 import time
 from collections.abc import Iterator
+from typing import Any
 
+import anyio.to_thread
+import httpx
 import pytest
 import uvicorn
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
 from app.server import Settings, create_app, workers
+from app.server import db as db_module
 from app.server import exercises as service
-from app.server.limits import TOO_MANY, BodyLimitMiddleware
+from app.server.limits import TOO_MANY, BodyLimitMiddleware, InflightLimit
 from app.server.schemas_exercises import MAX_WAYPOINTS
 
-from .conftest import patient_body
+from .conftest import add_user, patient_body, token_headers
 
 MiB = 1 << 20
 PATIENTS = "/api/v1/patients"
@@ -127,23 +131,27 @@ def test_a_body_of_unknown_length_is_counted_and_never_handed_on_past_the_limit(
 def served(settings) -> Iterator[int]:
     """The app (no control runtime: these requests never reach one) under a real
     uvicorn on 127.0.0.1; yields the port."""
+    with _uvicorn(create_app(settings, runtime=None)) as port:
+        yield port
+
+
+@contextlib.contextmanager
+def _uvicorn(app: Any) -> Iterator[int]:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    server = uvicorn.Server(
-        uvicorn.Config(
-            create_app(settings, runtime=None), host="127.0.0.1", port=port, log_level="warning"
-        )
-    )
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     deadline = time.monotonic() + 30
     while not server.started and time.monotonic() < deadline and thread.is_alive():
         time.sleep(0.05)
-    assert server.started, "uvicorn did not start"
-    yield port
-    server.should_exit = True
-    thread.join(30)
+    try:
+        assert server.started, "uvicorn did not start"
+        yield port
+    finally:
+        server.should_exit = True
+        thread.join(30)
 
 
 def _status(data: bytes) -> int:
@@ -299,3 +307,121 @@ def test_streams_are_capped_per_user_and_in_all_with_a_reason(client, team, app)
     _wait_held(app, bob, 0)
     with client.websocket_connect(_url(mine, team.alice)) as ws:  # closing gave them back
         assert "columns" in ws.receive_json()
+
+
+# ------------------------------------------------------------- requests in flight
+def test_requests_over_the_inflight_limit_wait_and_stop_never_does() -> None:
+    """Logic on an event loop: the application below is held until released, so what
+    waits, what passes and what is refused does not depend on timing."""
+    release = asyncio.Event()
+    entered: list[str] = []
+
+    async def held(scope, receive, send) -> None:
+        entered.append(scope["path"])
+        if scope["path"] != "/api/v1/x/estop" and scope["path"].startswith("/api/"):
+            await release.wait()
+        await send({"type": "http.response.start", "status": 200, "headers": []})
+        await send({"type": "http.response.body", "body": b""})
+
+    limited = InflightLimit(held, limit=2, wait_s=3600)
+
+    async def scenario() -> dict:
+        tasks = [asyncio.create_task(_one(limited, f"/api/v1/a{i}")) for i in range(3)]
+        for _ in range(50):
+            await asyncio.sleep(0)
+        inside_while_full = limited.inside
+        # STOP, a health probe and a static file pass a full limit at once
+        others = [await _one(limited, p) for p in ("/api/v1/x/estop", "/healthz", "/static/a.js")]
+        release.set()
+        statuses = [await t for t in tasks]
+        return {"inside": inside_while_full, "others": others, "statuses": statuses}
+
+    got = asyncio.run(scenario())
+    assert got["inside"] == 2  # the third waited outside the application
+    assert got["others"] == [200, 200, 200]
+    assert got["statuses"] == [200, 200, 200]  # the one that waited got in once a place freed
+    assert entered[:2] == ["/api/v1/a0", "/api/v1/a1"] and "/api/v1/a2" in entered
+    assert limited.inside == 0 and limited.refused == 0
+
+
+def test_a_request_that_finds_no_place_in_time_is_a_503_busy() -> None:
+    async def never(scope, receive, send) -> None:
+        await asyncio.Event().wait()
+
+    limited = InflightLimit(never, limit=1, wait_s=0.01)
+
+    async def scenario() -> tuple[int, bytes, dict]:
+        first = asyncio.create_task(_one(limited, "/api/v1/a"))
+        await asyncio.sleep(0)
+        sent = await _sent(limited, "/api/v1/b")
+        first.cancel()
+        return sent[0]["status"], sent[1]["body"], dict(sent[0]["headers"])
+
+    status, body, headers = asyncio.run(scenario())
+    assert status == 503 and b"the server is busy" in body
+    assert headers[b"retry-after"] == b"1"
+    assert limited.refused == 1
+
+
+async def _sent(app, path: str) -> list[dict]:
+    sent: list[dict] = []
+
+    async def receive() -> dict:
+        return {"type": "http.request", "body": b"", "more_body": False}
+
+    async def send(message: dict) -> None:
+        sent.append(message)
+
+    await app({"type": "http", "method": "GET", "path": path, "headers": []}, receive, send)
+    return sent
+
+
+async def _one(app, path: str) -> int:
+    return int((await _sent(app, path))[0]["status"])
+
+
+def test_a_flood_larger_than_the_database_pool_never_waits_for_a_connection(
+    tmp_path, database_url: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The soak bench's jam, scaled down: 4 connections, 4 threads, 400 authenticated
+    requests from 100 clients (the login check, the ownership check and the endpoint
+    are separate thread hops, the connection held between them). Without the limit
+    the threads end up waiting for connections held by requests waiting for a thread,
+    and the pool's 30 s timeout answers 500s (this test with ``limit = 40`` sees them);
+    with fewer requests inside than connections, every request gets one: all 200."""
+    limit = 3
+    monkeypatch.setattr(db_module, "POOL_SIZE", 4)
+    monkeypatch.setattr(db_module, "POOL_OVERFLOW", 0)
+    settings = Settings(
+        data_dir=tmp_path / "data",
+        database_url=database_url,
+        max_inflight_requests=limit,
+        busy_wait_s=120,
+    )
+    app = create_app(settings, runtime=None)
+
+    async def four_threads(scope, receive, send) -> None:  # anyio's 40, scaled like the pool
+        anyio.to_thread.current_default_thread_limiter().total_tokens = 4
+        await app(scope, receive, send)
+
+    with _uvicorn(four_threads) as port:
+        headers = token_headers(app, add_user(app, "flood", "therapist"))
+        base = f"http://127.0.0.1:{port}"
+        r = httpx.post(base + PATIENTS, headers=headers, json=patient_body(), timeout=60)
+        assert r.status_code == 201, r.text
+        one = f"{PATIENTS}/{r.json()['id']}"  # three hops: login check, ownership, endpoint
+
+        async def flood() -> list[int]:
+            async with httpx.AsyncClient(
+                base_url=base, headers=headers, timeout=httpx.Timeout(300)
+            ) as c:
+                sem = asyncio.Semaphore(100)  # 100 clients at once, 400 requests
+
+                async def get() -> int:
+                    async with sem:
+                        return (await c.get(one)).status_code
+
+                return list(await asyncio.gather(*(get() for _ in range(400))))
+
+        statuses = asyncio.run(flood())
+    assert statuses == [200] * 400, sorted(set(statuses))
