@@ -151,7 +151,8 @@ class GainConfig:
                 continue
             where = f"{type(self).__name__}.{f.name}"
             if m["choices"]:
-                if v not in m["choices"]:
+                # by type too: 1.0 == True, but a number is not a switch
+                if not any(v == c and type(v) is type(c) for c in m["choices"]):
                     raise InvalidGain(f"{where} = {v!r}: must be {_range_text(m)}")
                 continue
             vals = v if m["joint"] else (v,)
@@ -565,7 +566,8 @@ def _normalise(cls: type[GainConfig], name: str, value: Any, n: int) -> Any:
         return value
     if value is None and m["optional"]:
         return None
-    if isinstance(value, str | bytes | Mapping):
+    items = value if isinstance(value, list | tuple) else [value]
+    if isinstance(value, str | bytes | Mapping) or any(isinstance(x, bool) for x in items):
         raise InvalidGain(f"{cls.__name__}.{name} = {value!r}: not a number")
     try:
         arr = np.asarray(value, dtype=float)

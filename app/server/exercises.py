@@ -33,7 +33,8 @@ limit and the time (or the waypoint, or the CSV line).
 line ``t,q1,q2,q3,q4,q5,q6,q7`` (case and spaces ignored), then one waypoint per line:
 the time [s] and the 7 joint positions, in the units given with the upload. Blank
 lines and lines starting with ``#`` are skipped; numbers are plain decimals
-(``-1.5``, ``2e-3``; no NaN, no infinity, no thousands separators). Errors name the
+(``-1.5``, ``2e-3``; no NaN, no infinity, no thousands separators, ASCII digits 0-9
+only: ``schemas.DECIMAL``, the grammar of numbers in query strings too). Errors name the
 line (1-based, counting every line of the file).
 
 **Per-patient check** (:func:`validate_for_patient`): the exercise for the device
@@ -60,7 +61,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import re
 import secrets
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -94,6 +94,7 @@ from plant import PatientProfile, Robot, load_robot
 from ..runtime.plan import repeat_and_scale, spline_of
 from . import workers
 from .models import Exercise, Patient, TherapySession, User
+from .schemas import DECIMAL
 from .schemas_exercises import (
     MAX_REPETITIONS,
     MAX_SPEED,
@@ -158,7 +159,6 @@ DEFINITION_VERSION = 1
 
 Vec = npt.NDArray[np.float64]
 Loc = tuple[str | int, ...]
-_NUMBER = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?")
 _UNIT_TEXT = {"rad": " rad", "deg": "°"}
 
 
@@ -434,7 +434,7 @@ def parse_csv(data: bytes) -> list[RawWaypoint]:
                 f"line {lineno}: expected {len(CSV_COLUMNS)} values (t, q1..q7), got {len(cells)}",
             )
             continue
-        bad = [name for name, c in zip(CSV_COLUMNS, cells, strict=True) if not _NUMBER.fullmatch(c)]
+        bad = [name for name, c in zip(CSV_COLUMNS, cells, strict=True) if not DECIMAL.fullmatch(c)]
         if bad:
             errors.add(loc, f"line {lineno}: {', '.join(bad)} not a finite decimal number")
             continue

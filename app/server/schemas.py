@@ -4,15 +4,24 @@
 the fields sent are applied), ``*Public`` what the API returns.
 
 Text inputs refuse NUL characters and unpaired surrogates, which no database column
-can store; numbers must be finite. Physical ranges are not repeated here: they are
-checked by ``validation`` against the plant's own limits (one source of truth), and
-errors name the field.
+can store; numbers must be finite.
+
+Request bodies are **strict** (:class:`StrictBody`): a boolean is not a number, a
+string is not a number (``"2"`` for an integer is a 422), an integer field takes no
+``2.0``, and no number is NaN or infinite (``Infinity`` parses as JSON in Python's
+reader, so it is refused here, at the edge, and never reaches a JSON column). Numbers in
+query strings and paths are plain ASCII decimals (:data:`DECIMAL`, :data:`INTEGER`: no
+``1_0``, no other scripts' digits), the same grammar as the exercises' CSV files.
+
+Physical ranges are not repeated here: they are checked by ``validation`` against the
+plant's own limits (one source of truth), and errors name the field.
 
 Imports nothing from the project.
 """
 
 from __future__ import annotations
 
+import re
 from datetime import datetime
 from typing import Annotated, Any, Generic, Literal, TypeVar
 
@@ -20,6 +29,7 @@ from fastapi import Path, Query
 from pydantic import (
     AfterValidator,
     BaseModel,
+    BeforeValidator,
     ConfigDict,
     Field,
     FiniteFloat,
@@ -29,6 +39,8 @@ from pydantic import (
 )
 
 __all__ = [
+    "DECIMAL",
+    "INTEGER",
     "MAX_ID",
     "AuditPublic",
     "Code",
@@ -41,11 +53,13 @@ __all__ = [
     "PatientUpdate",
     "Readiness",
     "Role",
+    "StrictBody",
     "Token",
     "UserCreate",
     "UserPublic",
     "UserUpdate",
     "clean_text",
+    "plain_number",
 ]
 
 MAX_ID = 2**31 - 1
@@ -64,15 +78,42 @@ def clean_text(value: str) -> str:
 
 
 Text = Annotated[str, AfterValidator(clean_text)]
+DECIMAL = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+"""A plain decimal number in text: ASCII digits only (no NaN, infinity, ``_`` or other
+scripts' digits, which Python's ``float()`` would take)."""
+INTEGER = re.compile(r"[+-]?[0-9]+")
+"""A plain integer in text: ASCII digits only."""
+
+
+def plain_number(pattern: re.Pattern[str], what: str) -> BeforeValidator:
+    """Refuse a text that is not a plain ASCII ``what`` before pydantic's lax parse."""
+
+    def check(value: Any) -> Any:
+        if isinstance(value, str) and not pattern.fullmatch(value):
+            raise ValueError(f"must be {what} written with the digits 0-9")
+        return value
+
+    return BeforeValidator(check)
+
+
+_ASCII_INT = plain_number(INTEGER, "an integer")
+
+
+class StrictBody(BaseModel):
+    """The base of every request body: strict types, finite numbers, no unknown fields."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+
+
 Role = Literal["admin", "therapist"]
 Username = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.@-]{2,63}$")]
 Code = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_-]{1,31}$")]
 """A pseudonymous patient code (letters, digits, ``_``, ``-``): never a name."""
 Password = Annotated[str, Field(min_length=1, max_length=1024), AfterValidator(clean_text)]
 Id = Annotated[int, Field(ge=1, le=MAX_ID)]
-IdPath = Annotated[int, Path(ge=1, le=MAX_ID, description="the record's id")]
-LimitQuery = Annotated[int, Query(ge=1, le=MAX_PAGE, description="page size")]
-OffsetQuery = Annotated[int, Query(ge=0, le=10**9, description="rows to skip")]
+IdPath = Annotated[int, Path(ge=1, le=MAX_ID, description="the record's id"), _ASCII_INT]
+LimitQuery = Annotated[int, Query(ge=1, le=MAX_PAGE, description="page size"), _ASCII_INT]
+OffsetQuery = Annotated[int, Query(ge=0, le=10**9, description="rows to skip"), _ASCII_INT]
 Notes = Annotated[str, Field(max_length=4000), AfterValidator(clean_text)]
 Degrees = list[FiniteFloat]
 
@@ -94,17 +135,13 @@ class Token(BaseModel):
 # -- users ---------------------------------------------------------------------------
 
 
-class UserCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class UserCreate(StrictBody):
     username: Username
     password: Password
     role: Role = "therapist"
 
 
-class UserUpdate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class UserUpdate(StrictBody):
     role: Role | None = None
     active: bool | None = None
     password: Password | None = None
@@ -131,15 +168,13 @@ PATIENT_OPTIONAL = {"upper_arm_m", "forearm_m"}
 """Fields a PATCH may set to ``null`` (the segment length is then derived from height)."""
 
 
-class PatientCreate(BaseModel):
+class PatientCreate(StrictBody):
     """A new patient. Lengths [m], mass [kg], range of motion per joint [deg] (7 values).
 
     Without ``rom_lower_deg`` / ``rom_upper_deg`` the range is the device's own.
     ``therapist_id`` (admins only) gives the patient to a therapist; by default the
     patient belongs to whoever creates it.
     """
-
-    model_config = ConfigDict(extra="forbid")
 
     code: Code
     height_m: FiniteFloat
@@ -154,10 +189,8 @@ class PatientCreate(BaseModel):
     therapist_id: Id | None = None
 
 
-class PatientUpdate(BaseModel):
+class PatientUpdate(StrictBody):
     """A partial change: only the fields sent are changed, then the whole is revalidated."""
-
-    model_config = ConfigDict(extra="forbid")
 
     code: Code | None = None
     height_m: FiniteFloat | None = None

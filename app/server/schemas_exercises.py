@@ -13,9 +13,9 @@ from datetime import datetime
 from typing import Annotated, Literal
 
 from fastapi import Path, Query
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, FiniteFloat, StringConstraints
+from pydantic import AfterValidator, BaseModel, Field, FiniteFloat, StringConstraints
 
-from .schemas import clean_text
+from .schemas import DECIMAL, INTEGER, StrictBody, clean_text, plain_number
 
 __all__ = [
     "MAX_REPETITIONS",
@@ -73,21 +73,25 @@ ExerciseIdPath = Annotated[
     ),
 ]
 SpeedQuery = Annotated[
-    float, Query(gt=0.0, le=MAX_SPEED, description="time scale: 2 plays twice as fast")
+    float,
+    Query(gt=0.0, le=MAX_SPEED, description="time scale: 2 plays twice as fast"),
+    plain_number(DECIMAL, "a decimal number"),
 ]
-RepetitionsQuery = Annotated[int, Query(ge=1, le=MAX_REPETITIONS, description="cycles in a row")]
+RepetitionsQuery = Annotated[
+    int,
+    Query(ge=1, le=MAX_REPETITIONS, description="cycles in a row"),
+    plain_number(INTEGER, "an integer"),
+]
 
 
-class Waypoint(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class Waypoint(StrictBody):
     t: FiniteFloat = Field(description="time [s] from the start (the first is 0)")
     q: list[FiniteFloat] = Field(
         description="the 7 joint positions J1..J7, in the exercise's units", max_length=64
     )
 
 
-class ExerciseCreate(BaseModel):
+class ExerciseCreate(StrictBody):
     """A custom joint-space exercise: a C² cubic spline through ``waypoints``.
 
     At least 2 waypoints, times strictly increasing from 0, at most 600 s in all, 7
@@ -95,8 +99,6 @@ class ExerciseCreate(BaseModel):
     against the device limits (position, velocity, acceleration, and torque of the
     robot alone by inverse dynamics) before anything is stored.
     """
-
-    model_config = ConfigDict(extra="forbid")
 
     name: ExerciseName
     description: Description = ""
