@@ -19,6 +19,7 @@ here). ``GET /api/v1/sessions/{id}`` gives the dashboard its URL as ``estop_url`
   "elapsed_ms"}`` once the control process reports torque off (or at most 1 s). Every
   stop is journalled with who pressed it (``via: "estop-listener"``); the web side
   turns the journal entry into an audit entry.
+- Connections (keep-alive, idle timeout, no Nagle): :class:`_Handler`.
 - ``OPTIONS`` answers CORS preflights for the allowed origins (the dashboard's own);
   ``GET /estop/healthz`` answers ``{"status": "ok"}``.
 """
@@ -77,7 +78,14 @@ def authorise(token: str, secret: str, session_id: int) -> tuple[int, str]:
 
 
 class _Handler(BaseHTTPRequestHandler):
+    # The connection: HTTP/1.1 keep-alive (the dashboard opens it before the first
+    # press and uses it every 20 s, static/js/estop.js warm(): no press waits for a
+    # handshake); an idle one is closed after ``timeout`` seconds (a thread each);
+    # TCP_NODELAY, so the answer's body (a second write after the headers) is not held
+    # back by Nagle's algorithm waiting for the client's delayed ACK.
     protocol_version = "HTTP/1.1"
+    timeout = 60
+    disable_nagle_algorithm = True
     supervisor: Supervisor
     config: RuntimeConfig
 
