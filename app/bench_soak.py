@@ -9,7 +9,10 @@ time, and goes to 127.0.0.1 only.
 Settings (environment; :func:`bench_soak`'s arguments win):
 
 ==============================  =======  ============================================
-``EXOREHAB_SOAK_SESSIONS``      5        K, concurrent sessions
+``EXOREHAB_SOAK_SESSIONS``      auto     K, concurrent sessions: 5, or fewer where the
+                                         runtime runs fewer real-time sessions at once
+                                         (``app.runtime.cpu.realtime_capacity``: 2 on
+                                         2 CPUs; more are refused, and reported)
 ``EXOREHAB_SOAK_SECONDS``       60       each session's length [s, wall time]
 ``EXOREHAB_SOAK_STREAMS``       200      live WebSocket streams in all
 ``EXOREHAB_SOAK_REST_PER_S``    50       REST requests a second (besides the monitor)
@@ -150,6 +153,7 @@ import httpx
 import numpy as np
 
 from .bench_runtime import launch_serve
+from .runtime.cpu import realtime_capacity
 
 __all__ = ["SoakConfig", "bench_soak", "classify", "estop_latency"]
 
@@ -196,7 +200,7 @@ class SoakConfig:
     def from_env(cls, **override: Any) -> SoakConfig:
         seed_raw = os.environ.get("EXOREHAB_SOAK_SEED", "").strip()
         values: dict[str, Any] = {
-            "sessions": _env_int("EXOREHAB_SOAK_SESSIONS", 5),
+            "sessions": _env_int("EXOREHAB_SOAK_SESSIONS", min(5, realtime_capacity("auto"))),
             "seconds": _env_float("EXOREHAB_SOAK_SECONDS", 60.0),
             "streams": _env_int("EXOREHAB_SOAK_STREAMS", 200),
             "rest_per_s": _env_float("EXOREHAB_SOAK_REST_PER_S", 50.0),
@@ -1276,6 +1280,7 @@ def _report(
     web = results["web"][0] if results["web"] else {}
     return {
         "sessions": cfg.sessions,
+        "realtime_capacity": realtime_capacity("auto"),
         "completed": sum(1 for p in per_session if p["completed"]),
         "faults": faults,
         "estop_ms": _percentiles(stops),

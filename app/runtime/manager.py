@@ -42,7 +42,7 @@ from concurrent.futures import TimeoutError as FutureTimeout
 from pathlib import Path
 from typing import Any
 
-from .cpu import resolve_rt_cpu
+from .cpu import realtime_capacity, resolve_rt_cpu
 from .protocol import VERSION, LineReader, ProtocolError, connect, encode
 from .spec import SessionSpec, spec_to_dict
 from .states import ACTIONS
@@ -187,6 +187,7 @@ class RuntimeManager:
             "web_timeout_s": s.web_timeout_s,
             "parent_pid": os.getpid(),
             "journal_floor": self.journal_floor,
+            "max_realtime": realtime_capacity(s.max_realtime_sessions),
         }
 
     def _spawn(self, timeout: float = 60.0) -> None:

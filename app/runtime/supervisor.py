@@ -76,6 +76,7 @@ class RuntimeConfig:
     web_timeout_s: float = 2.0
     parent_pid: int | None = None  # exit (after a protective stop) when it is gone
     journal_floor: int = 0  # the highest journal seq the web side has stored
+    max_realtime: int = 0  # real-time sessions live at once (0: no cap; app.runtime.cpu)
 
 
 class RuntimeError_(Exception):
@@ -363,6 +364,7 @@ class Supervisor:
         self.clients: set[Client] = set()
         self._lock = threading.Lock()
         self._locks: dict[int, threading.RLock] = {}
+        self._admitting: set[int] = set()  # real-time sessions admitted, process starting
         self._web: Watchdog | None = None
         self._web_lost_reported = False
         self._last_status: dict[int, float] = {}
@@ -500,6 +502,7 @@ class Supervisor:
             if proc is not None:  # a concurrent request got here first: one process
                 return self.command(sid, action, who=who, user_id=user_id)
             target = normalise_target(sid, spec.plant)
+            self._admit(spec)
             try:
                 self.leases.take(target, sid)
             except LeaseHeld as exc:
@@ -529,6 +532,9 @@ class Supervisor:
             except Exception as exc:
                 self.leases.release(target, sid)
                 raise RuntimeError_("unavailable", f"{type(exc).__name__}: {exc}") from None
+            finally:
+                with self._lock:
+                    self._admitting.discard(sid)
             if action == "rearm" and from_state is not None:
                 entry = self.journal.append(
                     sid, "rearm", "armed", from_state, who=who, user_id=user_id, via="dashboard"
@@ -537,6 +543,36 @@ class Supervisor:
             if action == "start":
                 return self.command(sid, "start", who=who, user_id=user_id)
             return {"state": proc.state, "latched": bool(proc.status.get("latched"))}
+
+    def _admit(self, spec: SessionSpec) -> None:
+        """Refuse a real-time session beyond ``config.max_realtime`` live at once.
+
+        Each 1 kHz loop on the simulated arm takes about half a CPU here
+        (``app.runtime.cpu.RT_SESSION_CPU``). At SCHED_FIFO, loops asking for more CPU
+        than the machine has starve everything below them, this process's heartbeat
+        and e-stop threads included: the soak bench's 5 sessions on 2 CPUs lost three
+        sessions at once to "heartbeat lost". So a session that would pass the cap is
+        refused before its process starts, saying how many run and why."""
+        cap = self.config.max_realtime
+        if spec.clock != "realtime" or cap <= 0:
+            return
+        with self._lock:
+            busy = {
+                sid
+                for sid, p in self.sessions.items()
+                if p.spec.clock == "realtime" and p.alive and not p.ended and p.state in LIVE
+            } | self._admitting
+            busy.discard(spec.session_id)
+            if len(busy) >= cap:
+                ids = ", ".join(map(str, sorted(busy)))
+                plural = "s" if len(busy) != 1 else ""
+                raise RuntimeError_(
+                    "unavailable",
+                    f"this control computer already runs {len(busy)} real-time session"
+                    f"{plural} (sessions {ids}), as many as it can at once "
+                    f"(EXOREHAB_MAX_REALTIME_SESSIONS={cap}): stop one first",
+                )
+            self._admitting.add(spec.session_id)
 
     def command(
         self,
@@ -566,9 +602,15 @@ class Supervisor:
                     f"cannot {action} a session that is {state}; {action} is allowed when "
                     f"{' or '.join(ACTIONS[action])}",
                 )
-            proc.pending = {"action": action, "who": who, "user_id": user_id, "via": via}
-            proc.send(action, who=who or "operator")
-            state = proc.wait_for(EXPECT[action], timeout)
+            if action == "rearm":  # braked → armed: it runs its loop again
+                self._admit(proc.spec)
+            try:
+                proc.pending = {"action": action, "who": who, "user_id": user_id, "via": via}
+                proc.send(action, who=who or "operator")
+                state = proc.wait_for(EXPECT[action], timeout)
+            finally:
+                with self._lock:
+                    self._admitting.discard(session_id)
             return {"state": state, "latched": bool(proc.status.get("latched"))}
 
     def _estop(

@@ -105,6 +105,12 @@ class Settings(BaseSettings):
         description="The CPU of the 1 kHz control loops: off (the scheduler decides), auto "
         "(the last one; the server keeps to the others), or a CPU number (app.runtime.cpu).",
     )
+    max_realtime_sessions: str = Field(
+        default="auto",
+        description="Real-time sessions the control runtime runs at once: auto (one CPU kept "
+        "for the rest, half a CPU per session: 2 on 2 CPUs) or a number (app.runtime.cpu). "
+        "One more is refused with 503, saying which sessions run.",
+    )
     web_timeout_s: float = Field(
         default=2.0,
         ge=0.5,
@@ -248,6 +254,14 @@ class Settings(BaseSettings):
         from ..runtime.cpu import resolve_rt_cpu
 
         resolve_rt_cpu(value)  # a clear error now, not at the first session
+        return value
+
+    @field_validator("max_realtime_sessions")
+    @classmethod
+    def _check_max_realtime(cls, value: str) -> str:
+        from ..runtime.cpu import realtime_capacity
+
+        realtime_capacity(value)
         return value
 
     @model_validator(mode="after")

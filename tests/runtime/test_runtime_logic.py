@@ -17,11 +17,12 @@ import jwt
 import pytest
 
 from app.runtime import estop, protocol
+from app.runtime.cpu import realtime_capacity
 from app.runtime.journal import Journal, JournalBusy
 from app.runtime.lease import LeaseHeld, Leases, normalise_target
 from app.runtime.spec import PlanItem, SessionSpec, spec_from_dict, spec_to_dict
 from app.runtime.states import ACTIONS, EXPECT, transition_event
-from app.runtime.supervisor import RuntimeConfig, Supervisor
+from app.runtime.supervisor import RuntimeConfig, RuntimeError_, Supervisor
 from app.runtime.watch import Watchdog
 
 
@@ -362,3 +363,94 @@ def test_the_journal_never_reuses_a_seq_the_database_holds(tmp_path: Path) -> No
     j = Journal(path, floor=50)  # the file is ahead of the database: the file wins
     assert j.append(1, "stop", "stopped", "running")["seq"] == 102
     j.close()
+
+
+# ------------------------------------------------------------------ real-time capacity
+class RtProc(StubProc):
+    def __init__(self, state: str, clock: str = "realtime", sid: int = 1) -> None:
+        super().__init__(state)
+        self.ended = False
+        self.spec = SessionSpec(
+            session_id=sid, mode="passive", plan=(), controller="pd", clock=clock
+        )
+
+
+def _spec(sid: int, clock: str = "realtime") -> SessionSpec:
+    return SessionSpec(
+        session_id=sid,
+        mode="passive",
+        plan=(PlanItem("elbow-flexion"),),
+        controller="pd",
+        clock=clock,
+    )
+
+
+@pytest.fixture
+def capped(tmp_path: Path):
+    s = Supervisor(
+        RuntimeConfig(address="unix:/x", key="k", data_dir=str(tmp_path), max_realtime=2)
+    )
+    yield s
+    s.journal.close()
+
+
+def test_a_realtime_session_past_the_cap_is_refused_naming_the_running_ones(capped) -> None:
+    capped.sessions = {1: RtProc("running", sid=1), 2: RtProc("paused", sid=2)}
+    with pytest.raises(RuntimeError_) as err:
+        capped.launch(_spec(3), "start", "created")
+    assert err.value.code == "unavailable"
+    assert "already runs 2 real-time sessions (sessions 1, 2)" in str(err.value)
+    assert "EXOREHAB_MAX_REALTIME_SESSIONS=2" in str(err.value)
+    assert 3 not in capped.sessions and capped.leases.snapshot() == {}  # nothing started
+
+
+def test_braked_ended_and_fast_sessions_leave_room(capped) -> None:
+    gone = RtProc("running", sid=3)
+    gone.ended = True
+    capped.sessions = {
+        1: RtProc("stopped", sid=1),  # braked linger: its loop sleeps
+        2: RtProc("running", clock="fast", sid=2),  # faster than real time: not paced
+        3: gone,
+        4: RtProc("faulted", sid=4),
+    }
+    capped._admit(_spec(5))
+    capped._admit(_spec(6))  # two admitted (their processes starting) fill the cap
+    with pytest.raises(RuntimeError_, match="sessions 5, 6"):
+        capped._admit(_spec(7))
+    capped._admit(_spec(8, clock="fast"))  # never counted
+    capped._admitting.discard(5)
+    capped._admit(_spec(7))
+
+
+def test_a_session_is_not_counted_against_itself(capped) -> None:
+    capped.sessions = {1: RtProc("armed", sid=1), 2: RtProc("running", sid=2)}
+    capped._admit(_spec(2))  # e.g. its own re-arm or a concurrent start of it
+
+
+def test_rearming_a_braked_session_needs_room(capped) -> None:
+    braked = RtProc("stopped", sid=3)
+    capped.sessions = {1: RtProc("running", sid=1), 2: RtProc("running", sid=2), 3: braked}
+    with pytest.raises(RuntimeError_, match="already runs 2 real-time sessions"):
+        capped.command(3, "rearm")
+    assert braked.sent == []  # the control process was never asked
+
+
+@pytest.mark.parametrize(
+    ("setting", "cpus", "cap"),
+    [
+        ("auto", {0}, 1),
+        ("auto", {0, 1}, 2),
+        ("auto", {0, 1, 2, 3}, 6),
+        ("auto", set(range(8)), 14),
+        ("3", {0, 1}, 3),
+        (" 1 ", {0}, 1),
+    ],
+)
+def test_the_realtime_capacity_setting(setting: str, cpus: set[int], cap: int) -> None:
+    assert realtime_capacity(setting, cpus) == cap
+
+
+@pytest.mark.parametrize("setting", ["0", "-1", "two", "1.5", "٣", ""])
+def test_a_bad_realtime_capacity_is_refused_in_words(setting: str) -> None:
+    with pytest.raises(ValueError, match="EXOREHAB_MAX_REALTIME_SESSIONS must be auto"):
+        realtime_capacity(setting, {0, 1})

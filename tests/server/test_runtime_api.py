@@ -15,10 +15,11 @@ from pathlib import Path
 
 import httpx
 import pytest
+from fastapi.testclient import TestClient
 
-from app.server import Settings
+from app.server import Settings, create_app
 
-from .conftest import tolerant_settings
+from .conftest import Actor, add_user, token_headers, tolerant_settings
 from .test_sessions import LONG, _act, _patient, _session, _telemetry, _wait
 
 
@@ -184,3 +185,34 @@ def test_a_real_time_session_on_the_simulated_arm(client, team) -> None:
     rows = _telemetry(client, alice, sid)
     running = [r for r in rows if r["state"] == "running"]
     assert len(running) >= 100  # 100 Hz in the file: at least a second of the exercise
+
+
+def test_a_real_time_session_past_the_capacity_is_a_503_naming_the_running_one(
+    tmp_path, database_url: str
+) -> None:
+    """``EXOREHAB_MAX_REALTIME_SESSIONS`` (app.runtime.cpu): one more real-time session
+    than the control computer runs at once is refused before its process starts; a
+    faster-than-real-time simulation is not counted; a stop makes room."""
+    app = create_app(tolerant_settings(tmp_path, database_url, max_realtime_sessions="1"))
+    with TestClient(app) as client:
+        uid = add_user(app, "carol", "therapist")
+        carol = Actor(uid, "carol", token_headers(app, uid))
+        pid = _patient(client, carol)
+        first, second = (
+            _session(client, carol, pid, clock="realtime", exercises=LONG) for _ in range(2)
+        )
+        fast = _session(client, carol, pid, exercises=LONG)
+        assert _act(client, carol, first, "start")["state"] == "running"
+        refused = _act(client, carol, second, "start", code=503)["detail"]
+        assert f"already runs 1 real-time session (sessions {first})" in refused
+        assert (
+            client.get(f"/api/v1/sessions/{second}", headers=carol.headers).json()["state"]
+            == "idle"
+        )
+        assert _act(client, carol, fast, "start")["state"] in ("running", "completed")
+        assert _act(client, carol, first, "stop")["state"] == "stopped"
+        assert _act(client, carol, second, "start")["state"] == "running"
+        # the first one is braked now: re-arming it would make two
+        refused = _act(client, carol, first, "rearm", code=503)["detail"]
+        assert f"(sessions {second})" in refused
+        assert _act(client, carol, second, "stop")["state"] == "stopped"
