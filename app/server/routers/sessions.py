@@ -17,7 +17,6 @@ authorised by :func:`socket_session`.
 
 from __future__ import annotations
 
-import asyncio
 import dataclasses
 import io
 import math
@@ -49,6 +48,7 @@ from ...runtime.states import STATES
 from ...runtime.telemetry import GROUPS, read_telemetry
 from .. import audit
 from .. import exercises as ex
+from ..broadcast import Broadcasts, Read, Row, pump
 from ..models import Patient, TherapySession, User
 from ..schemas import MAX_ID, Id, IdPath, Page
 from ..security import CurrentUser, SessionDep, token_user
@@ -508,29 +508,40 @@ async def stream(websocket: WebSocket, session_id: int, token: str = "") -> None
         slots.give_back(user)
 
 
+def _frame_reader(rt: RuntimeManager) -> Read:
+    """The broadcasters' one read of the runtime per tick (:data:`app.server.broadcast.Read`)."""
+
+    def read(session_id: int, after: int) -> tuple[int, dict[str, Any], list[Row]]:
+        last, frames = rt.frames_since(session_id, after)
+        proc = rt.get(session_id)
+        st = proc.status if proc is not None else {}
+        head = {
+            "state": proc.state if proc is not None else None,
+            "fault": st.get("fault"),
+            "progress": st.get("progress"),
+            "latched": st.get("latched"),
+            "loop": st.get("loop"),
+        }
+        return last, head, [[x if math.isfinite(x) else None for x in f] for f in frames]
+
+    return read
+
+
 async def _stream(websocket: WebSocket, rt: Any, session_id: int, columns: list[str]) -> None:
-    """:func:`stream`'s frames, once the socket is authorised and counted."""
+    """:func:`stream`'s frames, once the socket is authorised and counted: the session's
+    one broadcaster (:mod:`app.server.broadcast`) reads and encodes each message once
+    for all its watchers; this socket only sends them."""
     await websocket.accept()
     await websocket.send_json({"columns": columns, "state_names": list(STATES)})
-    last = -1
+    if not isinstance(rt, RuntimeManager):
+        await websocket.send_json({"state": "unavailable"})
+        return
+    state = websocket.app.state
+    hub = getattr(state, "broadcasts", None)
+    if hub is None:  # on the event loop: no other coroutine runs in between
+        hub = state.broadcasts = Broadcasts(_frame_reader(rt))
     try:
-        while True:
-            if not isinstance(rt, RuntimeManager):
-                await websocket.send_json({"state": "unavailable"})
-                break
-            last, frames = rt.frames_since(session_id, last)
-            proc = rt.get(session_id)
-            st = proc.status if proc is not None else {}
-            await websocket.send_json(
-                {
-                    "state": proc.state if proc is not None else None,
-                    "fault": st.get("fault"),
-                    "progress": st.get("progress"),
-                    "latched": st.get("latched"),
-                    "loop": st.get("loop"),
-                    "frames": [[x if math.isfinite(x) else None for x in f] for f in frames],
-                }
-            )
-            await asyncio.sleep(1 / 30)
+        async with hub.subscribe(session_id) as sub:
+            await pump(sub, websocket.send_text)
     except (WebSocketDisconnect, RuntimeError):
         return
