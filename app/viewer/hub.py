@@ -44,7 +44,6 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -54,6 +53,7 @@ import viser
 from plant import PatientProfile, Robot, load_robot
 
 from ..runtime.telemetry import frame_columns
+from .common import SessionSetup, ViewerBusy, ViewerError
 from .scene import ArmScene
 
 __all__ = [
@@ -74,26 +74,6 @@ _COLUMNS = frame_columns(N)
 _Q = _COLUMNS.index("q1")
 _Q_REF = _COLUMNS.index("q_ref1")
 RATE_HZ = 30.0
-
-
-class ViewerError(RuntimeError):
-    """A view could not be started (the relay closes the socket saying so)."""
-
-
-class ViewerBusy(ViewerError):
-    """A cap on views refuses one more (the message says which; the relay: 4429)."""
-
-
-@dataclass(frozen=True)
-class SessionSetup:
-    """What a session view needs: the patient (``PatientProfile`` fields), the range of
-    motion (7,) [deg] (``None``: the device's), and the rest pose q0 (7,) [rad] drawn until
-    the first frame."""
-
-    patient: dict[str, Any] = field(default_factory=dict)
-    rom_lower_deg: tuple[float, ...] | None = None
-    rom_upper_deg: tuple[float, ...] | None = None
-    q0: tuple[float, ...] | None = None
 
 
 def _limits(robot: Robot, lo_deg: Any, hi_deg: Any) -> tuple[Vec, Vec]:
@@ -332,6 +312,22 @@ class ViewerHub:
             self.views.clear()
         for v in views:
             v.stop()
+
+    def describe(self) -> dict[str, dict[str, Any]]:
+        """The views, by key: ``kind``, ``port``, ``watchers`` (user → relays),
+        ``charged`` (who it counts for once nobody watches) and ``ended``."""
+        with self._lock:
+            views = dict(self.views)
+            return {
+                k: {
+                    "kind": v.kind,
+                    "port": v.port,
+                    "watchers": dict(v.watchers),
+                    "charged": v.charged,
+                    "ended": v.ended,
+                }
+                for k, v in views.items()
+            }
 
     # -- views -------------------------------------------------------------------------
     def _alive(self, session_id: int) -> bool | None:
