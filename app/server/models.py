@@ -16,6 +16,7 @@ Imports nothing from the project.
 
 from __future__ import annotations
 
+import unicodedata
 from datetime import UTC, datetime
 from typing import Any, ClassVar
 
@@ -42,6 +43,7 @@ from sqlalchemy.orm import (
     ORMExecuteState,
     Session,
     mapped_column,
+    validates,
 )
 from sqlalchemy.types import TypeDecorator
 
@@ -63,6 +65,7 @@ __all__ = [
     "TherapySession",
     "UTCDateTime",
     "User",
+    "normalise_username",
     "utcnow",
 ]
 
@@ -133,16 +136,39 @@ class Base(DeclarativeBase):
     }
 
 
+def normalise_username(username: str) -> str:
+    """The key that makes two usernames the same account: NFKC, then case-folded
+    (``ADMIN``, ``admin`` and the full-width ``ａｄｍｉｎ`` are one name). Logins look
+    users up by it and ``users.username_key`` is unique; ``app.server.security``
+    re-exports it (the one definition)."""
+    return unicodedata.normalize("NFKC", username).casefold()
+
+
 class User(Base):
+    """An account. ``username_key`` (:func:`normalise_username` of ``username``, kept in
+    step by :meth:`_key`) is unique, so names differing only by case or width are one
+    account. ``token_version`` is in every token made for the user; bumping it (sign-out,
+    password change or reset, role change, deactivation, an idle timeout) refuses every
+    earlier token. ``last_seen_at`` is the last authenticated request, written at most
+    every minute or so (``app.server.security.Activity``)."""
+
     __tablename__ = "users"
     __table_args__ = (one_of("role", ROLES),)
 
     id: Mapped[int] = mapped_column(primary_key=True)
     username: Mapped[str] = mapped_column(String(64), unique=True)
+    username_key: Mapped[str] = mapped_column(String(64), unique=True)
     password_hash: Mapped[str] = mapped_column(String(255))
     role: Mapped[str] = mapped_column(String(16))
     active: Mapped[bool] = mapped_column(default=True, server_default=true())
+    token_version: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    last_seen_at: Mapped[datetime | None] = mapped_column()
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+    @validates("username")
+    def _key(self, _name: str, value: str) -> str:
+        self.username_key = normalise_username(value)
+        return value
 
 
 class Patient(Base):

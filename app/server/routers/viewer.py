@@ -88,6 +88,7 @@ from ..security import (
     SettingsDep,
     create_view_token,
     decode_token,
+    guard_socket,
     token_user,
 )
 from ..settings import Settings
@@ -236,13 +237,15 @@ async def session_viser(websocket: WebSocket, session_id: int, token: str = "") 
     )
     user = _subject(websocket, token)
     view = await _open(websocket, hub.session_view, row.id, setup, user)
-    if view is not None:
-        await _watch(websocket, hub, view)
+    if view is not None:  # closed with 4401 within 5 s of the token's revocation
+        work = _watch(websocket, hub, view)
+        await guard_socket(websocket, token, f"sessions/{row.id}", work)
 
 
 def _exercise_preview(app: Any, exercise_id: str, token: str) -> tuple[int, Any]:
     with app.state.sessionmaker() as db:
-        user = token_user(token, app.state.settings, db, view_of=f"exercises/{exercise_id}")
+        view_of = f"exercises/{exercise_id}"
+        user = token_user(token, app.state.settings, db, view_of=view_of, app=app)
         if user is None:
             return 4401, None
         entry = ex.find(db, user, exercise_id) if len(exercise_id) <= 64 else None
@@ -325,7 +328,8 @@ async def exercise_viser(websocket: WebSocket, exercise_id: str, token: str = ""
     user = _subject(websocket, token)
     view = await _open(websocket, hub.exercise_view, exercise_id, preview.t, preview.q, user)
     if view is not None:
-        await _watch(websocket, hub, view)
+        work = _watch(websocket, hub, view)
+        await guard_socket(websocket, token, f"exercises/{exercise_id}", work)
 
 
 def _ancestors(state: Any) -> Any:
