@@ -47,10 +47,11 @@ every exercise of the library played at the speed that brings its reference to a
 given share of the limit (``scripts/measure_overshoot.py``; figures in the README,
 "Reference speed headroom"): worst measured peak over the reference peak +9.8°/s at
 90 % (shoulder rotation at 81°/s: measured 90.8°/s, a velocity fault), +6.9°/s at
-85 %, +6.6°/s at 80 %. 80 % (72°/s) leaves 18°/s: the default patient's worst
-overshoot with 11°/s to spare for heavier or spastic patients (not every such case
-fits: see the README). Validation refuses a plan above it (``app.server.exercises``);
-the runtime plays what it is given.
+85 %, +6.6°/s at 80 % (diagonal reaching, J4: 72 → 78.6°/s). 80 % (72°/s) leaves
+18°/s: the default patient's worst with 11°/s to spare. Not a guarantee: the ripple comes in
+bursts, and a 110 kg, 1.95 m patient with MAS 3 faulted in shoulder rotation at 80 %
+(72 → 91.4°/s) though not at 75 % (README, "Reference speed headroom"). Validation
+refuses a plan above it (``app.server.exercises``); the runtime plays what it is given.
 """
 
 
