@@ -53,7 +53,7 @@ def _latencies(base: str, requests: int, rate_hz: float, pid: int) -> dict[str, 
     """``requests`` sequential ``GET /healthz`` round trips, and the web process's CPU
     use meanwhile (``web_cpu_pct``: % of one core)."""
     times: list[float] = []
-    cpu0, t0 = _cpu_s(pid), time.monotonic()
+    cpu0, start = _cpu_s(pid), time.monotonic()
     with httpx.Client(timeout=30) as c:
         for _ in range(requests):
             t0 = time.perf_counter()
@@ -61,7 +61,7 @@ def _latencies(base: str, requests: int, rate_hz: float, pid: int) -> dict[str, 
             dt = time.perf_counter() - t0
             times.append(dt)
             time.sleep(max(0.0, 1.0 / rate_hz - dt))
-    cpu = (_cpu_s(pid) - cpu0) / (time.monotonic() - t0)
+    cpu = (_cpu_s(pid) - cpu0) / (time.monotonic() - start)
     ms = np.asarray(times) * 1e3
     return {
         "web_cpu_pct": round(100 * cpu, 1),
