@@ -32,6 +32,7 @@ from sqlalchemy import (
     MetaData,
     String,
     Text,
+    UniqueConstraint,
     event,
     false,
     true,
@@ -174,18 +175,21 @@ class User(Base):
 class Patient(Base):
     """A pseudonymous patient: a clinic's ``code``, never a name.
 
-    One deployment serves one clinic, so ``code`` is unique in the database. The range
-    of motion is per joint (7 values, degrees), inside the device limits.
+    ``code`` is unique per therapist (``(therapist_id, code)``, migration 0004): two
+    therapists may both have a ``PB-001``, and a taken code says nothing of another
+    therapist's patients. The range of motion is per joint (7 values, degrees), inside
+    the device limits.
     """
 
     __tablename__ = "patients"
     __table_args__ = (
         one_of("arm_side", ARM_SIDES),
         CheckConstraint("mas_level BETWEEN 0 AND 4", name="mas_level"),
+        UniqueConstraint("therapist_id", "code", name="uq_patients_therapist_id_code"),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
-    code: Mapped[str] = mapped_column(String(32), unique=True)
+    code: Mapped[str] = mapped_column(String(32))
     height_m: Mapped[float] = mapped_column(Float)  # [m]
     mass_kg: Mapped[float] = mapped_column(Float)  # [kg]
     arm_side: Mapped[str] = mapped_column(String(8))
