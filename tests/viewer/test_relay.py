@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import websockets.exceptions
 import websockets.sync.client as wsc
 from starlette.websockets import WebSocketDisconnect
 
@@ -233,3 +234,21 @@ def test_a_view_token_is_relayed_to_its_view(client, live, team) -> None:
     url = f"ws://{live}/api/v1/exercises/elbow-flexion/viser?token={view}"
     msgs = _collect(url, lambda ms: "/arm/sphere" in _names(ms))
     assert "/arm/sphere" in _names(msgs)
+
+
+def test_an_open_relay_closes_once_its_token_is_revoked(client, live, team, monkeypatch) -> None:
+    """Signing out closes the 3D view at its next token check (security.guard_socket,
+    shortened here) with 4401; until then the view is relayed."""
+    from app.server import security
+
+    monkeypatch.setattr(security, "SOCKET_RECHECK_S", 0.1)
+    url = f"ws://{live}/api/v1/exercises/elbow-flexion/viser?token={_token(team.alice)}"
+    with wsc.connect(url, subprotocols=[subprotocol()], max_size=2**26, open_timeout=60) as ws:
+        assert isinstance(ws.recv(timeout=60), bytes)  # relayed
+        r = client.post("/api/v1/auth/logout", headers=team.alice.headers)
+        assert r.status_code == 204
+        deadline = time.monotonic() + 60  # a bound for a failing run, not a window
+        with pytest.raises(websockets.exceptions.ConnectionClosed) as info:
+            while time.monotonic() < deadline:
+                ws.recv(timeout=max(0.1, deadline - time.monotonic()))
+    assert info.value.rcvd is not None and info.value.rcvd.code == 4401

@@ -155,12 +155,14 @@ async def relay(
         await websocket.accept(subprotocol=upstream.subprotocol)
         down = asyncio.create_task(_to_browser(upstream, websocket))
         up = asyncio.create_task(_to_viser(websocket, upstream))
-        _done, pending = await asyncio.wait({down, up}, return_when=asyncio.FIRST_COMPLETED)
-        for task in pending:
-            task.cancel()
-        for task in pending:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await task
+        try:
+            await asyncio.wait({down, up}, return_when=asyncio.FIRST_COMPLETED)
+        finally:  # also when the relay itself is cancelled (a revoked token: guard_socket)
+            for task in (down, up):
+                task.cancel()
+            for task in (down, up):
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await task
     if websocket.client_state == WebSocketState.CONNECTED:
         why = await run_in_threadpool(why_ended) if why_ended is not None else None
         code, reason = (1000, "the 3D view ended") if why is None else (1011, why)
