@@ -33,9 +33,9 @@ services:
       # process): the proxy publishes it on port 8443 of the same site.
       EXOREHAB_VIEWER_PORT: "8002"
       EXOREHAB_VIEWER_PUBLIC_URL: https://${EXOREHAB_SITE:-localhost}:8443
-      # Only the proxy reaches the app: trust its X-Forwarded-For for the client
-      # address (login rate limiting per address, the access log).
-      FORWARDED_ALLOW_IPS: "*"
+      # The client address (sign-in throttling, the access log) is the proxy's
+      # X-Forwarded-For, believed from the proxy's fixed address below only.
+      EXOREHAB_TRUSTED_PROXIES: 172.30.42.10
     # The control loops ask for SCHED_FIFO (priority 40) and the control runtime for nice
     # -10, so that neither waits behind the web server on a busy host; these limits
     # allow that to the image's non-root user (no capability needed).
@@ -96,6 +96,9 @@ services:
       - "443:443"
       - "8443:8443" # the 3D view's own origin (deploy/Caddyfile)
       - "80:80"
+    networks:
+      default:
+        ipv4_address: 172.30.42.10 # = the app's EXOREHAB_TRUSTED_PROXIES
     volumes:
       - ./deploy/Caddyfile:/etc/caddy/Caddyfile:ro
       - ./deploy/certs:/certs:ro
@@ -109,6 +112,14 @@ services:
       interval: 30s
       timeout: 5s
       retries: 3
+
+# A fixed subnet, so that the proxy has a fixed address the app can trust (change both
+# if it collides with a network of the clinic's).
+networks:
+  default:
+    ipam:
+      config:
+        - subnet: 172.30.42.0/24
 
 secrets:
   token_key:

@@ -36,6 +36,15 @@ running sum (O(1) per period), against ``velocity_limit``. Why, with numbers:
 Stale samples (a repeated ``seq``) do not enter the window; it starts at rest (zeros)
 at every start and re-arm.
 
+**Live limits** (:meth:`Safety.tighten`): a patient's range of motion narrowed while
+their session runs applies at once, to the position limits checked here; only the
+narrowing (per joint, lower = max(old, new), upper = min(old, new)): a widened range
+waits for the next session. The check is the one above, so the arm is stopped (a
+protective stop: held where it is, then braked) once it passes the new limit by the
+margin; if it is already outside the narrowed range, that happens in the next period,
+where it is. The arm is never driven back into the range: a jerk towards a limit that
+was just narrowed because the movement hurts is the worst thing the robot could do.
+
 The **protective stop** (every fault but the e-stop) first holds the arm where the
 fault found it (PD + the robot's gravity model, within the torque limits) for
 ``hold_s``, then turns torque off (``torque_off`` → the runtime deactivates the
@@ -50,6 +59,7 @@ a bug in a controller or in the web layer cannot reach around it.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from collections import deque
@@ -151,13 +161,34 @@ class Safety:
         self._names = c.joint_names or tuple(f"J{i + 1}" for i in range(self.n))
         self._kp = c.hold_kp if c.hold_kp is not None else c.torque_limit / 0.2
         self._kd = c.hold_kd if c.hold_kd is not None else self._kp / 20.0
-        self._lo = c.lower - c.position_margin
-        self._hi = c.upper + c.position_margin
+        self._set_limits()
         self._zero = np.zeros(self.n)
         self._vwin = np.zeros((max(1, c.velocity_window), self.n))  # last samples [rad/s]
         self._vsum = np.zeros(self.n)
         self._vmean = np.zeros(self.n)
         self.reset()
+
+    def _set_limits(self) -> None:
+        c = self.config
+        self._lo = c.lower - c.position_margin
+        self._hi = c.upper + c.position_margin
+
+    def tighten(self, lower: Vec, upper: Vec) -> tuple[Vec, Vec]:
+        """Narrow the position limits at once (a range of motion edited during the
+        session); never widen them. Returns the limits now checked, ``(lower, upper)``
+        [rad]: per joint ``max(old, new)`` and ``min(old, new)``. A joint whose new
+        range does not overlap the old one is left with ``lower > upper``: every
+        position is outside it, so the check stops the arm where it is."""
+        lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+        if lower.shape != (self.n,) or upper.shape != (self.n,):
+            raise ValueError(f"limits need {self.n} joints")
+        if not (np.isfinite(lower).all() and np.isfinite(upper).all()):
+            raise ValueError("limits must be finite")
+        c = self.config
+        lo, hi = np.maximum(c.lower, lower), np.minimum(c.upper, upper)
+        self.config = dataclasses.replace(c, lower=lo, upper=hi)
+        self._set_limits()
+        return lo.copy(), hi.copy()
 
     # ---------------------------------------------------------------- state
     def reset(self) -> None:

@@ -126,8 +126,6 @@ class RuntimeManager:
         self.listeners: list[Callable[[dict[str, Any]], None]] = []
         self.proc: subprocess.Popen[bytes] | None = None
         self.estop_port = 0
-        # the runtime's socket and key, for its observers (the 3D viewer process)
-        self.endpoint: tuple[str, str] | None = None
         self.journal_floor = 0  # the highest journal seq stored or seen (app.runtime.journal)
         self.faults_total = 0  # for /metrics
         self.estops_total = 0
@@ -215,7 +213,6 @@ class RuntimeManager:
             raise RuntimeUnavailable("the control runtime did not start")
         ready = json.loads(line[0])
         self.proc = proc
-        self.endpoint = (address, key)
         self.estop_port = int(ready["estop_port"])
         sock = connect(address)
         sock.sendall(encode({"op": "hello", "v": VERSION, "key": key, "role": "web"}))
@@ -382,6 +379,19 @@ class RuntimeManager:
         """``action`` on a live session; ``{"state", "latched"}`` once it took effect."""
         return self.request(
             "command", timeout=15.0, session=session_id, action=action, who=who, user_id=user_id
+        )
+
+    def limits(
+        self, session_id: int, lower_deg: list[float], upper_deg: list[float]
+    ) -> dict[str, Any]:
+        """Narrow a live session's position limits at once (only the narrowing applies);
+        ``{"state", "lower_deg", "upper_deg"}``: what its safety layer now checks."""
+        return self.request(
+            "limits",
+            timeout=15.0,
+            session=session_id,
+            lower_deg=list(lower_deg),
+            upper_deg=list(upper_deg),
         )
 
     def journal_since(self, after: int) -> list[dict[str, Any]]:

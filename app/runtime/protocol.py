@@ -14,10 +14,7 @@ implemented).
 "web"}``; ``K`` is the random key the runtime was started with (given to it on stdin,
 never on a command line). The runtime answers ``{"re": 0, "ok": true, "v": 1, "pid":
 …, "estop_port": …}`` or closes the connection. A ``web`` client is the one whose
-silence the runtime watches (:class:`app.runtime.watch.Watchdog`). Any other role is an
-``observer`` (the 3D viewer process): it is sent every event, may only read
-(``sessions``, ``journal``, ``leases``; anything else answers ``forbidden``), and is
-never watched: its silence or leaving stops nothing.
+silence the runtime watches (:class:`app.runtime.watch.Watchdog`).
 
 **Requests** carry an ``id`` (int > 0); each gets exactly one answer ``{"re": id, "ok":
 true, …}`` or ``{"re": id, "ok": false, "code": C, "error": "words"}`` with ``C`` one of
@@ -29,6 +26,10 @@ true, …}`` or ``{"re": id, "ok": false, "code": C, "error": "words"}`` with ``
   ``{"state"}`` once armed (``start`` then runs it);
 - ``command {session, action, who, user_id}``: ``start`` | ``pause`` | ``resume`` |
   ``stop`` | ``estop`` | ``rearm``; answers ``{"state", "latched"}``;
+- ``limits {session, lower_deg, upper_deg}``: a patient's range of motion edited while
+  the session's control process lives (7 finite numbers each): only the narrowing
+  applies, at once (``app.safety.Safety.tighten``); answers ``{"state", "lower_deg",
+  "upper_deg"}``, the limits the safety layer now checks;
 - ``sessions``: every session the runtime holds: ``{"sessions": {id: status}}``;
 - ``journal {after}``: journal entries with ``seq > after`` (``{"entries": […]}``);
 - ``leases``: ``{"leases": {target: session}}``.

@@ -30,6 +30,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
 import multiprocessing as mp
 import os
 import queue
@@ -39,6 +40,7 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -60,7 +62,6 @@ N = 7
 DECIMATE = 10  # 1 kHz → 100 Hz in the file and the stream
 STATUS_EVERY_S = 0.1  # status events to clients between transitions
 FRAMES_EVERY_S = 1 / 30
-OBSERVER_OPS = ("sessions", "journal", "leases")  # an observer reads; it never acts
 
 
 @dataclass(frozen=True)
@@ -133,14 +134,20 @@ class SessionProcess:
             self.conn.send({"cmd": cmd, **kw})
 
     def wait_for(self, states: tuple[str, ...], timeout: float) -> str:
+        self.wait_until(lambda: self.state in states, timeout)
+        return self.state
+
+    def wait_until(self, done: Callable[[], bool], timeout: float) -> bool:
+        """Wait (bounded) until ``done()`` holds after a message, the process fails or
+        ends; whether it held."""
         deadline = time.monotonic() + timeout
         with self._changed:
-            while self.state not in states and self.error is None and self.proc.is_alive():
+            while not done() and self.error is None and self.proc.is_alive():
                 left = deadline - time.monotonic()
                 if left <= 0:
                     break
                 self._changed.wait(min(left, 0.1))
-        return self.state
+            return done()
 
     # ---------------------------------------------------------------- threads
     def _beat(self) -> None:
@@ -310,8 +317,6 @@ class Client:
             )
             if self.role == "web":
                 self.watchdog = self.sup.web_connected(self)
-            else:
-                self.sup.observer_connected(self)
             while not self.closed.is_set():
                 msg = reader.read()
                 if msg is None:
@@ -319,17 +324,6 @@ class Client:
                 if self.watchdog is not None:
                     self.watchdog.feed()
                 if msg.get("op") == "hb":
-                    continue
-                if self.role != "web" and msg.get("op") not in OBSERVER_OPS:
-                    self.push(
-                        {
-                            "re": msg.get("id"),
-                            "ok": False,
-                            "code": "forbidden",
-                            "error": f"an observer may only read ({', '.join(OBSERVER_OPS)})",
-                        },
-                        must=True,
-                    )
                     continue
                 threading.Thread(
                     target=self._answer, args=(msg,), name="rt-request", daemon=True
@@ -379,6 +373,7 @@ class Supervisor:
         self._lock = threading.Lock()
         self._locks: dict[int, threading.RLock] = {}
         self._admitting: set[int] = set()  # real-time sessions admitted, process starting
+        self._limits_seq = 0  # numbers each live-limits request (the worker echoes it)
         self._web: Watchdog | None = None
         self._web_lost_reported = False
         self._last_status: dict[int, float] = {}
@@ -392,12 +387,6 @@ class Supervisor:
             self._web_lost_reported = False
             self.clients.add(client)
         return self._web
-
-    def observer_connected(self, client: Client) -> None:
-        """An observer (the 3D viewer process): sent every event like the web client,
-        never watched: its silence, stalls or leaving stop nothing."""
-        with self._lock:
-            self.clients.add(client)
 
     def client_gone(self, client: Client) -> None:
         with self._lock:
@@ -483,6 +472,8 @@ class Supervisor:
                 user_id=msg.get("user_id"),
                 via=msg.get("via", "dashboard"),
             )
+        if op == "limits":
+            return self.limits(int(msg["session"]), msg.get("lower_deg"), msg.get("upper_deg"))
         if op == "sessions":
             return {
                 "sessions": {
@@ -633,6 +624,30 @@ class Supervisor:
                     self._admitting.discard(session_id)
             return {"state": state, "latched": bool(proc.status.get("latched"))}
 
+    def limits(
+        self, session_id: int, lower_deg: Any, upper_deg: Any, timeout: float = 12.0
+    ) -> dict[str, Any]:
+        """Narrow a live session's position limits (a range of motion edited while it
+        runs; ``app.safety.Safety.tighten``: only the narrowing applies). Not behind the
+        session's action lock: it must not wait for a start or stop under way. Answers
+        the limits the control process now checks and its state."""
+        bounds = [_joint_degrees(lower_deg, "lower_deg"), _joint_degrees(upper_deg, "upper_deg")]
+        proc = self.live(session_id)
+        if proc is None:
+            raise RuntimeError_("unavailable", "the session has no live control process")
+        with self._lock:
+            self._limits_seq += 1
+            seq = self._limits_seq
+        proc.send("limits", lower_deg=bounds[0], upper_deg=bounds[1], seq=seq)
+        if not proc.wait_until(lambda: _limits_seq(proc.status) >= seq, timeout):
+            raise RuntimeError_("unavailable", "the control process did not confirm the new limits")
+        applied = proc.status["limits"]
+        return {
+            "state": proc.state,
+            "lower_deg": applied["lower_deg"],
+            "upper_deg": applied["upper_deg"],
+        }
+
     def _estop(
         self, session_id: int, who: str | None, user_id: int | None, via: str | None
     ) -> dict[str, Any]:
@@ -697,6 +712,22 @@ class Supervisor:
             proc.close()
         self.sessions.clear()
         self.journal.close()
+
+
+def _joint_degrees(value: Any, name: str) -> list[float]:
+    """``N`` finite numbers [°] (a malformed request never reaches a control process)."""
+    if not isinstance(value, list) or len(value) != N:
+        raise RuntimeError_("bad_request", f"{name}: {N} numbers in degrees")
+    out = []
+    for v in value:
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise RuntimeError_("bad_request", f"{name}: {N} finite numbers in degrees")
+        out.append(float(v))
+    return out
+
+
+def _limits_seq(status: dict[str, Any]) -> int:
+    return int((status.get("limits") or {}).get("seq", 0))
 
 
 def _pid_alive(pid: int) -> bool:

@@ -18,6 +18,10 @@ for ``BRAKED_RECORD_S`` after torque off (and after each later change of state w
 braked, e.g. a re-arm) only: the record covers the exercise and its stop, not the
 linger.
 
+``limits`` (any state) narrows the safety layer's position limits at once: a range of
+motion edited while the session runs (``app.safety.Safety.tighten``); the status's
+``limits`` says what is checked and echoes the request's ``seq``.
+
 Heartbeat: the runtime supervisor (``app.runtime.supervisor``) sends ``hb`` every
 100 ms. If none arrives for ``heartbeat_timeout_s``, or the pipe breaks (the
 supervisor died), the process turns
@@ -228,6 +232,7 @@ class Worker:
         self.q_max = np.full(robot.n, -np.inf)
         self._hold_until: float | None = None
         self.estop_at: float | None = None
+        self.limits_seq = 0  # the last live-limits request applied (the supervisor's number)
         self.session_t = 0.0  # [s] the session's own clock: frame times, monotonic
         self.t_base = 0.0
         self.started = False
@@ -294,6 +299,12 @@ class Worker:
             self.latched = False
             self.fault = None
             self._set("armed")
+        elif cmd == "limits":
+            # a range of motion narrowed while the session runs: the safety layer checks
+            # the narrowed limits from the next period on, whatever the state (widening
+            # waits for the next session; app.safety.Safety.tighten)
+            self.safety.tighten(np.radians(msg["lower_deg"]), np.radians(msg["upper_deg"]))
+            self.limits_seq = int(msg["seq"])
         elif cmd == "shutdown":
             self._torque_off()
             self._exit = True
@@ -409,6 +420,11 @@ class Worker:
             "q": None if s is None else np.asarray(s.q).round(6).tolist(),
             "loop": self.loop.stats.health(self.dt, self.clock.now()),
             "metrics": m,
+            "limits": {
+                "seq": self.limits_seq,
+                "lower_deg": np.degrees(self.safety.config.lower).round(3).tolist(),
+                "upper_deg": np.degrees(self.safety.config.upper).round(3).tolist(),
+            },
         }
 
     def _send_status(self, force: bool = False) -> None:

@@ -5,9 +5,8 @@ The lifespan, in order:
 1. applies the Alembic migrations (``migrate.upgrade``, idempotent at head);
 2. opens the engine and the session factory (``app.state.engine``/``.sessionmaker``);
 3. starts the control runtime, if one was given (``_start_runtime``, see below);
-4. allows the 3D viewer process (``app.state.viewer``, ``app.viewer.remote``: its own
-   process, spawned at the first view and respawned if lost, owning every viser server,
-   127.0.0.1 only; this process imports no viser), and starts the 3D view's own
+4. starts the 3D viewer hub (``app.state.viewer``, ``app.viewer``), whose viser
+   servers (127.0.0.1 only) are made when someone watches, and the 3D view's own
    listener (``app.state.viewer_listener``, ``app.viewer.listener``, on
    ``EXOREHAB_VIEWER_PORT``: another origin, so the browser renders the view in another
    process), which serves only the client page at ``/viser/`` and the relays
@@ -40,6 +39,7 @@ from fastapi.responses import JSONResponse, Response
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import text
 from sqlalchemy.exc import SQLAlchemyError
+from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 
 from ..runtime.manager import RuntimeManager as _RuntimeManager
 from . import errors, migrate, workers
@@ -48,7 +48,7 @@ from .headers import SecurityHeadersMiddleware, origin_of
 from .limits import BodyLimitMiddleware, InflightLimit, Slots
 from .logs import REQUEST_ID_HEADER, RequestIdMiddleware
 from .metrics import CONTENT_TYPE, Metrics, scrape_allowed
-from .ratelimit import LoginLimiter
+from .ratelimit import LoginLimiter, LoginPolicy
 from .routers import api_router
 from .schemas import Readiness
 from .settings import Settings
@@ -94,7 +94,7 @@ def _start_runtime(app: FastAPI) -> None:
         runtime.start()
         if sync is not None:
             sync.recover()
-    app.state.viewer.start()  # the 3D views' process (app.viewer.remote): at first use
+    app.state.viewer.start()  # the 3D views (app.viewer): none exists until watched
     listener.start()  # their origin: viser's page and the relays (app.viewer.listener)
 
 
@@ -155,9 +155,7 @@ def create_app(
     )
     app.state.settings = settings
     app.state.runtime = runtime
-    app.state.login_limiter = LoginLimiter(
-        settings.login_max_failures, settings.login_max_failures_per_ip, settings.login_window_s
-    )
+    app.state.login_limiter = LoginLimiter(LoginPolicy.from_settings(settings))
     app.state.metrics = Metrics(app.state)
     # first, so innermost of the middlewares (none of which reads a body) but still
     # before the routing: a too large body is a 413 before parsing and authentication
@@ -168,21 +166,19 @@ def create_app(
         InflightLimit, limit=settings.max_inflight_requests, wait_s=settings.busy_wait_s
     )
     app.add_middleware(RequestIdMiddleware, observe=app.state.metrics.observe)
+    from ..viewer import ViewerHub
     from ..viewer.listener import ViewerListener
-    from ..viewer.remote import ViewerProcess
     from .headers import host_header, viewer_origin
     from .routers import viewer
 
     app.state.streams = Slots("live streams", settings.max_streams_per_user, settings.max_streams)
-    app.state.viewer = ViewerProcess(
-        (lambda: runtime.endpoint) if isinstance(runtime, _RuntimeManager) else None,
-        max_views=settings.max_views,
-        max_views_per_user=settings.max_views_per_user,
+    app.state.viewer = ViewerHub(
+        runtime, max_views=settings.max_views, max_views_per_user=settings.max_views_per_user
     )
     # the 3D view's own origin: its app shares this app's state; started by the lifespan
     app.state.viewer_app = viewer.create_viewer_app(app)
     listener = app.state.viewer_listener = ViewerListener(
-        app.state.viewer_app, settings.host, settings.viewer_port
+        app.state.viewer_app, settings.host, settings.viewer_port, settings.trusted_proxies
     )
     app.add_middleware(
         SecurityHeadersMiddleware,
@@ -207,6 +203,10 @@ def create_app(
             allow_headers=["Authorization", "Content-Type", REQUEST_ID_HEADER],
             expose_headers=[REQUEST_ID_HEADER],
         )
+    # outermost: the client address (and scheme) from the trusted proxies only, for
+    # everything inside (sign-in throttling, the access log); `exorehab serve` runs
+    # uvicorn without its own proxy headers, so this is the one place that decides
+    app.add_middleware(ProxyHeadersMiddleware, trusted_hosts=settings.trusted_proxies)
     errors.install(app)
     # the 3D views first: POST /sessions/{id}/view-token is not one of the sessions
     # router's /{id}/{action} routes. The relays stay here for scripts; the browser's

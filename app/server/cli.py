@@ -103,6 +103,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             workers=1,  # one robot loop: never more than one worker
             log_config=None,
             access_log=False,
+            proxy_headers=False,  # the app believes EXOREHAB_TRUSTED_PROXIES only (app.py)
             server_header=False,  # no `server: uvicorn` banner (issue 11)
         )
     finally:
@@ -122,7 +123,7 @@ def _cmd_admin_create(args: argparse.Namespace) -> int:
 
     from . import audit, migrate
     from .db import make_engine, make_sessionmaker
-    from .models import User, normalise_username
+    from .models import User
     from .schemas import UserCreate
     from .security import check_password_policy, hash_password
 
@@ -135,7 +136,7 @@ def _cmd_admin_create(args: argparse.Namespace) -> int:
         return 2
     password = _read_password(sys.stdin).removesuffix("\r")
     try:
-        check_password_policy(password, [args.username])
+        check_password_policy(password)
         UserCreate(username=args.username, password=password, role=args.role)
     except ValidationError as e:
         for err in e.errors():
@@ -151,8 +152,7 @@ def _cmd_admin_create(args: argparse.Namespace) -> int:
     engine = make_engine(settings.database_url)
     try:
         with make_sessionmaker(engine)() as session:
-            key = normalise_username(args.username)  # names ignore case
-            if session.scalars(select(User.id).where(User.username_key == key)).first():
+            if session.scalars(select(User.id).where(User.username == args.username)).first():
                 print(f"exorehab: user {args.username!r} exists already", file=sys.stderr)
                 return 1
             user = User(

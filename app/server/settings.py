@@ -17,6 +17,7 @@ Imports nothing from the project.
 
 from __future__ import annotations
 
+import ipaddress
 import os
 import secrets
 import stat
@@ -63,30 +64,51 @@ class Settings(BaseSettings):
         "(which then carries no password itself).",
     )
     token_minutes: int = Field(default=60, ge=1, le=24 * 60)
-    idle_timeout_min: int = Field(
-        default=30,
-        ge=0,
-        le=24 * 60,
-        description="Minutes without an authenticated request after which a user's tokens "
-        "are refused (sign in again); 0: off. A page following a live session polls, so "
-        "it never times out (app.server.security.Activity).",
-    )
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=0, le=65535)
     cors_origins: Annotated[list[str], NoDecode] = Field(
         default_factory=list,
         description="Allowed browser origins, comma-separated; empty (closed) by default.",
     )
+    # -- sign-in throttling (app.server.ratelimit) ---------------------------------------
     login_max_failures: int = Field(
-        default=5, ge=1, description="Failed logins per username within the window."
+        default=5,
+        ge=1,
+        le=100,
+        description="Failed sign-ins of one account from one client address before each "
+        "next attempt from that pair waits 1, 2, 4, ... s (doubling, up to login_max_delay_s).",
+    )
+    login_max_delay_s: float = Field(
+        default=900.0, ge=1, le=24 * 3600, description="The longest of those waits."
+    )
+    login_memory_s: float = Field(
+        default=24 * 3600.0,
+        gt=0,
+        le=30 * 24 * 3600,
+        description="A pair's failures are forgotten this long after its last one (or at "
+        "its next success); a success from an address is remembered this long.",
     )
     login_max_failures_per_ip: int = Field(
         default=20,
         ge=1,
-        description="Failed logins per client address within the window (a ward behind "
-        "one NAT shares an address, so this is looser than the per-username limit).",
+        description="Failed sign-ins per client address over all accounts within "
+        "login_window_s (password spraying); an account that signed in from that address "
+        "within login_memory_s is not held by it (a ward behind one NAT).",
     )
     login_window_s: float = Field(default=60.0, gt=0, le=24 * 3600)
+    login_account_alert: int = Field(
+        default=50,
+        ge=1,
+        description="Failed sign-ins of one account from all addresses within "
+        "login_memory_s that are audited as auth.account_attacked (detected, not throttled: "
+        "others' failures never hold the right password back).",
+    )
+    trusted_proxies: Annotated[list[str], NoDecode] = Field(
+        default_factory=lambda: ["127.0.0.1", "::1"],
+        description="Addresses or networks (comma-separated) of the reverse proxies whose "
+        "X-Forwarded-For/-Proto are believed (the client address of sign-in throttling and "
+        "the logs); anyone else's are ignored. Empty: none. '*' is refused.",
+    )
     deadline_max_missed_per_s: int = Field(
         default=50,
         ge=1,
@@ -225,11 +247,24 @@ class Settings(BaseSettings):
         "off the web process's event loop and GIL; 0 runs them in the web process.",
     )
 
-    @field_validator("cors_origins", mode="before")
+    @field_validator("cors_origins", "trusted_proxies", mode="before")
     @classmethod
     def _split_origins(cls, value: Any) -> Any:
         if isinstance(value, str):
             return [o.strip() for o in value.split(",") if o.strip()]
+        return value
+
+    @field_validator("trusted_proxies")
+    @classmethod
+    def _check_trusted_proxies(cls, value: list[str]) -> list[str]:
+        for entry in value:
+            try:
+                ipaddress.ip_network(entry, strict=False)
+            except ValueError:
+                raise ValueError(
+                    f"trusted proxy {entry!r}: give the proxy's IP address or network "
+                    "(e.g. 172.30.42.10 or 10.0.0.0/24), never '*'"
+                ) from None
         return value
 
     @field_validator("viewer_public_url")

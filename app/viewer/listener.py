@@ -36,8 +36,13 @@ STOP_S = 10.0  # [s] for it to close its connections and end
 class ViewerListener:
     """uvicorn serving ``app`` on ``host:port`` in a daemon thread."""
 
-    def __init__(self, app: Any, host: str, port: int) -> None:
+    def __init__(
+        self, app: Any, host: str, port: int, trusted_proxies: list[str] | None = None
+    ) -> None:
         self.app = app
+        # whose X-Forwarded-Proto/-For uvicorn believes: EXOREHAB_TRUSTED_PROXIES, as the
+        # dashboard's (app.server.app); never uvicorn's own FORWARDED_ALLOW_IPS default
+        self.trusted_proxies = ["127.0.0.1", "::1"] if trusted_proxies is None else trusted_proxies
         self.host = host
         self.requested_port = port
         self.port = 0  # the bound port, once bound
@@ -61,6 +66,7 @@ class ViewerListener:
         config = uvicorn.Config(
             self.app,
             lifespan="off",
+            forwarded_allow_ips=self.trusted_proxies,
             log_config=None,  # the dashboard's logging (token redaction included)
             access_log=False,  # as `exorehab serve`: the app logs one line per request
             server_header=False,  # as `exorehab serve`: no `server: uvicorn` banner

@@ -184,3 +184,78 @@ def test_loop_skips_missed_slots_instead_of_bursting(ets) -> None:
     assert np.allclose(np.diff(clock.waits), [0.008, 0.001], atol=1e-12)
     # the stalled cycle is one 7.5 ms late cycle, against its own deadline
     assert loop.stats.lateness_max_s == pytest.approx(0.0075, abs=1e-6)
+
+
+# ---------------------------------------------------------------- live limits
+def _state(q_deg, seq: int = 1):
+    from plant import JointState
+
+    q = np.radians(np.asarray(q_deg, float))
+    return JointState(seq * 1e-3, q, np.zeros(7), np.zeros(7), np.zeros(3), seq=seq)
+
+
+def test_tighten_narrows_only_and_reports_what_applies(ets) -> None:
+    safety = Safety(SafetyConfig.for_robot(ets), ets, 1e-3)
+    lo0, hi0 = safety.config.lower.copy(), safety.config.upper.copy()
+    new_lo, new_hi = lo0.copy(), hi0.copy()
+    new_lo[1] = lo0[1] - 0.2  # J2 wider below: ignored
+    new_lo[3] = lo0[3] + 0.2  # J4 narrower below: applies
+    new_hi[3] = math.radians(40.0)  # J4 narrower above: applies
+    new_hi[6] = hi0[6] + 0.3  # J7 wider above: ignored
+    lo, hi = safety.tighten(new_lo, new_hi)
+    assert lo[1] == lo0[1] and hi[6] == hi0[6]  # widening waits for the next session
+    assert lo[3] == pytest.approx(lo0[3] + 0.2) and hi[3] == pytest.approx(math.radians(40))
+    assert np.array_equal(safety.config.lower, lo) and np.array_equal(safety.config.upper, hi)
+    # a later, wider edit cannot undo the narrowing
+    lo2, hi2 = safety.tighten(lo0, hi0)
+    assert np.array_equal(lo2, lo) and np.array_equal(hi2, hi)
+    with pytest.raises(ValueError):
+        safety.tighten(lo0[:3], hi0)
+    with pytest.raises(ValueError):
+        safety.tighten(np.full(7, np.nan), hi0)
+
+
+def test_a_tightened_limit_is_checked_from_the_next_sample(ets) -> None:
+    safety = Safety(SafetyConfig.for_robot(ets), ets, 1e-3)
+    q = [0.0, 40.0, 0.0, 42.0, 0.0, 0.0, 0.0]  # J4 at 42°
+    safety.check(0.001, _state(q, 1))
+    assert safety.ok
+    upper = safety.config.upper.copy()
+    upper[3] = math.radians(40.0)
+    safety.tighten(safety.config.lower, upper)
+    safety.check(0.002, _state(q, 2))  # 2° past 40°: inside the 3° margin
+    assert safety.ok
+    q[3] = 43.5
+    safety.check(0.003, _state(q, 3))
+    assert safety.fault is not None and safety.fault.code is FaultCode.POSITION_LIMIT
+    assert safety.fault.joint == 3 and "[" in safety.fault.message
+    assert "43.5°" in safety.fault.message and "40°]" in safety.fault.message
+    assert safety.state is SafetyState.HOLDING  # held where it is, then braked
+
+
+def test_tightening_below_the_arm_holds_it_where_it_is(ets) -> None:
+    """Inside the real loop: J4 at 60°, its upper limit narrowed to 40°. The arm is not
+    driven towards 40°: it moves exactly as in any protective stop from the same
+    moment (held where it is, then braked)."""
+    runs = []
+    for narrowed in (True, False):
+        loop, plant, _, safety = _loop(ets)
+        loop.run(0.3)
+        q_before = plant.q.copy()
+        if narrowed:
+            upper = safety.config.upper.copy()
+            upper[3] = math.radians(40.0)
+            safety.tighten(safety.config.lower, upper)
+        else:
+            safety.trip(FaultCode.SUPERVISOR, "the same stop, for comparison", loop.t)
+        qs = []
+        for _ in range(int(safety.config.hold_s / plant.dt) + 50):
+            loop.cycle()
+            qs.append(plant.q.copy())
+        assert safety.fault is not None and safety.torque_off
+        assert plant.lifecycle is Lifecycle.CONFIGURED
+        runs.append((np.array(qs), safety.fault))
+    (narrowed_q, fault), (stopped_q, _) = runs
+    assert fault.code is FaultCode.POSITION_LIMIT and fault.joint == 3
+    assert np.allclose(narrowed_q, stopped_q, atol=1e-9)
+    assert np.abs(narrowed_q - q_before).max() < math.radians(3.0)  # as the hold test

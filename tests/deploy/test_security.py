@@ -1,5 +1,5 @@
-"""Security defaults: rate-limited login, security headers, no cookies, closed CORS, and
-secrets from files (as compose gives them)."""
+"""Security defaults: security headers, no cookies, closed CORS, and secrets from files
+(as compose gives them). Sign-in throttling: tests/server/test_throttle.py."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ from pydantic import ValidationError
 
 from app.server import Settings, create_app
 from app.server.models import User
-from app.server.ratelimit import LoginLimiter
 from app.server.security import hash_password
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -21,44 +20,10 @@ PASSWORD = "correct horse battery staple"
 KEY = "Jq3v-9xK2pLm7RtZ8wYb4NcF6hDs1GaE0uVo5iQe"
 
 
-class Clock:
-    def __init__(self) -> None:
-        self.t = 1000.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
 @pytest.fixture
-def clock() -> Clock:
-    return Clock()
-
-
-@pytest.fixture
-def cheap_hashing(monkeypatch):
-    """argon2 at its lowest cost: these tests count attempts, not hashing strength."""
-    from argon2 import PasswordHasher
-
-    from app.server import security
-
-    monkeypatch.setattr(
-        security, "_hasher", PasswordHasher(time_cost=1, memory_cost=8, parallelism=1)
-    )
-    security._dummy_hash.cache_clear()
-    yield
-    security._dummy_hash.cache_clear()
-
-
-@pytest.fixture
-def client(tmp_path, clock, cheap_hashing):
+def client(tmp_path, cheap_hashing):
     settings = Settings(data_dir=tmp_path / "data")
     app = create_app(settings)
-    app.state.login_limiter = LoginLimiter(
-        settings.login_max_failures,
-        settings.login_max_failures_per_ip,
-        settings.login_window_s,
-        clock=clock,
-    )
     with TestClient(app) as c:
         with app.state.sessionmaker() as s:
             s.add(User(username="carol", password_hash=hash_password(PASSWORD), role="admin"))
@@ -68,57 +33,6 @@ def client(tmp_path, clock, cheap_hashing):
 
 def _login(client, username="carol", password="a wrong password!"):
     return client.post(TOKEN, data={"username": username, "password": password})
-
-
-def test_five_failures_a_minute_lock_the_username_with_retry_after(client, clock):
-    for _ in range(5):
-        assert _login(client).status_code == 401
-        clock.t += 1
-    r = _login(client, password=PASSWORD)  # even the right password now waits
-    assert r.status_code == 429
-    assert "username" in r.json()["detail"]
-    assert (
-        int(r.headers["Retry-After"]) == 55
-    )  # the first failure (t0) leaves the window at t0 + 60
-    assert _login(client, "someone-else").status_code == 401  # other usernames go on
-    assert _login(client, "CAROL").status_code == 429  # case does not dodge the limit
-    clock.t += 55
-    assert _login(client, password=PASSWORD).status_code == 200  # the window slid on
-
-
-def test_a_success_forgets_the_usernames_failures(client, clock):
-    for _ in range(4):
-        assert _login(client).status_code == 401
-    assert _login(client, password=PASSWORD).status_code == 200
-    for _ in range(4):
-        assert _login(client).status_code == 401  # a fresh budget of five
-    assert _login(client).status_code == 401
-    assert _login(client).status_code == 429
-
-
-def test_an_address_is_limited_across_usernames(client, clock):
-    for i in range(20):
-        assert _login(client, f"guess-{i}").status_code == 401
-    r = _login(client, "guess-new")
-    assert r.status_code == 429 and "address" in r.json()["detail"]
-    assert int(r.headers["Retry-After"]) >= 1
-
-
-def test_throttled_attempts_are_not_audited(client, clock):
-    for _ in range(8):
-        _login(client)
-    with client.app.state.sessionmaker() as s:
-        from sqlalchemy import func, select
-
-        from app.server.models import AuditEntry
-
-        n = s.scalar(select(func.count()).where(AuditEntry.action == "auth.login_failed"))
-    assert n == 5
-
-
-def test_the_429_is_documented(client):
-    spec = client.get("/openapi.json").json()
-    assert "429" in spec["paths"][TOKEN]["post"]["responses"]
 
 
 @pytest.mark.parametrize("path", ["/healthz", "/api/v1/patients", "/nowhere", TOKEN])
@@ -307,17 +221,3 @@ def test_production_without_any_key_still_refuses(tmp_path, monkeypatch):
     monkeypatch.setenv("EXOREHAB_ENV", "production")
     with pytest.raises(ValidationError, match="EXOREHAB_SECRET_KEY is not set"):
         Settings(data_dir=tmp_path)
-
-
-def test_the_windows_keep_a_bounded_number_of_keys(clock):
-    from app.server.ratelimit import SlidingWindow
-
-    w = SlidingWindow(2, 60.0, clock=clock, max_keys=3)
-    for key in "abcd":
-        w.hit(key)
-        w.hit(key)
-    assert w.retry_after("a") == 0  # the stalest key was dropped, not the newest
-    assert w.retry_after("d") == 60
-    assert len(w._events) == 3
-    clock.t += 60
-    assert w.retry_after("d") == 0  # and windows empty out by themselves

@@ -4,11 +4,15 @@ Every attempt is audited (``auth.login`` or ``auth.login_failed`` with the reaso
 the password never is. The answer to a failure is the same whatever the reason, and
 an unknown user costs the same hashing time as a wrong password.
 
-Failures are rate limited (``app.state.login_limiter``, see ``ratelimit``): past
-``EXOREHAB_LOGIN_MAX_FAILURES`` per username or ``EXOREHAB_LOGIN_MAX_FAILURES_PER_IP``
-per client address within ``EXOREHAB_LOGIN_WINDOW_S``, an attempt is answered 429 with
-``Retry-After`` before any password is checked, even a right one. Throttled attempts
-are logged (scope and wait only), not audited, so a flood cannot fill the audit.
+Failures are throttled (``app.state.login_limiter``, see ``ratelimit``), keyed by the
+normalised account name (``normalise_username``) and the client address (the trusted
+proxy's ``X-Forwarded-For`` only): progressive delays per (account, address), a cap per
+address over all accounts; a throttled attempt is answered 429 with ``Retry-After``
+before any password is checked. Others' failures never hold back the right password
+from an address that has not failed. Audited: every failure (``auth.login_failed``,
+with the address), each delay or block a failure starts (``auth.throttled``: scope,
+failures, wait) and an account failing from everywhere (``auth.account_attacked``).
+The refused attempts themselves are logged only, so a flood cannot fill the audit.
 """
 
 from __future__ import annotations
@@ -16,25 +20,22 @@ from __future__ import annotations
 import logging
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Request, Response
+from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.security import OAuth2PasswordRequestForm
 from sqlalchemy import select
 
 from .. import audit
 from ..models import User
-from ..ratelimit import LoginLimiter
+from ..ratelimit import LoginLimiter, Throttled
 from ..schemas import Token, clean_text
 from ..security import (
     MAX_PASSWORD_LENGTH,
-    CurrentUser,
     SessionDep,
     SettingsDep,
-    activity,
     create_access_token,
     hash_password,
     needs_rehash,
     normalise_username,
-    revoke_tokens,
     verify_password,
 )
 
@@ -54,6 +55,19 @@ def _printable(username: str) -> str:
         return username.encode("utf-8", "replace").decode("utf-8").replace("\x00", "?")[:64]
 
 
+def _too_many(throttled: Throttled) -> HTTPException:
+    where = (
+        "for this account from this address"
+        if throttled.scope == "account"
+        else "from this address"
+    )
+    return HTTPException(
+        429,
+        f"too many failed sign-ins {where}: try again in {throttled.retry_after_s} s",
+        headers={"Retry-After": str(throttled.retry_after_s)},
+    )
+
+
 @router.post(
     "/token",
     responses={
@@ -68,24 +82,20 @@ def login(
     request: Request,
 ) -> Token:
     limiter: LoginLimiter = request.app.state.login_limiter
+    # the peer, or the client a trusted proxy names (ProxyHeadersMiddleware, app.py)
     address = request.client.host if request.client else "unknown"
-    throttled = limiter.blocked(form.username, address)
+    account = normalise_username(form.username)
+    throttled = limiter.blocked(account, address)
     if throttled is not None:
         log.warning(
             "login throttled",
             extra={"scope": throttled.scope, "retry_after_s": throttled.retry_after_s},
         )
-        raise HTTPException(
-            429,
-            f"too many failed logins for this {throttled.scope}: "
-            f"try again in {throttled.retry_after_s} s",
-            headers={"Retry-After": str(throttled.retry_after_s)},
-        )
+        raise _too_many(throttled)
     name = _printable(form.username)
     user = None
-    key = normalise_username(form.username)  # any case or width of the name
-    if name == form.username and len(form.username) <= 64 and len(key) <= 64:
-        user = session.scalars(select(User).where(User.username_key == key)).first()
+    if name == form.username and len(form.username) <= 64:
+        user = session.scalars(select(User).where(User.username == form.username)).first()
     password_ok = len(form.password) <= MAX_PASSWORD_LENGTH and verify_password(
         user.password_hash if user else None, form.password
     )
@@ -94,38 +104,46 @@ def login(
             reason = "unknown user"
         else:
             reason = "wrong password" if not password_ok else "deactivated"
+        target = f"user:{user.id}" if user else None
+        failure = limiter.failed(account, address)
         audit.record(
             session,
             user,
             "auth.login_failed",
-            f"user:{user.id}" if user else None,
-            {"username": name, "reason": reason},
+            target,
+            {"username": name, "reason": reason, "address": address},
         )
+        if failure.throttled is not None:
+            audit.record(
+                session,
+                user,
+                "auth.throttled",
+                target,
+                {
+                    "username": name,
+                    "address": address,
+                    "scope": failure.throttled.scope,
+                    "failures": failure.failures,
+                    "retry_after_s": failure.throttled.retry_after_s,
+                },
+            )
+        if failure.account_alert:
+            audit.record(
+                session,
+                user,
+                "auth.account_attacked",
+                target,
+                {
+                    "username": name,
+                    "failures": limiter.policy.account_alert,
+                    "within_s": limiter.policy.memory_s,
+                },
+            )
         session.commit()
-        limiter.failed(form.username, address)
         raise FAILED
-    limiter.succeeded(form.username)
+    limiter.succeeded(account, address)
     if needs_rehash(user.password_hash):
         user.password_hash = hash_password(form.password)
-    act = activity(request.app)
-    if act.idle(user):  # the tokens an idle sign-in left behind stay refused
-        revoke_tokens(user)
-    act.seen(user, session)
     audit.record(session, user, "auth.login", f"user:{user.id}")
     session.commit()
     return Token(access_token=create_access_token(user, settings))
-
-
-@router.post(
-    "/logout",
-    status_code=204,
-    responses={401: {"description": "the token was already refused (nothing to do)"}},
-)
-def logout(user: CurrentUser, session: SessionDep) -> Response:
-    """Sign out: every token made for this user so far (login, 3D view, streams) is
-    refused from now on, on every device (``security.revoke_tokens``). The runtime's
-    e-stop listener, which has no database, still takes them to STOP until they expire."""
-    revoke_tokens(user)
-    audit.record(session, user, "auth.logout", f"user:{user.id}")
-    session.commit()
-    return Response(status_code=204)

@@ -6,8 +6,10 @@
 - Every write is validated as a whole record by ``validation.validate_patient``
   (after a PATCH is merged), so a partial change cannot break a cross-field rule.
 - Audited: ``patient.create``, ``patient.delete``, ``patient.limits`` (range-of-motion
-  edits, old and new values), ``patient.update`` (other fields, by name only: notes
-  and body data are not copied into the audit), ``patient.reassign``.
+  edits, old and new values, and ``live``: what each live session of the patient now
+  checks; a narrowed range applies to them at once, a widened one at the next session),
+  ``patient.update`` (other fields, by name only: notes and body data are not copied
+  into the audit), ``patient.reassign``.
 - A patient with sessions cannot be deleted (409): the sessions are clinical records.
 """
 
@@ -15,10 +17,11 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, HTTPException, Response
+from fastapi import APIRouter, Depends, HTTPException, Request, Response
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
+from ...runtime.manager import RuntimeManager, RuntimeUnavailable
 from .. import audit
 from ..models import Patient, TherapySession, User
 from ..schemas import (
@@ -132,10 +135,69 @@ def read_patient(patient: OwnedPatient) -> PatientPublic:
     return PatientPublic.model_validate(patient)
 
 
-@router.patch("/{patient_id}", responses={**NOT_FOUND, 409: {"description": "code taken"}})
+def _tighten_live(
+    runtime: Any, session: Session, patient_id: int, lower: list[float], upper: list[float]
+) -> list[dict[str, Any]]:
+    """Give every live session of the patient the narrowed range of motion, at once
+    (``app.runtime.supervisor.Supervisor.limits``: only the narrowing applies, a widened
+    range waits for the next session); what each one now checks, for the audit.
+
+    Before the edit is saved: a live session that cannot take it (the runtime does not
+    answer) makes the edit a 503 and nothing is saved, so the record never shows a range
+    that a running session does not respect."""
+    if not isinstance(runtime, RuntimeManager):
+        return []
+    ids = session.scalars(
+        select(TherapySession.id).where(TherapySession.patient_id == patient_id)
+    ).all()
+    applied = []
+    for sid in ids:
+        if runtime.live(sid) is None:
+            continue
+        try:
+            now = runtime.limits(sid, lower, upper)
+        except RuntimeUnavailable as exc:
+            raise HTTPException(
+                503,
+                f"session {sid} is live and did not confirm the narrowed range of motion "
+                f"({exc}); the edit was not saved: stop the session, then edit again",
+            ) from None
+        waits = [
+            j + 1
+            for j in range(len(lower))
+            if lower[j] < now["lower_deg"][j] - 1e-3 or upper[j] > now["upper_deg"][j] + 1e-3
+        ]
+        applied.append(
+            {
+                "session": sid,
+                "state": now["state"],
+                "lower_deg": now["lower_deg"],
+                "upper_deg": now["upper_deg"],
+                "waits_for_next_session": waits,  # joints (1-based) widened: not applied
+            }
+        )
+    return applied
+
+
+@router.patch(
+    "/{patient_id}",
+    responses={
+        **NOT_FOUND,
+        409: {"description": "code taken"},
+        503: {"description": "a live session did not take the narrowed range of motion"},
+    },
+)
 def update_patient(
-    body: PatientUpdate, patient: OwnedPatient, user: CurrentUser, session: SessionDep
+    body: PatientUpdate,
+    patient: OwnedPatient,
+    user: CurrentUser,
+    session: SessionDep,
+    request: Request,
 ) -> PatientPublic:
+    """Edit a patient. A range of motion narrowed while one of the patient's sessions
+    runs applies to that session at once (its safety layer); a widened one at the next
+    session. Both are audited (``patient.limits``, with ``live``: what each live session
+    now checks)."""
     sent = body.model_dump(exclude_unset=True)
     merged = {name: getattr(patient, name) for name in EDITABLE}
     merged.update({k: v for k, v in sent.items() if k != "therapist_id"})
@@ -156,12 +218,18 @@ def update_patient(
     changed = [n for n in EDITABLE if merged[n] != getattr(patient, n)]
     limits = [n for n in changed if n in LIMIT_FIELDS]
     if limits:
-        audit.record(
+        live = _tighten_live(
+            request.app.state.runtime,
             session,
-            user,
-            "patient.limits",
-            f"patient:{patient.id}",
-            {n: {"from": getattr(patient, n), "to": merged[n]} for n in LIMIT_FIELDS},
+            patient.id,
+            list(merged["rom_lower_deg"]),
+            list(merged["rom_upper_deg"]),
+        )
+        detail: dict[str, Any] = {
+            n: {"from": getattr(patient, n), "to": merged[n]} for n in LIMIT_FIELDS
+        }
+        audit.record(
+            session, user, "patient.limits", f"patient:{patient.id}", {**detail, "live": live}
         )
     others = [n for n in changed if n not in LIMIT_FIELDS]
     if others:

@@ -162,6 +162,15 @@ export async function render(main, params) {
           ? "The patient's safe range for each joint; the robot never drives a joint outside it."
           : "Leave all blank to use the device's full range, then narrow it to the patient's.",
       ),
+      editing
+        ? h(
+            "p",
+            { class: "hint", id: "rom-live-note" },
+            "During a session: a narrower range applies at once (the arm stops at the new " +
+              "limit, or is held where it is if it is already beyond it); a wider range " +
+              "applies from the next session.",
+          )
+        : null,
       h(
         "div",
         { class: "table-wrap" },
