@@ -120,10 +120,13 @@ def _bench_runtime() -> dict[str, object]:
 
 
 def _bench_viewer() -> dict[str, object]:
-    """See :func:`app.bench_runtime.bench_viewer` (2 × 30 s: without / with a 3D viewer)."""
+    """See :func:`app.bench_runtime.bench_viewer` (2 × 30 s: the session loop without /
+    with a 3D viewer) and :func:`app.bench_viewer.bench_healthz_with_views` (the web
+    server's ``/healthz`` p50/p99 without / with 16 watched views)."""
     from .bench_runtime import bench_viewer
+    from .bench_viewer import bench_healthz_with_views
 
-    return bench_viewer()
+    return {**bench_viewer(), **bench_healthz_with_views()}
 
 
 def _bench_link() -> dict[str, object]:

@@ -13,8 +13,12 @@ here). ``GET /api/v1/sessions/{id}`` gives the dashboard its URL as ``estop_url`
   stops that session only, anything else is refused (401: no/invalid/expired token;
   403: a view token of another session). Tokens are checked here with the server's
   key (HS256 JWT, ``app.server.security``): signature, expiry, subject — no database is
-  asked. A user deactivated in the database keeps the power to *stop* until their
-  token expires (``EXOREHAB_TOKEN_MINUTES``); they can start nothing.
+  asked. So a token revoked since it was made (sign-out, a password or role change,
+  the idle timeout: ``app.server.security``'s token version) or a deactivated user's
+  keeps the power to *stop* until it expires (``EXOREHAB_TOKEN_MINUTES``): a chosen
+  trade-off, stopping is always safe and this listener must not depend on the web
+  process or the database. Such a token can start, resume or re-arm nothing: those go
+  through the web API, which refuses it.
 - The answer: ``{"session", "state", "latched", "live", "who", "received_unix_ms",
   "elapsed_ms"}`` once the control process reports torque off (or at most 1 s). Every
   stop is journalled with who pressed it (``via: "estop-listener"``); the web side

@@ -126,6 +126,8 @@ class RuntimeManager:
         self.listeners: list[Callable[[dict[str, Any]], None]] = []
         self.proc: subprocess.Popen[bytes] | None = None
         self.estop_port = 0
+        # the runtime's socket and key, for its observers (the 3D viewer process)
+        self.endpoint: tuple[str, str] | None = None
         self.journal_floor = 0  # the highest journal seq stored or seen (app.runtime.journal)
         self.faults_total = 0  # for /metrics
         self.estops_total = 0
@@ -213,6 +215,7 @@ class RuntimeManager:
             raise RuntimeUnavailable("the control runtime did not start")
         ready = json.loads(line[0])
         self.proc = proc
+        self.endpoint = (address, key)
         self.estop_port = int(ready["estop_port"])
         sock = connect(address)
         sock.sendall(encode({"op": "hello", "v": VERSION, "key": key, "role": "web"}))

@@ -13,6 +13,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from control.trajectories import (
     CubicSpline,
@@ -26,7 +27,38 @@ from plant import Robot
 
 from .spec import PlanItem
 
-__all__ = ["item_trajectory", "repeat_and_scale", "spline_of"]
+__all__ = [
+    "REFERENCE_SPEED_FRACTION",
+    "item_trajectory",
+    "reference_speed_limit",
+    "repeat_and_scale",
+    "spline_of",
+]
+
+REFERENCE_SPEED_FRACTION = 0.8
+"""A plan's reference may move a joint at most this fraction of its velocity limit.
+
+The safety layer faults at the limit itself (``app.safety``: 90°/s on the ETS-MARSE,
+on the mean of the last 10 measured samples), and the tracked arm does not move at
+exactly its reference's speed: it overshoots it, and the controller's switching
+term makes its velocity ripple around the reference in bursts. Measured on the
+simulated arm with the default controller (``rbf-ftsmc-pp``) and the default patient,
+every exercise of the library played at the speed that brings its reference to a
+given share of the limit (``scripts/measure_overshoot.py``; figures in the README,
+"Reference speed headroom"): worst measured peak over the reference peak +9.8°/s at
+90 % (shoulder rotation at 81°/s: measured 90.8°/s, a velocity fault), +6.9°/s at
+85 %, +6.6°/s at 80 % (diagonal reaching, J4: 72 → 78.6°/s). 80 % (72°/s) leaves
+18°/s: the default patient's worst with 11°/s to spare. Not a guarantee: the ripple comes in
+bursts, and a 110 kg, 1.95 m patient with MAS 3 faulted in shoulder rotation at 80 %
+(72 → 91.4°/s) though not at 75 % (README, "Reference speed headroom"). Validation
+refuses a plan above it (``app.server.exercises``); the runtime plays what it is given.
+"""
+
+
+def reference_speed_limit(robot: Robot) -> npt.NDArray[np.float64]:
+    """The fastest a plan's reference may move each joint (n,) [rad/s]
+    (:data:`REFERENCE_SPEED_FRACTION` of ``robot.velocity_limit``)."""
+    return REFERENCE_SPEED_FRACTION * np.asarray(robot.velocity_limit, dtype=float)
 
 
 def spline_of(definition: dict[str, Any]) -> CubicSpline:

@@ -14,7 +14,10 @@ implemented).
 "web"}``; ``K`` is the random key the runtime was started with (given to it on stdin,
 never on a command line). The runtime answers ``{"re": 0, "ok": true, "v": 1, "pid":
 …, "estop_port": …}`` or closes the connection. A ``web`` client is the one whose
-silence the runtime watches (:class:`app.runtime.watch.Watchdog`).
+silence the runtime watches (:class:`app.runtime.watch.Watchdog`). Any other role is an
+``observer`` (the 3D viewer process): it is sent every event, may only read
+(``sessions``, ``journal``, ``leases``; anything else answers ``forbidden``), and is
+never watched: its silence or leaving stops nothing.
 
 **Requests** carry an ``id`` (int > 0); each gets exactly one answer ``{"re": id, "ok":
 true, …}`` or ``{"re": id, "ok": false, "code": C, "error": "words"}`` with ``C`` one of

@@ -62,6 +62,7 @@ N = 7
 DECIMATE = 10  # 1 kHz → 100 Hz in the file and the stream
 STATUS_EVERY_S = 0.1  # status events to clients between transitions
 FRAMES_EVERY_S = 1 / 30
+OBSERVER_OPS = ("sessions", "journal", "leases")  # an observer reads; it never acts
 
 
 @dataclass(frozen=True)
@@ -317,6 +318,8 @@ class Client:
             )
             if self.role == "web":
                 self.watchdog = self.sup.web_connected(self)
+            else:
+                self.sup.observer_connected(self)
             while not self.closed.is_set():
                 msg = reader.read()
                 if msg is None:
@@ -324,6 +327,17 @@ class Client:
                 if self.watchdog is not None:
                     self.watchdog.feed()
                 if msg.get("op") == "hb":
+                    continue
+                if self.role != "web" and msg.get("op") not in OBSERVER_OPS:
+                    self.push(
+                        {
+                            "re": msg.get("id"),
+                            "ok": False,
+                            "code": "forbidden",
+                            "error": f"an observer may only read ({', '.join(OBSERVER_OPS)})",
+                        },
+                        must=True,
+                    )
                     continue
                 threading.Thread(
                     target=self._answer, args=(msg,), name="rt-request", daemon=True
@@ -387,6 +401,12 @@ class Supervisor:
             self._web_lost_reported = False
             self.clients.add(client)
         return self._web
+
+    def observer_connected(self, client: Client) -> None:
+        """An observer (the 3D viewer process): sent every event like the web client,
+        never watched: its silence, stalls or leaving stop nothing."""
+        with self._lock:
+            self.clients.add(client)
 
     def client_gone(self, client: Client) -> None:
         with self._lock:

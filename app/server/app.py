@@ -5,8 +5,9 @@ The lifespan, in order:
 1. applies the Alembic migrations (``migrate.upgrade``, idempotent at head);
 2. opens the engine and the session factory (``app.state.engine``/``.sessionmaker``);
 3. starts the control runtime, if one was given (``_start_runtime``, see below);
-4. starts the 3D viewer hub (``app.state.viewer``, ``app.viewer``), whose viser
-   servers (127.0.0.1 only) are made when someone watches, and the 3D view's own
+4. allows the 3D viewer process (``app.state.viewer``, ``app.viewer.remote``: its own
+   process, spawned at the first view and respawned if lost, owning every viser server,
+   127.0.0.1 only; this process imports no viser), and starts the 3D view's own
    listener (``app.state.viewer_listener``, ``app.viewer.listener``, on
    ``EXOREHAB_VIEWER_PORT``: another origin, so the browser renders the view in another
    process), which serves only the client page at ``/viser/`` and the relays
@@ -94,7 +95,7 @@ def _start_runtime(app: FastAPI) -> None:
         runtime.start()
         if sync is not None:
             sync.recover()
-    app.state.viewer.start()  # the 3D views (app.viewer): none exists until watched
+    app.state.viewer.start()  # the 3D views' process (app.viewer.remote): at first use
     listener.start()  # their origin: viser's page and the relays (app.viewer.listener)
 
 
@@ -166,14 +167,16 @@ def create_app(
         InflightLimit, limit=settings.max_inflight_requests, wait_s=settings.busy_wait_s
     )
     app.add_middleware(RequestIdMiddleware, observe=app.state.metrics.observe)
-    from ..viewer import ViewerHub
     from ..viewer.listener import ViewerListener
+    from ..viewer.remote import ViewerProcess
     from .headers import host_header, viewer_origin
     from .routers import viewer
 
     app.state.streams = Slots("live streams", settings.max_streams_per_user, settings.max_streams)
-    app.state.viewer = ViewerHub(
-        runtime, max_views=settings.max_views, max_views_per_user=settings.max_views_per_user
+    app.state.viewer = ViewerProcess(
+        (lambda: runtime.endpoint) if isinstance(runtime, _RuntimeManager) else None,
+        max_views=settings.max_views,
+        max_views_per_user=settings.max_views_per_user,
     )
     # the 3D view's own origin: its app shares this app's state; started by the lifespan
     app.state.viewer_app = viewer.create_viewer_app(app)

@@ -123,7 +123,7 @@ def _cmd_admin_create(args: argparse.Namespace) -> int:
 
     from . import audit, migrate
     from .db import make_engine, make_sessionmaker
-    from .models import User
+    from .models import User, normalise_username
     from .schemas import UserCreate
     from .security import check_password_policy, hash_password
 
@@ -136,7 +136,7 @@ def _cmd_admin_create(args: argparse.Namespace) -> int:
         return 2
     password = _read_password(sys.stdin).removesuffix("\r")
     try:
-        check_password_policy(password)
+        check_password_policy(password, [args.username])
         UserCreate(username=args.username, password=password, role=args.role)
     except ValidationError as e:
         for err in e.errors():
@@ -152,7 +152,8 @@ def _cmd_admin_create(args: argparse.Namespace) -> int:
     engine = make_engine(settings.database_url)
     try:
         with make_sessionmaker(engine)() as session:
-            if session.scalars(select(User.id).where(User.username == args.username)).first():
+            key = normalise_username(args.username)  # names ignore case
+            if session.scalars(select(User.id).where(User.username_key == key)).first():
                 print(f"exorehab: user {args.username!r} exists already", file=sys.stderr)
                 return 1
             user = User(

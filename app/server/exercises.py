@@ -41,7 +41,9 @@ line (1-based, counting every line of the file).
 fitted to the patient (``plant.load_robot(DEVICE, profile)``; it matters for the
 Cartesian square, whose joints come from inverse kinematics), at ``speed`` and
 ``repetitions``, against ``Limits.for_patient`` (their range of motion, the device's
-speed limits, :data:`DEVICE_ACCELERATION`) and the torque predicted with the
+speed limits less the plan's headroom, ``app.runtime.plan.reference_speed_limit``: the
+same cap as the device check of a custom exercise, :data:`DEVICE_ACCELERATION`) and
+the torque predicted with the
 patient's arm (``patient_model``). Repetitions of a closed cycle are identical, so one
 cycle is checked (after checking that the cycle is closed, which repeating needs), on
 the time grid of the exercise's own clock (step :data:`VALIDATION_DT` at speed 1), so
@@ -91,7 +93,12 @@ from control.trajectories import (
 )
 from plant import PatientProfile, Robot, load_robot
 
-from ..runtime.plan import repeat_and_scale, spline_of
+from ..runtime.plan import (
+    REFERENCE_SPEED_FRACTION,
+    reference_speed_limit,
+    repeat_and_scale,
+    spline_of,
+)
 from . import workers
 from .models import Exercise, Patient, TherapySession, User
 from .schemas import DECIMAL
@@ -108,7 +115,7 @@ from .schemas_exercises import (
     ViolationPublic,
     Waypoint,
 )
-from .validation import DEVICE, FieldError, InputInvalid, device_limits
+from .validation import DEVICE, FieldError, InputInvalid, device_limits, speed_message
 
 __all__ = [
     "CSV_COLUMNS",
@@ -275,8 +282,11 @@ def _repeatable(cycle: Trajectory) -> bool:
 
 
 def device_check_limits(robot: Robot) -> Limits:
-    """What every exercise must respect on the device alone (no patient)."""
-    return Limits.from_robot(robot, acceleration=DEVICE_ACCELERATION)
+    """What every exercise must respect on the device alone (no patient); its speed
+    leaves the plan's headroom below the safety limit (``reference_speed_limit``)."""
+    return Limits.for_patient(
+        robot, velocity=reference_speed_limit(robot), acceleration=DEVICE_ACCELERATION
+    )
 
 
 def _rounded(v: Vec, digits: int = 6) -> list[float]:
@@ -515,9 +525,8 @@ def check_custom(
         raise InputInvalid([FieldError(where, str(e))]) from None
     report = workers.run(_device_report, t, q, bc)  # the heavy part: off the web process
     for violation in report.violations:
-        errors.add(
-            where, f"the spline through the waypoints breaks a device limit: {_message(violation)}"
-        )
+        said = _message(violation, report)
+        errors.add(where, f"the spline through the waypoints breaks a device limit: {said}")
     errors.raise_any()
     return spline, report
 
@@ -574,6 +583,7 @@ def _rom_limits(robot: Robot, lower_deg: Sequence[float], upper_deg: Sequence[fl
         robot,
         lower=np.radians(np.asarray(lower_deg, dtype=float)),
         upper=np.radians(np.asarray(upper_deg, dtype=float)),
+        velocity=reference_speed_limit(robot),  # headroom below the safety limit
     )
 
 
@@ -608,7 +618,7 @@ def validate_for_patient(
         repetitions=repetitions,
         duration_s=round(duration, 9),
         ok=report.ok,
-        violations=[_public(v) for v in report.violations],
+        violations=[_public(v, report) for v in report.violations],
         peak_speed_rad_s=_rounded(report.peak_speed),
         peak_acceleration_rad_s2=_rounded(report.peak_acceleration),
         peak_torque_nm=_rounded(
@@ -638,11 +648,15 @@ def _patient_report(
     return float(whole.duration), cycle.n, report
 
 
-def _message(v: LimitViolation) -> str:
-    """The library's message, with degrees for the angular limits."""
+def _message(v: LimitViolation, report: ValidationReport) -> str:
+    """The library's message, with degrees for the angular limits; a speed over the
+    plan's headroom is said with the joint's name and its peak (``report``)."""
     text = str(v)
     if not (math.isfinite(v.value) and math.isfinite(v.bound)):
         return text
+    if v.limit == "velocity":
+        peak = float(report.peak_speed[v.joint - 1])
+        return speed_message(v.joint, peak, v.bound, v.bound / REFERENCE_SPEED_FRACTION, v.t)
     unit = {"lower position": "°", "upper position": "°", "velocity": "°/s"}.get(v.limit)
     if v.limit == "acceleration":
         unit = "°/s²"
@@ -652,7 +666,7 @@ def _message(v: LimitViolation) -> str:
     return f"{text} ({math.degrees(v.value):.1f}{unit} {sign} {math.degrees(v.bound):.1f}{unit})"
 
 
-def _public(v: LimitViolation) -> ViolationPublic:
+def _public(v: LimitViolation, report: ValidationReport) -> ViolationPublic:
     return ViolationPublic(
         joint=v.joint,
         limit=v.limit,
@@ -660,5 +674,5 @@ def _public(v: LimitViolation) -> ViolationPublic:
         value=v.value if math.isfinite(v.value) else None,
         bound=v.bound,
         unit=v.unit,
-        message=_message(v),
+        message=_message(v, report),
     )

@@ -16,6 +16,7 @@ Imports nothing from the project.
 
 from __future__ import annotations
 
+import unicodedata
 from datetime import UTC, datetime
 from typing import Any, ClassVar
 
@@ -31,6 +32,7 @@ from sqlalchemy import (
     MetaData,
     String,
     Text,
+    UniqueConstraint,
     event,
     false,
     true,
@@ -42,6 +44,7 @@ from sqlalchemy.orm import (
     ORMExecuteState,
     Session,
     mapped_column,
+    validates,
 )
 from sqlalchemy.types import TypeDecorator
 
@@ -63,6 +66,7 @@ __all__ = [
     "TherapySession",
     "UTCDateTime",
     "User",
+    "normalise_username",
     "utcnow",
 ]
 
@@ -133,33 +137,59 @@ class Base(DeclarativeBase):
     }
 
 
+def normalise_username(username: str) -> str:
+    """The key that makes two usernames the same account: NFKC, then case-folded
+    (``ADMIN``, ``admin`` and the full-width ``ａｄｍｉｎ`` are one name). Logins look
+    users up by it and ``users.username_key`` is unique; ``app.server.security``
+    re-exports it (the one definition)."""
+    return unicodedata.normalize("NFKC", username).casefold()
+
+
 class User(Base):
+    """An account. ``username_key`` (:func:`normalise_username` of ``username``, kept in
+    step by :meth:`_key`) is unique, so names differing only by case or width are one
+    account. ``token_version`` is in every token made for the user; bumping it (sign-out,
+    password change or reset, role change, deactivation, an idle timeout) refuses every
+    earlier token. ``last_seen_at`` is the last authenticated request, written at most
+    every minute or so (``app.server.security.Activity``)."""
+
     __tablename__ = "users"
     __table_args__ = (one_of("role", ROLES),)
 
     id: Mapped[int] = mapped_column(primary_key=True)
     username: Mapped[str] = mapped_column(String(64), unique=True)
+    username_key: Mapped[str] = mapped_column(String(64), unique=True)
     password_hash: Mapped[str] = mapped_column(String(255))
     role: Mapped[str] = mapped_column(String(16))
     active: Mapped[bool] = mapped_column(default=True, server_default=true())
+    token_version: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    last_seen_at: Mapped[datetime | None] = mapped_column()
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+    @validates("username")
+    def _key(self, _name: str, value: str) -> str:
+        self.username_key = normalise_username(value)
+        return value
 
 
 class Patient(Base):
     """A pseudonymous patient: a clinic's ``code``, never a name.
 
-    One deployment serves one clinic, so ``code`` is unique in the database. The range
-    of motion is per joint (7 values, degrees), inside the device limits.
+    ``code`` is unique per therapist (``(therapist_id, code)``, migration 0004): two
+    therapists may both have a ``PB-001``, and a taken code says nothing of another
+    therapist's patients. The range of motion is per joint (7 values, degrees), inside
+    the device limits.
     """
 
     __tablename__ = "patients"
     __table_args__ = (
         one_of("arm_side", ARM_SIDES),
         CheckConstraint("mas_level BETWEEN 0 AND 4", name="mas_level"),
+        UniqueConstraint("therapist_id", "code", name="uq_patients_therapist_id_code"),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
-    code: Mapped[str] = mapped_column(String(32), unique=True)
+    code: Mapped[str] = mapped_column(String(32))
     height_m: Mapped[float] = mapped_column(Float)  # [m]
     mass_kg: Mapped[float] = mapped_column(Float)  # [kg]
     arm_side: Mapped[str] = mapped_column(String(8))

@@ -64,6 +64,14 @@ class Settings(BaseSettings):
         "(which then carries no password itself).",
     )
     token_minutes: int = Field(default=60, ge=1, le=24 * 60)
+    idle_timeout_min: int = Field(
+        default=30,
+        ge=0,
+        le=24 * 60,
+        description="Minutes without an authenticated request after which a user's tokens "
+        "are refused (sign in again); 0: off. A page following a live session polls, so "
+        "it never times out (app.server.security.Activity).",
+    )
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=0, le=65535)
     cors_origins: Annotated[list[str], NoDecode] = Field(

@@ -24,14 +24,25 @@ from plant import InvalidParameter, PatientProfile, load_robot
 
 __all__ = [
     "DEVICE",
+    "JOINT_NAMES",
     "DeviceLimits",
     "FieldError",
     "InputInvalid",
     "device_limits",
+    "speed_message",
     "validate_patient",
 ]
 
 DEVICE = "ets-marse"
+JOINT_NAMES = (  # the device's joints as clinicians name them (as static/js/dom.js JOINTS)
+    "J1 shoulder horizontal abduction/adduction",
+    "J2 shoulder flexion/extension",
+    "J3 shoulder internal/external rotation",
+    "J4 elbow flexion/extension",
+    "J5 forearm pronation/supination",
+    "J6 wrist radial/ulnar deviation",
+    "J7 wrist flexion/extension",
+)
 _PROFILE_FIELDS = ("height_m", "mass_kg", "arm_side", "mas_level")
 _SEGMENT_FIELDS = ("upper_arm_m", "forearm_m")
 
@@ -157,3 +168,17 @@ def _rom_errors(lower: Sequence[float], upper: Sequence[float]) -> list[FieldErr
                 )
             )
     return errors
+
+
+def speed_message(joint: int, peak: float, allowed: float, limit: float, t: float) -> str:
+    """A reference too fast for the headroom the plan must leave below the safety limit
+    (``app.runtime.plan.REFERENCE_SPEED_FRACTION``). ``joint`` is 1-based; ``peak`` (the
+    joint's fastest), ``allowed`` (the headroom's maximum) and ``limit`` (the safety
+    layer's) in rad/s; ``t`` [s] on the plan's clock, when it first goes over."""
+    name = JOINT_NAMES[joint - 1] if 1 <= joint <= len(JOINT_NAMES) else f"J{joint}"
+    return (
+        f"{name} would move at up to {math.degrees(peak):.1f}°/s (from t = {t:.2f} s); at most "
+        f"{math.degrees(allowed):.1f}°/s is allowed ({allowed / limit:.0%} of the "
+        f"{math.degrees(limit):.0f}°/s safety limit: the arm overshoots its reference), "
+        "so play it slower"
+    )

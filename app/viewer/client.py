@@ -44,11 +44,12 @@ from __future__ import annotations
 
 import base64
 import hashlib
+import importlib.util
 import re
 from functools import cache
+from importlib.metadata import version
 from pathlib import Path
 
-import viser
 import zstandard
 
 __all__ = [
@@ -60,7 +61,16 @@ __all__ = [
     "viser_version",
 ]
 
-CLIENT_PATH = Path(viser.__file__).resolve().parent / "client" / "build" / "index.html"
+
+def _viser_dir() -> Path:
+    """viser's package directory, found without importing viser (the web process never
+    loads it: its servers run in the viewer process, ``app.viewer.process``)."""
+    spec = importlib.util.find_spec("viser")
+    locations = list(spec.submodule_search_locations or []) if spec is not None else []
+    return Path(locations[0]).resolve() if locations else Path("viser-is-not-installed")
+
+
+CLIENT_PATH = _viser_dir() / "client" / "build" / "index.html"
 
 # The base-88 alphabet of viser's vite-plugin-compress-html: printable ASCII minus
 # the characters that need escaping in a double-quoted attribute or a JS string.
@@ -75,7 +85,9 @@ class ClientUnavailable(RuntimeError):
 
 
 def viser_version() -> str:
-    return str(viser.__version__)
+    """The installed viser's version (its metadata: ``viser.__version__`` without the
+    import)."""
+    return version("viser")
 
 
 def subprotocol() -> str:

@@ -1,5 +1,5 @@
-"""The viewer hub: the server process's viser servers, one per watched session or
-previewed exercise, created lazily and torn down when idle.
+"""The viewer hub: the viewer process's viser servers (``app.viewer.process``), one per
+watched session or previewed exercise, created lazily and torn down when idle.
 
 Every view is a :class:`viser.ViserServer` bound to **127.0.0.1** on a free port (port
 0, read back with ``get_port()``): it has no authentication, so only the dashboard's
@@ -7,7 +7,8 @@ relay (``app.server.routers.viewer``) talks to it. Its theme hides the share but
 share button tunnels the scene to an outside server) and the logo.
 
 - :class:`SessionView`: the live session's arm. Its own thread polls the runtime's
-  decimated 100 Hz frames (``RuntimeManager.frames_since``; columns
+  decimated 100 Hz frames (``frames_since``, of :class:`app.viewer.frames.RuntimeFrames`,
+  an observer of the runtime; columns
   ``app.runtime.telemetry.frame_columns(7)``: ``t, state, q1..7, q_ref1..7, phi1..7,
   tau1..7, s1..7``) about 30 times a second, paced by a sleep (a busy loop starves
   viser's sender thread), and poses :class:`app.viewer.scene.ArmScene`: the arm at the
@@ -15,7 +16,7 @@ share button tunnels the scene to an outside server) and the logo.
   frame, the limit markers against the patient's range of motion inside the device's
   limits. The robot is the patient-fitted ETS-MARSE (``plant.load_robot`` with the
   session's patient profile: the upper-arm and forearm lengths change the URDF). It
-  only *reads* the server's copy of the frames: the control process never waits for it.
+  only *reads* the copy the runtime pushed: the control process never waits for it.
   It ends when the session's control process ends.
 - :class:`ExerciseView`: loops an exercise's preview reference (``t`` [s], ``q`` [rad]
   from ``GET /exercises/{id}``) on the default robot, with the handle's whole path as
@@ -25,11 +26,12 @@ A view nobody has watched for ``idle_s`` (no viser client connected) is stopped 
 hub's reaper thread (every ``reap_s``); so is a session view whose session ended.
 
 **Caps** (``EXOREHAB_MAX_VIEWS``, ``EXOREHAB_MAX_VIEWS_PER_USER``): every view is a
-thread, a port and ~30 scene updates a second in this process (16 views measurably
-slowed the whole server), so the hub holds at most ``max_views``, and one user at most
-``max_views_per_user`` of them. A view counts for the users relayed to it now
-(:meth:`ViewerHub.open` … :meth:`ViewerHub.release`) or, once nobody is, for the last
-one who was, until it is reaped. Joining a view that exists costs nothing and is never
+thread, a port and ~30 scene updates a second (16 of them in the web process measurably
+slowed the whole server: why they now run in the viewer process), so the hub holds at
+most ``max_views``, and one user at most ``max_views_per_user`` of them. A view counts
+for the users relayed to it now (:meth:`ViewerHub.session_view` /
+:meth:`ViewerHub.exercise_view` … :meth:`ViewerHub.release`) or, once nobody is, for
+the last one who was, until it is reaped. Joining a view that exists costs nothing and is never
 refused. Making one more: first the user's own unwatched views are stopped (oldest
 first: a therapist paging through previews never runs out), then, if the server is
 full, anyone's unwatched ones; if that is not enough, :class:`ViewerBusy` says which
@@ -44,7 +46,6 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -54,6 +55,7 @@ import viser
 from plant import PatientProfile, Robot, load_robot
 
 from ..runtime.telemetry import frame_columns
+from .common import SessionSetup, ViewerBusy, ViewerError
 from .scene import ArmScene
 
 __all__ = [
@@ -74,26 +76,6 @@ _COLUMNS = frame_columns(N)
 _Q = _COLUMNS.index("q1")
 _Q_REF = _COLUMNS.index("q_ref1")
 RATE_HZ = 30.0
-
-
-class ViewerError(RuntimeError):
-    """A view could not be started (the relay closes the socket saying so)."""
-
-
-class ViewerBusy(ViewerError):
-    """A cap on views refuses one more (the message says which; the relay: 4429)."""
-
-
-@dataclass(frozen=True)
-class SessionSetup:
-    """What a session view needs: the patient (``PatientProfile`` fields), the range of
-    motion (7,) [deg] (``None``: the device's), and the rest pose q0 (7,) [rad] drawn until
-    the first frame."""
-
-    patient: dict[str, Any] = field(default_factory=dict)
-    rom_lower_deg: tuple[float, ...] | None = None
-    rom_upper_deg: tuple[float, ...] | None = None
-    q0: tuple[float, ...] | None = None
 
 
 def _limits(robot: Robot, lo_deg: Any, hi_deg: Any) -> tuple[Vec, Vec]:
@@ -285,7 +267,7 @@ class ExerciseView(View):
 class ViewerHub:
     """The server's views, by key; started and stopped by the app's lifespan.
 
-    ``runtime``: the :class:`app.runtime.manager.RuntimeManager` whose frames session
+    ``runtime``: the :class:`app.viewer.frames.RuntimeFrames` whose frames session
     views draw (``None``: no session views, previews only). ``idle_s`` [s]: a view with
     no client for this long is stopped; ``max_views`` bounds the servers (each is a
     thread and a port).
@@ -332,6 +314,22 @@ class ViewerHub:
             self.views.clear()
         for v in views:
             v.stop()
+
+    def describe(self) -> dict[str, dict[str, Any]]:
+        """The views, by key: ``kind``, ``port``, ``watchers`` (user → relays),
+        ``charged`` (who it counts for once nobody watches) and ``ended``."""
+        with self._lock:
+            views = dict(self.views)
+            return {
+                k: {
+                    "kind": v.kind,
+                    "port": v.port,
+                    "watchers": dict(v.watchers),
+                    "charged": v.charged,
+                    "ended": v.ended,
+                }
+                for k, v in views.items()
+            }
 
     # -- views -------------------------------------------------------------------------
     def _alive(self, session_id: int) -> bool | None:

@@ -27,6 +27,23 @@ export function clearSession() {
   sessionStorage.removeItem(USER_KEY);
 }
 
+// Signs out on the server (POST /auth/logout: every token of this user is refused from
+// then on, on every device), and forgets the token here whatever the answer (already
+// signed out, no network: the token still expires).
+export async function logout() {
+  const tok = token();
+  clearSession();
+  if (!tok) return;
+  try {
+    await fetch(`${API}/auth/logout`, {
+      method: "POST",
+      headers: { Authorization: `Bearer ${tok}` },
+    });
+  } catch {
+    // unreachable server: nothing more to do here
+  }
+}
+
 // Called with the error when a request answers 401 (the app sends the user to login).
 let onUnauthorized = () => {};
 export function setUnauthorizedHandler(fn) {

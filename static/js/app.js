@@ -10,7 +10,7 @@
 // Each page module exports render(main, params, query) and may return a cleanup
 // function, called when the user leaves the page (it closes streams and timers).
 
-import { clearSession, currentUser, setUnauthorizedHandler, token } from "./api.js";
+import { clearSession, currentUser, logout, setUnauthorizedHandler, token } from "./api.js";
 import { clear, failure, h, pageTitle } from "./dom.js";
 import { installEstop, placeEstop } from "./estop.js";
 
@@ -124,11 +124,18 @@ function signOut(message) {
   }
 }
 
-setUnauthorizedHandler(() => {
-  if (signedIn()) signOut("Your sign-in has expired: please sign in again.");
+// The server says why in words when it signed the user out (idle, sign-out elsewhere, a
+// password or role change: "Signed out after 30 minutes without activity: …").
+setUnauthorizedHandler((err) => {
+  if (!signedIn()) return;
+  const said = err && /^Signed out/.test(err.message) ? err.message : "";
+  signOut(said || "Your sign-in has expired: please sign in again.");
 });
 
-document.getElementById("sign-out").addEventListener("click", () => signOut(""));
+document.getElementById("sign-out").addEventListener("click", async () => {
+  await logout();
+  signOut("");
+});
 installEstop();
 window.addEventListener("hashchange", route);
 route();

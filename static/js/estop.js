@@ -14,6 +14,20 @@
 //
 // It shows while a session is live: on that session's live page (where Escape
 // presses it too) and on every other page until the session is seen to end.
+//
+// As fast as the page allows (issue 10: click → receipt p99 <= 100 ms; the figures of
+// `exorehab bench --only browser` and the alternatives measured: README, "STOP in the
+// browser"):
+// - STOP acts on `pointerdown` of the primary button (as a hardware e-stop acts on
+//   press, not release): the browser's mouseup round trip is not waited for. The click
+//   that follows a pointer press is not a second press; a click without a pointer
+//   (Enter or Space on the focused button: `detail` 0) presses. Escape acts on keydown.
+// - the request is made before it is needed (prepare(): URL, body and options, for the
+//   session and login token); press() hands it to fetch before anything else (no await,
+//   no DOM work, no JSON building first), then updates the page.
+// - the connection to the listener is opened before the first press and kept open
+//   (warm(): a GET /estop/healthz, then every WARM_MS while the button shows), so no
+//   press waits for a TCP (or, behind the proxy, TLS) handshake.
 
 import { API, token } from "./api.js";
 
@@ -27,12 +41,55 @@ const latchedNote = () => document.getElementById("estop-latched");
 
 let target = null; // the session the button stops
 const estopUrls = new Map(); // session id → its estop_url (null: the dashboard's endpoint)
+const WARM_MS = 20_000; // the listener's connection is used this often (kept open)
+let warmTimer = null;
+let prepared = null; // the next press's request: {id, url, tok, init}
 
 // The live page and the poll report the session resource: keep where its STOP goes.
 export function noteSession(s) {
   if (!s || !Number.isInteger(s.id)) return;
   const url = typeof s.estop_url === "string" && s.estop_url ? s.estop_url : null;
+  const known = estopUrls.has(s.id) && estopUrls.get(s.id) === url;
   estopUrls.set(s.id, url);
+  if (!known && s.id === target) {
+    prepare(s.id);
+    warm();
+  }
+}
+
+// The request a press of session `id` sends (made once per session, URL and token).
+export function prepare(id) {
+  const url = estopUrls.get(id) || null;
+  const tok = token() || "";
+  if (prepared && prepared.id === id && prepared.url === url && prepared.tok === tok) return prepared;
+  const init = url
+    ? {
+        // the runtime's listener: a simple request (no preflight), the token in the body
+        method: "POST",
+        headers: { "Content-Type": "text/plain" },
+        body: JSON.stringify({ token: tok }),
+        mode: "cors",
+        credentials: "omit",
+        cache: "no-store",
+        priority: "high",
+      }
+    : null;
+  prepared = { id, url, tok, init };
+  return prepared;
+}
+
+// Open (or keep open) the connection to the listener of the shown session's STOP: the
+// same kind of request as the stop (CORS, no credentials: the same connection pool).
+function warm() {
+  const url = target === null ? null : estopUrls.get(target);
+  if (!url) return;
+  let health;
+  try {
+    health = new URL("/estop/healthz", new URL(url, window.location.href)).href;
+  } catch {
+    return;
+  }
+  fetch(health, { mode: "cors", credentials: "omit", cache: "no-store" }).catch(() => {});
 }
 
 async function learnEstopUrl(id) {
@@ -57,18 +114,9 @@ async function answer(response) {
   return body;
 }
 
-// The runtime's listener: a simple request (no preflight), the token in the body.
-async function pressListener(id, url) {
-  const response = await fetch(url, {
-    method: "POST",
-    headers: { "Content-Type": "text/plain" },
-    body: JSON.stringify({ token: token() || "" }),
-    keepalive: true,
-    mode: "cors",
-    credentials: "omit",
-    cache: "no-store",
-  });
-  const body = await answer(response);
+// The runtime listener's answer to the stop press() sent.
+async function listenerAnswer(id, sent) {
+  const body = await answer(await sent);
   if (!body || body.state === undefined) throw new Error("the stop listener gave no state");
   return { ...body, id: Number.isInteger(body.session) ? body.session : id };
 }
@@ -118,19 +166,25 @@ function onKey(event) {
   }
 }
 
-// Press: returns the session as the API answers it (or throws).
-export async function press() {
+// Press: the stop leaves first (the prepared request), then the page says so. Returns
+// the session as the API answers it (or throws).
+export function press() {
   const id = target;
-  if (id === null) return null;
+  if (id === null) return Promise.resolve(null);
+  const req = prepare(id);
+  const sent = req.init ? fetch(req.url, req.init) : null;
+  return confirm(id, sent);
+}
+
+async function confirm(id, sent) {
   const b = button();
   b.classList.add("pressed");
   help().textContent = "Stopping…";
   try {
-    const url = estopUrls.get(id);
     let body = null;
-    if (url) {
+    if (sent) {
       try {
-        body = await pressListener(id, url);
+        body = await listenerAnswer(id, sent);
       } catch (e) {
         console.warn(`STOP: the e-stop listener did not confirm (${e.message}); trying the dashboard`);
       }
@@ -151,14 +205,23 @@ export async function press() {
 }
 
 function show(id) {
+  const again = target === id && warmTimer !== null;
   target = id;
   learnEstopUrl(id);
   bar().hidden = false;
   document.body.classList.add("has-estop");
+  if (!again) {
+    prepare(id);
+    warm();
+    clearInterval(warmTimer);
+    warmTimer = setInterval(warm, WARM_MS);
+  }
 }
 
 function hide() {
   target = null;
+  clearInterval(warmTimer);
+  warmTimer = null;
   bar().hidden = true;
   setLatched(false);
   document.body.classList.remove("has-estop");
@@ -242,10 +305,24 @@ export function watchFrame(frame) {
   watched = frame || null;
 }
 
+// STOP on the pointer's press; a click presses only when no pointer press came first.
+let pointerPressAt = -Infinity;
+
+function onPointerDown(event) {
+  if (event.button !== 0 || !event.isPrimary) return;
+  pointerPressAt = event.timeStamp;
+  press().catch(() => {});
+}
+
+function onClick(event) {
+  // the click of a pointer press already pressed (detail > 0: a pointer's click)
+  if (event.detail > 0 && event.timeStamp - pointerPressAt < 5000) return;
+  press().catch(() => {});
+}
+
 export function installEstop() {
-  button().addEventListener("click", () => {
-    press().catch(() => {});
-  });
+  button().addEventListener("pointerdown", onPointerDown);
+  button().addEventListener("click", onClick);
   document.addEventListener("keydown", onKey, true);
   window.addEventListener("message", onFrameMessage);
 }

@@ -24,21 +24,12 @@
 // - STOP itself goes to the runtime's listener (estop.js); Escape in the frame reaches
 //   STOP by postMessage (FRAME_HEAD's forwarder; estop.js checks event.source and the
 //   frame's origin).
-// Measured: `exorehab bench --only browser --json` (app/bench_browser.py: 10 rounds x 5
-// real mouse clicks on STOP, realtime session, the arm moving, headless shell with no
-// flags, software WebGL; click -> receipt at the runtime's e-stop listener), 2-core VM
-// shared with other engineers' work (load average 3.5 falling to 0.4 during the run):
-//   view_isolated (as served):          p50 14.7 / p99 136 / max 176 ms,
-//                                       page main thread worst gap 0.20 s (5 > 100 ms),
-//                                       frame out of process, arm shown
-//   view_in_process (header removed):   p50 12.3 / p99 76 / max 77 ms, but the main
-//                                       thread stalled up to 7.8 s (125 gaps > 100 ms):
-//                                       a click in such a stall waits it out
-//   no_view (/viser/ blocked):          p50 30.6 / p99 117 / max 145 ms, worst gap 0.24 s
-// So with the view isolated the page behaves as with no view at all; the p99 <= 100 ms
-// target was missed by the no-view baseline too on this loaded VM (host load, not the
-// view). Under load average ~8 (an earlier run, before the 30 fps cap): view_isolated
-// p99 193 ms, worst gap 1.6 s; view_in_process worst gap 18.5 s; no_view p99 123 ms.
+// Measured: `exorehab bench --only browser --json` (app/bench_browser.py); the figures,
+// with and without this view, and what else was changed for STOP (the page's plots
+// drawn a few at a time, STOP on pointerdown, the listener's connection kept open):
+// README, "STOP in the browser". Before the plots' change the page missed the 100 ms
+// target with or without the view (p99 136 ms with it, 117 ms without, load ~3.5):
+// the view was no longer the cause once isolated.
 //
 // URL contract (app/server/routers/viewer.py): POST .../view-token answers
 // {token, viewer_url}; the iframe is

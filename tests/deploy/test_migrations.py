@@ -17,6 +17,7 @@ import shutil
 from datetime import UTC, datetime
 from pathlib import Path
 
+import pytest
 from alembic import command
 from alembic.config import Config
 from alembic.script import ScriptDirectory
@@ -401,3 +402,46 @@ def test_the_walk_bites_on_rows_of_later_tables(tmp_path, database_factory):
 def test_a_table_copying_revision_keeps_sqlite_data(tmp_path, database_factory):
     cfg, revisions = _with_extra_revision(tmp_path, COPYING)
     assert walk(database_factory("sqlite"), cfg, revisions) == []
+
+
+def test_usernames_get_their_key_and_existing_tokens_their_version(backend, database_factory):
+    """Revision 0003 fills ``username_key`` from the names and starts every user at
+    token version 0 (tokens made before carry none, so everyone signs in again)."""
+    url = database_factory(backend)
+    migrate.upgrade(url, "0002")
+    _insert(url, SEED)
+    migrate.upgrade(url)
+    engine = make_engine(url)
+    try:
+        with make_sessionmaker(engine)() as s:
+            got = [
+                (u.username, u.username_key, u.token_version, u.last_seen_at)
+                for u in s.scalars(select(User).order_by(User.id))
+            ]
+    finally:
+        engine.dispose()
+    assert got == [("admin", "admin", 0, None), ("alice", "alice", 0, None)]
+
+
+def test_names_differing_only_by_case_refuse_the_upgrade_naming_them(backend, database_factory):
+    url = database_factory(backend)
+    migrate.upgrade(url, "0002")
+    rows = [
+        {**SEED["users"][0]},
+        {**SEED["users"][0], "id": 2, "username": "ADMIN"},
+        {**SEED["users"][0], "id": 3, "username": "Ｂｏｂ"},  # full width
+        {**SEED["users"][0], "id": 4, "username": "bob"},
+        {**SEED["users"][0], "id": 5, "username": "carol"},
+    ]
+    _insert(url, {"users": rows})
+    with pytest.raises(RuntimeError) as info:
+        migrate.upgrade(url)
+    message = str(info.value)
+    assert "'admin', 'ADMIN'; 'Ｂｏｂ', 'bob'" in message and "carol" not in message
+    assert "rename one of each group" in message and "Nothing was changed" in message
+    engine = make_engine(url)
+    try:
+        with engine.connect() as conn:
+            assert migrate.current(conn) == "0002"
+    finally:
+        engine.dispose()

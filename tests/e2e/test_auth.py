@@ -12,6 +12,7 @@ from __future__ import annotations
 import re
 from typing import Any
 
+import httpx
 import pytest
 
 from .conftest import Api, Tab, expect, login
@@ -121,10 +122,30 @@ def test_signing_out_returns_to_the_login_and_forgets_the_token(ui: Tab) -> None
     login(ui)
     assert page.evaluate(JWT_IN_STORAGE), "no bearer token kept in sessionStorage"
     assert page.evaluate("() => localStorage.length") == 0, "data left in localStorage"
+    token = page.evaluate("() => sessionStorage.getItem('exorehab.token')")
+    me = f"{ui.server.api}/users/me"
+    assert httpx.get(me, headers={"Authorization": f"Bearer {token}"}).status_code == 200
     page.get_by_role("button", name="Sign out", exact=True).click()
     expect(page).to_have_url(re.compile(r"#/login"))
     expect(page.get_by_label("Username", exact=True)).to_be_visible()
     assert not page.evaluate(JWT_IN_STORAGE), "the token outlived the sign-out"
+    # signed out on the server too: the token is refused, not only forgotten
+    r = httpx.get(me, headers={"Authorization": f"Bearer {token}"}, timeout=30)
+    assert r.status_code == 401, r.text
     ui.goto("#/patients")
     expect(page).to_have_url(re.compile(r"#/login"))
     expect(page.get_by_role("button", name="Sign out", exact=True)).to_be_hidden()
+
+
+def test_a_sign_out_elsewhere_sends_the_page_to_the_login_saying_why(ui: Tab, api: Api) -> None:
+    """Signing out on another device (here: the API) revokes this page's token too; its
+    next request answers 401 and the page shows the server's reason on the login."""
+    page = ui.page
+    login(ui)
+    assert api.post("/auth/logout").status_code == 204
+    ui.goto("#/history")
+    expect(page).to_have_url(re.compile(r"#/login"))
+    expect(page.get_by_role("alert")).to_have_text(
+        "Signed out (a sign-out, a password or role change): sign in again."
+    )
+    login(ui)  # and signing in again works

@@ -454,3 +454,86 @@ def test_the_realtime_capacity_setting(setting: str, cpus: set[int], cap: int) -
 def test_a_bad_realtime_capacity_is_refused_in_words(setting: str) -> None:
     with pytest.raises(ValueError, match="EXOREHAB_MAX_REALTIME_SESSIONS must be auto"):
         realtime_capacity(setting, {0, 1})
+
+
+# ------------------------------------------------- web watch: busy is not gone
+class FakeCpu:
+    """The dashboard server's CPU time [s], as ``process_cpu_seconds`` reads it."""
+
+    def __init__(self) -> None:
+        self.s = 1.0
+
+    def __call__(self) -> float:
+        return self.s
+
+
+@pytest.fixture
+def watched(tmp_path: Path):
+    clock, cpu = FakeClock(), FakeCpu()
+    s = Supervisor(
+        RuntimeConfig(address="unix:/x", key="k", data_dir=str(tmp_path)), now=clock, web_cpu=cpu
+    )
+    s.clock, s.cpu = clock, cpu  # type: ignore[attr-defined]
+    yield s
+    s.journal.close()
+
+
+def _tick(sup, seconds: float, cpu_per_s: float) -> list[str]:
+    """The watch thread's ticks (every 50 ms) for ``seconds``; the reasons it acted on."""
+    acted = []
+    for _ in range(round(seconds / 0.05)):
+        sup.clock.t += 0.05
+        sup.cpu.s += cpu_per_s * 0.05
+        why = sup.check_web()
+        if why is not None:
+            acted.append(why)
+    return acted
+
+
+def test_a_silent_web_side_that_still_computes_gets_the_grace_then_a_stop(watched) -> None:
+    moving = StubProc("running")
+    watched.sessions = {1: moving}
+    watched.web_connected(StubClient())
+    assert _tick(watched, 9.9, cpu_per_s=0.8) == []  # silent 9.9 s, but busy: no stop
+    assert moving.sent == []
+    acted = _tick(watched, 0.3, cpu_per_s=0.8)  # past 5 × 2 s
+    assert len(acted) == 1 and "did not answer for 10.0 s (busy)" in acted[0]
+    assert [c for c, _ in moving.sent] == ["protective_stop"]
+
+
+def test_a_silent_web_side_that_uses_no_cpu_is_stopped_after_the_timeout(watched) -> None:
+    moving = StubProc("running")
+    watched.sessions = {1: moving}
+    web = watched.web_connected(StubClient())
+    assert _tick(watched, 1.0, cpu_per_s=0.5) == []
+    web.feed()  # its last line; then it stops (SIGSTOP, a deadlock): no line, no CPU
+    acted = _tick(watched, 1.9, cpu_per_s=0.0)
+    assert acted == [] and moving.sent == []
+    acted = _tick(watched, 0.3, cpu_per_s=0.0)
+    assert len(acted) == 1 and acted[0].endswith("s") and "busy" not in acted[0]
+    assert "did not answer for 2.0" in acted[0] or "did not answer for 2.1" in acted[0]
+
+
+def test_a_busy_web_side_that_answers_again_is_watched_afresh(watched) -> None:
+    moving = StubProc("running")
+    watched.sessions = {1: moving}
+    web = watched.web_connected(StubClient())
+    assert _tick(watched, 6.0, cpu_per_s=0.9) == []
+    web.feed()
+    assert _tick(watched, 1.9, cpu_per_s=0.0) == []  # then it hangs: 2 s from its CPU
+    assert len(_tick(watched, 0.3, cpu_per_s=0.0)) == 1
+
+
+def test_the_cpu_time_of_a_process_is_read_from_proc() -> None:
+    import os
+
+    from app.runtime.supervisor import process_cpu_seconds
+
+    t0 = process_cpu_seconds(os.getpid())
+    assert t0 is not None and t0 > 0
+    x = 0
+    for i in range(3_000_000):  # some CPU work: the reading grows (ticks of 10 ms)
+        x += i
+    t1 = process_cpu_seconds(os.getpid())
+    assert t1 is not None and t1 > t0 and x > 0
+    assert process_cpu_seconds(None) is None and process_cpu_seconds(2**22 + 12345) is None

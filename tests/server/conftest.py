@@ -21,6 +21,7 @@ from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine
 from sqlalchemy.engine import make_url
+from starlette.websockets import WebSocketDisconnect
 
 from app.server import Settings, create_app
 from app.server.models import User
@@ -138,6 +139,24 @@ def patient_body(code: str = "P-001", **changes) -> dict:
     }
     body.update(changes)
     return body
+
+
+def new_session(client: TestClient, actor: Actor, exercises: list[dict] | None = None) -> int:
+    """A new (idle) passive session of a new patient of ``actor``'s, through the API."""
+    r = client.post("/api/v1/patients", json=patient_body(), headers=actor.headers)
+    assert r.status_code == 201, r.text
+    plan = exercises or [{"exercise_id": "elbow-flexion", "repetitions": 1, "speed": 1.0}]
+    body = {"patient_id": r.json()["id"], "mode": "passive", "exercises": plan}
+    r = client.post("/api/v1/sessions", json=body, headers=actor.headers)
+    assert r.status_code == 201, r.text
+    return int(r.json()["id"])
+
+
+def refused_code(client: TestClient, url: str) -> int:
+    """The close code of a WebSocket at ``url`` that the server closes before any data."""
+    with pytest.raises(WebSocketDisconnect) as info, client.websocket_connect(url) as ws:
+        ws.receive_bytes()
+    return int(info.value.code)
 
 
 def tolerant_settings(tmp_path, database_url: str, **changes) -> Settings:

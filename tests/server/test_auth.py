@@ -1,4 +1,5 @@
-"""Authentication and roles: tokens, their expiry, 401s, 403s, and the login audit."""
+"""Authentication and roles: tokens, their expiry, 401s, 403s, the login audit; revocation
+(one token version per user), the idle timeout and case-insensitive usernames."""
 
 from __future__ import annotations
 
@@ -6,12 +7,17 @@ from datetime import timedelta
 
 import jwt
 import pytest
+from fastapi.testclient import TestClient
 from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
+from starlette.websockets import WebSocketDisconnect
 
+from app.runtime.estop import authorise
+from app.server import Settings, create_app, security
 from app.server.models import AuditEntry, User, utcnow
 from app.server.security import create_access_token
 
-from .conftest import PASSWORD, add_user, login
+from .conftest import PASSWORD, add_user, login, new_session, refused_code
 
 TOKEN = "/api/v1/auth/token"
 ADMIN_ONLY = [
@@ -109,7 +115,7 @@ def test_admin_endpoints_are_403_for_therapists(client, team, method, path):
     assert r.status_code != 403  # the same call as an admin gets past the role check
 
 
-def test_a_demoted_admin_loses_admin_access_with_the_same_token(client, team, app):
+def test_a_demoted_admin_loses_admin_access_at_once(client, team, app):
     second = add_user(app, "root2", "admin")
     headers = login(client, "root2")
     assert client.get("/api/v1/audit", headers=headers).status_code == 200
@@ -117,7 +123,8 @@ def test_a_demoted_admin_loses_admin_access_with_the_same_token(client, team, ap
         f"/api/v1/users/{second}", json={"role": "therapist"}, headers=team.admin.headers
     )
     assert r.status_code == 200
-    assert client.get("/api/v1/audit", headers=headers).status_code == 403
+    assert client.get("/api/v1/audit", headers=headers).status_code == 401  # revoked
+    assert client.get("/api/v1/audit", headers=login(client, "root2")).status_code == 403
 
 
 def test_logins_are_audited_and_passwords_never_are(client, app):
@@ -141,3 +148,212 @@ def test_logins_are_audited_and_passwords_never_are(client, app):
     text = repr([(e.action, e.target, e.detail) for e in rows])
     for secret in (PASSWORD, "a wrong password!", "guessing a password"):
         assert secret not in text
+
+
+# -- revocation: one token version per user (security.revoke_tokens) ---------------------
+
+ME = "/api/v1/users/me"
+
+
+def _view_token(client, actor, sid: int) -> str:
+    r = client.post(f"/api/v1/sessions/{sid}/view-token", headers=actor.headers)
+    assert r.status_code == 200, r.text
+    return str(r.json()["token"])
+
+
+REVOKERS = {
+    "sign-out": lambda c, t, actor: c.post("/api/v1/auth/logout", headers=actor.headers),
+    "password reset": lambda c, t, actor: c.patch(
+        f"/api/v1/users/{actor.id}", json={"password": NEW_PASSWORD}, headers=t.admin.headers
+    ),
+    "password change": lambda c, t, actor: c.post(
+        f"{ME}/password",
+        json={"current_password": PASSWORD, "new_password": NEW_PASSWORD},
+        headers=actor.headers,
+    ),
+    "role change": lambda c, t, actor: c.patch(
+        f"/api/v1/users/{actor.id}", json={"role": "admin"}, headers=t.admin.headers
+    ),
+    "deactivation": lambda c, t, actor: c.patch(
+        f"/api/v1/users/{actor.id}", json={"active": False}, headers=t.admin.headers
+    ),
+}
+NEW_PASSWORD = "a fresh sentence nobody guesses"
+
+
+@pytest.mark.parametrize("how", list(REVOKERS))
+def test_every_earlier_token_is_refused_after(client, team, how):
+    """Login, view and WebSocket tokens alike (the regression: a reset left the old
+    token answering 200 on /users/me)."""
+    alice = team.alice
+    sid = new_session(client, alice)
+    view = _view_token(client, alice, sid)
+    login_token = alice.headers["Authorization"].split()[1]
+    assert client.get(ME, headers=alice.headers).status_code == 200
+    r = REVOKERS[how](client, team, alice)
+    assert r.status_code in (200, 204), r.text
+    r = client.get(ME, headers=alice.headers)
+    assert r.status_code == 401
+    if how != "deactivation":
+        assert r.json()["detail"] == (
+            "signed out (a sign-out, a password or role change): sign in again"
+        )
+    assert client.post(f"/api/v1/sessions/{sid}/start", headers=alice.headers).status_code == 401
+    stream = f"/api/v1/sessions/{sid}/stream?token={login_token}"
+    assert refused_code(client, stream) == 4401
+    assert refused_code(client, f"/api/v1/sessions/{sid}/viser?token={view}") == 4401
+    if how == "deactivation":
+        return
+    password = PASSWORD if how in ("sign-out", "role change") else NEW_PASSWORD
+    fresh = login(client, "alice", password)
+    assert client.get(ME, headers=fresh).status_code == 200
+    assert client.get(ME, headers=alice.headers).status_code == 401  # still refused
+
+
+def test_a_token_without_a_version_is_refused(client, app, settings):
+    """Tokens made before the token version existed (revision 0003) open nothing."""
+    uid = add_user(app, "carol", "therapist")
+    now = utcnow()
+    claims = {"sub": str(uid), "role": "therapist", "iat": now, "exp": now + timedelta(hours=1)}
+    old = jwt.encode(claims, settings.secret, algorithm="HS256")
+    assert client.get(ME, headers=_bearer(old)).status_code == 401
+
+
+def test_sign_out_is_audited_and_needs_a_valid_token(client, team, app):
+    assert client.post("/api/v1/auth/logout").status_code == 401
+    assert client.post("/api/v1/auth/logout", headers=team.bob.headers).status_code == 204
+    assert client.post("/api/v1/auth/logout", headers=team.bob.headers).status_code == 401
+    with app.state.sessionmaker() as s:
+        rows = s.scalars(select(AuditEntry).where(AuditEntry.action == "auth.logout")).all()
+    assert [(e.user_id, e.target) for e in rows] == [(team.bob.id, f"user:{team.bob.id}")]
+
+
+def test_the_estop_listener_takes_a_revoked_token_to_stop(client, team, settings):
+    """The documented choice (app.runtime.estop): the runtime has no database, and
+    stopping is always safe; starting goes through the API, which refuses the token."""
+    token = team.alice.headers["Authorization"].split()[1]
+    assert client.post("/api/v1/auth/logout", headers=team.alice.headers).status_code == 204
+    assert authorise(token, settings.secret, 12) == (team.alice.id, "alice")
+
+
+# -- the idle timeout (security.Activity, an injected clock) ----------------------------
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now = utcnow()
+
+    def __call__(self):
+        return self.now
+
+    def advance(self, **delta: float) -> None:
+        self.now += timedelta(**delta)
+
+
+@pytest.fixture
+def clock(app, settings) -> FakeClock:
+    fake = FakeClock()
+    app.state.activity = security.Activity(settings.idle_timeout_min, clock=fake)
+    return fake
+
+
+def _stored_last_seen(app, uid: int):
+    with app.state.sessionmaker() as s:
+        user = s.get(User, uid)
+        assert user is not None
+        return user.last_seen_at
+
+
+def test_idle_tokens_are_refused_and_stay_revoked(client, app, settings, clock):
+    assert settings.idle_timeout_min == 30  # the default
+    uid = add_user(app, "carol", "therapist")
+    headers = login(client, "carol")
+    for _ in range(6):  # two and a half hours, active every 25 minutes
+        clock.advance(minutes=25)
+        assert client.get(ME, headers=headers).status_code == 200
+    clock.advance(minutes=30, seconds=1)
+    r = client.get(ME, headers=headers)
+    assert r.status_code == 401
+    assert r.json()["detail"] == "signed out after 30 minutes without activity: sign in again"
+    fresh = login(client, "carol")
+    assert client.get(ME, headers=fresh).status_code == 200
+    assert client.get(ME, headers=headers).status_code == 401  # not revived by the sign-in
+    assert _stored_last_seen(app, uid) == clock.now
+
+
+def test_an_idle_sign_in_revokes_the_tokens_left_behind(client, app, clock):
+    add_user(app, "carol", "therapist")
+    left_behind = login(client, "carol")
+    clock.advance(minutes=45)
+    fresh = login(client, "carol")  # the left-behind token was never presented
+    assert client.get(ME, headers=fresh).status_code == 200
+    assert client.get(ME, headers=left_behind).status_code == 401
+
+
+def test_activity_is_written_at_most_once_a_minute(client, app, clock):
+    uid = add_user(app, "carol", "therapist")
+    headers = login(client, "carol")
+    signed_in = clock.now
+    for _ in range(5):
+        clock.advance(seconds=10)
+        assert client.get(ME, headers=headers).status_code == 200
+        assert _stored_last_seen(app, uid) == signed_in  # kept in memory only
+    clock.advance(seconds=10)
+    assert client.get(ME, headers=headers).status_code == 200
+    assert _stored_last_seen(app, uid) == clock.now  # 60 s on: written
+    # a restarted server (a fresh memory) still knows when the user was last seen
+    app.state.activity = security.Activity(30, clock=clock)
+    clock.advance(minutes=30, seconds=1)
+    assert client.get(ME, headers=headers).status_code == 401
+
+
+def test_the_idle_timeout_can_be_turned_off(tmp_path, database_url):
+    fake = FakeClock()
+    settings = Settings(data_dir=tmp_path / "d", database_url=database_url, idle_timeout_min=0)
+    app = create_app(settings)
+    app.state.activity = security.Activity(0, clock=fake)
+    with TestClient(app) as c:
+        add_user(app, "carol", "therapist")
+        headers = login(c, "carol")
+        fake.advance(hours=23)
+        assert c.get(ME, headers=headers).status_code == 200
+
+
+@pytest.mark.parametrize("how", ["sign-out", "idle"])
+def test_an_open_stream_closes_at_its_next_check(client, team, monkeypatch, clock, how):
+    """Closed at its next check (security.SOCKET_RECHECK_S; shortened here): the
+    stream keeps sending until then, and then closes with 4401."""
+    monkeypatch.setattr(security, "SOCKET_RECHECK_S", 0.05)
+    alice = team.alice
+    sid = new_session(client, alice)
+    token = alice.headers["Authorization"].split()[1]
+    with client.websocket_connect(f"/api/v1/sessions/{sid}/stream?token={token}") as ws:
+        assert "columns" in ws.receive_json()
+        for _ in range(5):  # the checks pass while the token is good
+            ws.receive_json()
+        if how == "sign-out":
+            assert client.post("/api/v1/auth/logout", headers=alice.headers).status_code == 204
+        else:
+            clock.advance(minutes=31)
+        with pytest.raises(WebSocketDisconnect) as info:
+            for _ in range(3_000):  # bounded: 30 messages a second (100 s) until the close
+                ws.receive_json()
+    assert info.value.code == 4401 and "signed out" in info.value.reason
+
+
+# -- usernames: one account whatever the case or width ---------------------------------
+
+
+@pytest.mark.parametrize("variant", ["CAROL", "Carol", "ｃａｒｏｌ", "ＣＡＲＯＬ"])
+def test_login_by_any_case_or_width_of_the_name(client, app, variant):
+    uid = add_user(app, "carol", "therapist")
+    r = client.post(TOKEN, data={"username": variant, "password": PASSWORD})
+    assert r.status_code == 200, r.text
+    me = client.get(ME, headers=_bearer(r.json()["access_token"])).json()
+    assert me["id"] == uid and me["username"] == "carol"
+
+
+def test_a_case_variant_of_a_name_is_the_same_account_in_the_database(client, app):
+    add_user(app, "carol", "therapist")
+    with pytest.raises(IntegrityError):
+        add_user(app, "CAROL", "therapist")

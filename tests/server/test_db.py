@@ -44,7 +44,7 @@ def test_migrations_go_up_down_and_up_again(database_url):
     assert _tables(database_url) == TABLES
     engine = make_engine(database_url)
     with engine.connect() as conn:
-        assert migrate.current(conn) == migrate.head() == "0002"
+        assert migrate.current(conn) == migrate.head() == "0004"
     engine.dispose()
 
 
@@ -72,8 +72,8 @@ def test_sqlite_runs_in_wal_mode_with_foreign_keys(tmp_path):
         conn.rollback()
         conn.execute(
             text(
-                "INSERT INTO users (username, password_hash, role, created_at) "
-                "VALUES ('u', 'h', 'admin', '2025-01-01 00:00:00')"
+                "INSERT INTO users (username, username_key, password_hash, role, created_at) "
+                "VALUES ('u', 'u', 'h', 'admin', '2025-01-01 00:00:00')"
             )
         )
         conn.commit()

@@ -267,9 +267,9 @@ BAD_JSON = [
         _waypoints((0, _pose()), (3, _pose(J2=-40)), (6, _pose())),
         ["waypoints[1]", "J2", "lower position limit", "-30"],
     ),
-    (  # J1 60° out and back in 1 s: far beyond 90°/s
+    (  # J1 60° out and back in 1 s: far beyond 90°/s (and the 72°/s a plan may reach)
         _waypoints((0, _pose()), (0.5, _pose(J1=60)), (1, _pose())),
-        ["J1 velocity", "exceeds 1.57 rad/s", "at t = "],
+        ["J1 shoulder horizontal", "would move at up to", "at most 72.0°/s", "t = "],
     ),
     (  # J4 ±20° in 0.5 s: 60°/s is fine, 480°/s² is over the 360°/s² cap
         _waypoints((0, _pose()), (0.5, _pose(J4=110)), (1, _pose())),

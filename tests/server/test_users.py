@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from .conftest import login
+import pytest
+
+from .conftest import PASSWORD, login
 
 USERS = "/api/v1/users"
 
@@ -53,8 +55,8 @@ def test_role_and_active_changes_are_applied_and_audited(client, team):
     assert r.status_code == 200 and r.json()["active"] is False
     audit = client.get("/api/v1/audit?action=user.update", headers=team.admin.headers).json()
     assert [e["detail"] for e in audit["items"]] == [
-        {"active": [True, False]},
-        {"role": ["therapist", "admin"]},
+        {"active": [True, False], "tokens": "revoked"},
+        {"role": ["therapist", "admin"], "tokens": "revoked"},
     ]
 
 
@@ -65,9 +67,10 @@ def test_an_admin_cannot_remove_themself_or_the_last_admin(client, team):
         assert r.status_code == 409 and "yourself" in r.json()["detail"]
     # with a second admin, the first may be removed by the second, but not the other way
     client.patch(f"{USERS}/{team.bob.id}", json={"role": "admin"}, headers=team.admin.headers)
-    r = client.patch(me, json={"active": False}, headers=team.bob.headers)
+    bob = login(client, "bob")  # the promotion revoked bob's earlier tokens
+    r = client.patch(me, json={"active": False}, headers=bob)
     assert r.status_code == 200
-    r = client.patch(f"{USERS}/{team.bob.id}", json={"active": False}, headers=team.bob.headers)
+    r = client.patch(f"{USERS}/{team.bob.id}", json={"active": False}, headers=bob)
     assert r.status_code == 409
 
 
@@ -87,3 +90,79 @@ def test_unknown_user_ids_are_404_and_absurd_ones_422(client, team):
     assert client.get(f"{USERS}/4242", headers=team.admin.headers).status_code == 404
     assert client.get(f"{USERS}/{2**40}", headers=team.admin.headers).status_code == 422
     assert client.get(f"{USERS}/abc", headers=team.admin.headers).status_code == 422
+
+
+def test_a_name_differing_only_by_case_is_taken(client, team):
+    for name in ("ALICE", "Alice", "aLiCe"):
+        r = client.post(
+            USERS, json={"username": name, "password": PASSWORD}, headers=team.admin.headers
+        )
+        assert r.status_code == 409, name
+        assert r.json()["detail"] == f"username {name!r} is taken (names ignore case)"
+    total = client.get(USERS, headers=team.admin.headers).json()["total"]
+    assert total == 3
+
+
+GUESSABLE = [
+    ("aaaaaaaaaaaa", "repeats"),  # long enough, but one character
+    ("password1234", "very common password"),
+    ("qwertyuiop12", "commonly used password"),
+    ("dorakowalska1", "common pattern"),  # the username and a digit
+]
+
+
+@pytest.mark.parametrize(("password", "why"), GUESSABLE)
+def test_guessable_passwords_are_422_saying_what_to_do(client, team, password, why):
+    """At creation, at an admin's reset and at one's own change alike."""
+    attempts = [
+        ("post", USERS, {"username": "dorakowalska", "password": password}, "password"),
+        ("patch", f"{USERS}/{team.alice.id}", {"password": password}, "password"),
+    ]
+    for method, url, body, field in attempts:
+        if "dorakowalska" in password and method == "patch":
+            continue  # alice's name is not in it
+        r = client.request(method, url, json=body, headers=team.admin.headers)
+        assert r.status_code == 422, (method, r.text)
+        [err] = r.json()["detail"]
+        assert err["loc"] == ["body", field]
+        assert err["msg"].startswith("password is too easy to guess (")
+        assert why in err["msg"] and "four or more unrelated words" in err["msg"]
+    if "dorakowalska" not in password:
+        body = {"current_password": PASSWORD, "new_password": password}
+        r = client.post(f"{USERS}/me/password", json=body, headers=team.bob.headers)
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "new_password"]
+    assert client.get(f"{USERS}/me", headers=team.alice.headers).status_code == 200  # unchanged
+
+
+def test_a_name_based_password_is_guessable_for_its_user_only(client, team):
+    body = {"username": "dorakowalska", "password": "dorakowalska1"}
+    assert client.post(USERS, json=body, headers=team.admin.headers).status_code == 422
+    body = {"username": "erin", "password": "dorakowalska1"}
+    assert client.post(USERS, json=body, headers=team.admin.headers).status_code == 201
+
+
+def test_one_changes_their_own_password(client, team, app):
+    bob = team.bob
+    url = f"{USERS}/me/password"
+    wrong = {"current_password": "not bob's password at all", "new_password": "a fresh one"}
+    r = client.post(url, json=wrong, headers=bob.headers)
+    assert r.status_code == 403 and r.json()["detail"] == "the current password is wrong"
+    new = "violet kettles hum at dusk"
+    r = client.post(
+        url, json={"current_password": PASSWORD, "new_password": new}, headers=bob.headers
+    )
+    assert r.status_code == 200, r.text
+    mine = {"Authorization": f"Bearer {r.json()['access_token']}"}
+    assert client.get(f"{USERS}/me", headers=mine).status_code == 200  # this device stays in
+    assert client.get(f"{USERS}/me", headers=bob.headers).status_code == 401  # others are out
+    login(client, "bob", new)
+    actions = [
+        (e["action"], e["detail"])
+        for e in client.get("/api/v1/audit", headers=team.admin.headers).json()["items"]
+        if e["action"].startswith("user.password")
+    ]
+    assert sorted(actions) == [
+        ("user.password", {"tokens": "revoked"}),
+        ("user.password_failed", None),
+    ]
+    assert PASSWORD not in repr(actions) and new not in repr(actions)

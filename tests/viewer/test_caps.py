@@ -54,14 +54,14 @@ def _token(actor) -> str:
 def _open(stack: ExitStack, host: str, exercise: str, actor) -> None:
     """Open the exercise's view and keep it open (a first frame came through)."""
     url = f"ws://{host}/api/v1/exercises/{exercise}/viser?token={_token(actor)}"
-    ws = stack.enter_context(wsc.connect(url, subprotocols=[subprotocol()], open_timeout=20))
-    assert isinstance(ws.recv(timeout=20), bytes)
+    ws = stack.enter_context(wsc.connect(url, subprotocols=[subprotocol()], open_timeout=60))
+    assert isinstance(ws.recv(timeout=60), bytes)
 
 
 def _refused(host: str, exercise: str, actor) -> tuple[int, str]:
     url = f"ws://{host}/api/v1/exercises/{exercise}/viser?token={_token(actor)}"
     with (
-        wsc.connect(url, subprotocols=[subprotocol()], open_timeout=20) as ws,
+        wsc.connect(url, subprotocols=[subprotocol()], open_timeout=60) as ws,
         pytest.raises(ConnectionClosed) as info,
     ):
         ws.recv(timeout=20)
@@ -98,12 +98,12 @@ def test_one_user_cannot_use_up_everyones_views(served, team) -> None:
         code, reason = _refused(host, d, team.admin)
         assert code == TOO_MANY and "on this server (at most 3)" in reason
         _open(stack, host, a, team.bob)  # joining a view that exists is never refused
-        assert len(hub.views) == 3 and hub.held_by(alice) == 2 and hub.held_by(bob) == 2
+        assert len(hub.views()) == 3 and hub.held_by(alice) == 2 and hub.held_by(bob) == 2
     # everyone left: the views idle (not yet reaped), each counted for its last watcher;
     # alice paging on to another preview stops her own unwatched one to make room
-    _wait(lambda: all(not v.watchers for v in hub.views.values()))
+    _wait(lambda: all(not v["watchers"] for v in hub.views().values()))
     with ExitStack() as stack:
         _open(stack, host, d, team.alice)
-        assert len(hub.views) == 3 and hub.held_by(alice) <= 2
-        assert f"exercise-{d}" in hub.views
+        assert len(hub.views()) == 3 and hub.held_by(alice) <= 2
+        assert f"exercise-{d}" in hub.views()
     http.close()

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import websockets.exceptions
 import websockets.sync.client as wsc
 from starlette.websockets import WebSocketDisconnect
 
@@ -56,7 +57,7 @@ def test_the_session_relay_refuses_before_any_data(request, where, client, team)
     assert _refused(ws, base + "?token=garbage") == 4401
     assert _refused(ws, f"{base}?token={_token(team.bob)}") == 4404  # alice's session
     assert _refused(ws, f"/api/v1/sessions/999/viser?token={_token(team.alice)}") == 4404
-    assert client.app.state.viewer.views == {}  # nothing was started for them
+    assert client.app.state.viewer.views() == {}  # nothing was started for them
 
 
 def test_the_exercise_relay_refuses_strangers_and_others_custom_exercises(
@@ -71,12 +72,12 @@ def test_the_exercise_relay_refuses_strangers_and_others_custom_exercises(
     assert _refused(viewer, f"/api/v1/exercises/no-such/viser?token={_token(team.bob)}") == 4404
 
 
-def _collect(url: str, want: Any, timeout: float = 20.0, max_frames: int = 400) -> list[dict]:
+def _collect(url: str, want: Any, timeout: float = 60.0, max_frames: int = 400) -> list[dict]:
     """Messages relayed from ``url`` until ``want(messages)`` holds (bounded in frames
     and time)."""
     got: list[dict] = []
     deadline = time.monotonic() + timeout
-    with wsc.connect(url, subprotocols=[subprotocol()], max_size=2**26, open_timeout=10) as ws:
+    with wsc.connect(url, subprotocols=[subprotocol()], max_size=2**26, open_timeout=60) as ws:
         assert ws.subprotocol == subprotocol()  # viser's answer, passed through
         for _ in range(max_frames):
             left = deadline - time.monotonic()
@@ -176,16 +177,22 @@ def test_websocket_handshake_lines_never_log_the_token(capsys) -> None:
     assert "SECRET" not in err
 
 
-def test_views_are_torn_down_when_nobody_watches(client) -> None:
-    hub = client.app.state.viewer
+def test_views_are_torn_down_when_nobody_watches() -> None:
+    """The hub (in the viewer process; here in-process, with an injected clock)."""
+    from app.viewer.hub import ViewerHub
+
+    hub = ViewerHub(None)
     t = np.linspace(0.0, 2.0, 11)
     q = np.zeros((11, 7)) + np.radians([0, 10, 0, 45, 0, 0, 0])
-    view = hub.exercise_view("elbow-flexion", t, q)
-    assert hub.exercise_view("elbow-flexion", t, q) is view  # reused, not duplicated
-    assert view.port > 0 and view.server.get_host() == "127.0.0.1"
-    assert hub.reap(now=time.monotonic()) == []
-    assert hub.reap(now=time.monotonic() + hub.idle_s + 1) == ["exercise-elbow-flexion"]
-    assert hub.views == {}
+    try:
+        view = hub.exercise_view("elbow-flexion", t, q)
+        assert hub.exercise_view("elbow-flexion", t, q) is view  # reused, not duplicated
+        assert view.port > 0 and view.server.get_host() == "127.0.0.1"
+        assert hub.reap(now=time.monotonic()) == []
+        assert hub.reap(now=time.monotonic() + hub.idle_s + 1) == ["exercise-elbow-flexion"]
+        assert hub.views == {}
+    finally:
+        hub.stop()
 
 
 def _view_token(client, actor, what: str) -> str:
@@ -219,7 +226,7 @@ def test_a_view_token_opens_its_own_view_and_nothing_else(client, viewer, team) 
     assert _refused(viewer, f"/api/v1/exercises/elbow-flexion/viser?token={view}") == 4401
     ex_view = _view_token(client, team.alice, "exercises/elbow-flexion")
     assert _refused(viewer, f"/api/v1/sessions/{sid}/viser?token={ex_view}") == 4401
-    assert client.app.state.viewer.views == {}  # nothing was started for them
+    assert client.app.state.viewer.views() == {}  # nothing was started for them
 
 
 def test_a_view_token_is_relayed_to_its_view(client, live, team) -> None:
@@ -227,3 +234,21 @@ def test_a_view_token_is_relayed_to_its_view(client, live, team) -> None:
     url = f"ws://{live}/api/v1/exercises/elbow-flexion/viser?token={view}"
     msgs = _collect(url, lambda ms: "/arm/sphere" in _names(ms))
     assert "/arm/sphere" in _names(msgs)
+
+
+def test_an_open_relay_closes_once_its_token_is_revoked(client, live, team, monkeypatch) -> None:
+    """Signing out closes the 3D view at its next token check (security.guard_socket,
+    shortened here) with 4401; until then the view is relayed."""
+    from app.server import security
+
+    monkeypatch.setattr(security, "SOCKET_RECHECK_S", 0.1)
+    url = f"ws://{live}/api/v1/exercises/elbow-flexion/viser?token={_token(team.alice)}"
+    with wsc.connect(url, subprotocols=[subprotocol()], max_size=2**26, open_timeout=60) as ws:
+        assert isinstance(ws.recv(timeout=60), bytes)  # relayed
+        r = client.post("/api/v1/auth/logout", headers=team.alice.headers)
+        assert r.status_code == 204
+        deadline = time.monotonic() + 60  # a bound for a failing run, not a window
+        with pytest.raises(websockets.exceptions.ConnectionClosed) as info:
+            while time.monotonic() < deadline:
+                ws.recv(timeout=max(0.1, deadline - time.monotonic()))
+    assert info.value.rcvd is not None and info.value.rcvd.code == 4401

@@ -20,7 +20,7 @@ from __future__ import annotations
 import logging
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Request
+from fastapi import APIRouter, Depends, HTTPException, Request, Response
 from fastapi.security import OAuth2PasswordRequestForm
 from sqlalchemy import select
 
@@ -30,12 +30,15 @@ from ..ratelimit import LoginLimiter, Throttled
 from ..schemas import Token, clean_text
 from ..security import (
     MAX_PASSWORD_LENGTH,
+    CurrentUser,
     SessionDep,
     SettingsDep,
+    activity,
     create_access_token,
     hash_password,
     needs_rehash,
     normalise_username,
+    revoke_tokens,
     verify_password,
 )
 
@@ -94,8 +97,9 @@ def login(
         raise _too_many(throttled)
     name = _printable(form.username)
     user = None
-    if name == form.username and len(form.username) <= 64:
-        user = session.scalars(select(User).where(User.username == form.username)).first()
+    if name == form.username and len(form.username) <= 64 and len(account) <= 64:
+        # any case or width of the name: the key is unique (models.normalise_username)
+        user = session.scalars(select(User).where(User.username_key == account)).first()
     password_ok = len(form.password) <= MAX_PASSWORD_LENGTH and verify_password(
         user.password_hash if user else None, form.password
     )
@@ -144,6 +148,25 @@ def login(
     limiter.succeeded(account, address)
     if needs_rehash(user.password_hash):
         user.password_hash = hash_password(form.password)
+    act = activity(request.app)
+    if act.idle(user):  # the tokens an idle sign-in left behind stay refused
+        revoke_tokens(user)
+    act.seen(user, session)
     audit.record(session, user, "auth.login", f"user:{user.id}")
     session.commit()
     return Token(access_token=create_access_token(user, settings))
+
+
+@router.post(
+    "/logout",
+    status_code=204,
+    responses={401: {"description": "the token was already refused (nothing to do)"}},
+)
+def logout(user: CurrentUser, session: SessionDep) -> Response:
+    """Sign out: every token made for this user so far (login, 3D view, streams) is
+    refused from now on, on every device (``security.revoke_tokens``). The runtime's
+    e-stop listener, which has no database, still takes them to STOP until they expire."""
+    revoke_tokens(user)
+    audit.record(session, user, "auth.logout", f"user:{user.id}")
+    session.commit()
+    return Response(status_code=204)

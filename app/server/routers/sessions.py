@@ -51,7 +51,7 @@ from .. import exercises as ex
 from ..broadcast import Broadcasts, Read, Row, pump
 from ..models import Patient, TherapySession, User
 from ..schemas import MAX_ID, Id, IdPath, Page
-from ..security import CurrentUser, SessionDep, token_user
+from ..security import CurrentUser, SessionDep, guard_socket, token_user
 
 router = APIRouter(prefix="/sessions", tags=["sessions"])
 
@@ -444,7 +444,7 @@ async def refuse_socket(websocket: WebSocket, code: int, reason: str) -> None:
 def _socket_session(app: Any, session_id: int, token: str, view: bool) -> tuple[int, Any]:
     with app.state.sessionmaker() as db:
         view_of = f"sessions/{session_id}" if view else None
-        user = token_user(token, app.state.settings, db, view_of=view_of)
+        user = token_user(token, app.state.settings, db, view_of=view_of, app=app)
         if user is None:
             return 4401, None
         row = db.get(TherapySession, session_id) if 1 <= session_id <= MAX_ID else None
@@ -483,7 +483,8 @@ async def stream(websocket: WebSocket, session_id: int, token: str = "") -> None
     the socket with code 4401 / 4404 before any data (:func:`socket_session`). One
     stream more than ``EXOREHAB_MAX_STREAMS_PER_USER`` for this user, or than
     ``EXOREHAB_MAX_STREAMS`` in all, closes with 4429 and the reason in words
-    (``app.state.streams``, :class:`app.server.limits.Slots`).
+    (``app.state.streams``, :class:`app.server.limits.Slots`). An open stream whose
+    token is revoked or idle closes with 4401 (``security.guard_socket``: within 5 s).
     """
     from ...runtime.telemetry import frame_columns
     from ..limits import TOO_MANY
@@ -503,7 +504,8 @@ async def stream(websocket: WebSocket, session_id: int, token: str = "") -> None
         await refuse_socket(websocket, TOO_MANY, refused)
         return
     try:
-        await _stream(websocket, app.state.runtime, session_id, frame_columns(7))
+        work = _stream(websocket, app.state.runtime, session_id, frame_columns(7))
+        await guard_socket(websocket, token, None, work)
     finally:
         slots.give_back(user)
 

@@ -1,7 +1,17 @@
-"""``/users``: accounts, managed by admins. ``GET /users/me`` is for everyone.
+"""``/users``: accounts, managed by admins. ``GET /users/me`` and
+``POST /users/me/password`` are for everyone.
 
 Users are never deleted (the audit refers to them): they are deactivated. An admin
 cannot deactivate or demote themself, and the last active admin cannot be removed.
+
+- Usernames are one account whatever their case or width (``models.normalise_username``,
+  unique in the database): ``ADMIN`` beside ``admin`` is 409.
+- Passwords follow ``security.check_password_policy`` (length, and not easy to guess,
+  the username counting as guessable): 422 on ``password`` saying what to do. It
+  applies to a new user, an admin's reset (``PATCH``) and one's own change.
+- A password reset or change, a role change and a deactivation revoke every token of
+  that user (``security.revoke_tokens``); the audit entry says ``"tokens": "revoked"``.
+  Changing one's own password answers a new token, so only the other devices sign out.
 """
 
 from __future__ import annotations
@@ -9,12 +19,35 @@ from __future__ import annotations
 from typing import Any
 
 from fastapi import APIRouter, HTTPException
+from pydantic import BaseModel, ConfigDict
 from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
 
 from .. import audit
-from ..models import User
-from ..schemas import IdPath, LimitQuery, OffsetQuery, Page, UserCreate, UserPublic, UserUpdate
-from ..security import AdminUser, CurrentUser, SessionDep, check_password_policy, hash_password
+from ..models import User, normalise_username
+from ..schemas import (
+    IdPath,
+    LimitQuery,
+    OffsetQuery,
+    Page,
+    Password,
+    Token,
+    UserCreate,
+    UserPublic,
+    UserUpdate,
+)
+from ..security import (
+    MAX_PASSWORD_LENGTH,
+    AdminUser,
+    CurrentUser,
+    SessionDep,
+    SettingsDep,
+    check_password_policy,
+    create_access_token,
+    hash_password,
+    revoke_tokens,
+    verify_password,
+)
 from ..validation import InputInvalid
 
 router = APIRouter(prefix="/users", tags=["users"])
@@ -22,11 +55,11 @@ router = APIRouter(prefix="/users", tags=["users"])
 NOT_FOUND: dict[int | str, dict[str, Any]] = {404: {"description": "no such user"}}
 
 
-def _password_ok(password: str) -> None:
+def _password_ok(password: str, username: str, field: str = "password") -> None:
     try:
-        check_password_policy(password)
+        check_password_policy(password, [username])
     except ValueError as e:
-        raise InputInvalid.one("password", str(e)) from None
+        raise InputInvalid.one(field, str(e)) from None
 
 
 @router.get("/me")
@@ -47,12 +80,18 @@ def list_users(
 
 @router.post("", status_code=201, responses={409: {"description": "username taken"}})
 def create_user(body: UserCreate, admin: AdminUser, session: SessionDep) -> UserPublic:
-    _password_ok(body.password)
-    if session.scalars(select(User.id).where(User.username == body.username)).first():
-        raise HTTPException(409, f"username {body.username!r} is taken")
+    _password_ok(body.password, body.username)
+    taken = HTTPException(409, f"username {body.username!r} is taken (names ignore case)")
+    key = normalise_username(body.username)
+    if session.scalars(select(User.id).where(User.username_key == key)).first():
+        raise taken
     user = User(username=body.username, password_hash=hash_password(body.password), role=body.role)
     session.add(user)
-    session.flush()
+    try:
+        session.flush()
+    except IntegrityError:  # the same name created at the same moment
+        session.rollback()
+        raise taken from None
     audit.record(session, admin, "user.create", f"user:{user.id}", {"role": user.role})
     session.commit()
     return UserPublic.model_validate(user)
@@ -80,7 +119,7 @@ def update_user(
         if (admins or 0) <= 1:
             raise HTTPException(409, "this is the last active admin")
     if body.password is not None:
-        _password_ok(body.password)
+        _password_ok(body.password, user.username)
         user.password_hash = hash_password(body.password)
     changes: dict[str, object] = {}
     if body.role is not None and body.role != user.role:
@@ -91,10 +130,43 @@ def update_user(
         user.active = body.active
     if body.password is not None:
         changes["password"] = "changed"
+    if {"password", "role"} & changes.keys() or changes.get("active") == [True, False]:
+        revoke_tokens(user)  # every earlier token of this user is refused from now on
+        changes["tokens"] = "revoked"
     if changes:
         audit.record(session, admin, "user.update", f"user:{user.id}", changes)
     session.commit()
     return UserPublic.model_validate(user)
+
+
+class PasswordChange(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    current_password: Password
+    new_password: Password
+
+
+@router.post(
+    "/me/password",
+    responses={403: {"description": "the current password is wrong"}},
+)
+def change_my_password(
+    body: PasswordChange, user: CurrentUser, session: SessionDep, settings: SettingsDep
+) -> Token:
+    """Change one's own password (the current one is asked again). Every earlier token
+    of the user is revoked; the answer is a new token for this device."""
+    if len(body.current_password) > MAX_PASSWORD_LENGTH or not verify_password(
+        user.password_hash, body.current_password
+    ):
+        audit.record(session, user, "user.password_failed", f"user:{user.id}")
+        session.commit()
+        raise HTTPException(403, "the current password is wrong")
+    _password_ok(body.new_password, user.username, "new_password")
+    user.password_hash = hash_password(body.new_password)
+    revoke_tokens(user)
+    audit.record(session, user, "user.password", f"user:{user.id}", {"tokens": "revoked"})
+    session.commit()
+    return Token(access_token=create_access_token(user, settings))
 
 
 def _get(session: SessionDep, user_id: int) -> User:

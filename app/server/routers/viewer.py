@@ -1,6 +1,8 @@
 """The 3D views' routes (issue 10: the viewer's WebSocket relay lives with the routers):
-viser's page at ``/viser/`` and WebSocket relays to the hub's local viser servers
-(``app.viewer.hub``), behind the dashboard's login.
+viser's page at ``/viser/`` and WebSocket relays to the viser servers of the viewer
+process (``app.viewer.process``, reached through ``app.state.viewer``, an
+``app.viewer.remote.ViewerProcess``), behind the dashboard's login. This module imports
+no viser: the web process only authorises and relays bytes.
 
 **Where they are served.** The browser reaches the 3D view on an origin of its own, the
 viewer listener (``app.viewer.listener``, ``EXOREHAB_VIEWER_PORT``), whose app
@@ -39,10 +41,13 @@ token is reusable until it expires (as long as a login).
 
 **Authorisation** is the stream's: ``socket_session`` (4401 without a valid token,
 4404 for another therapist's session, before any data); an exercise the user may not
-see is 4404 too. Then the view is made (or reused) by ``app.state.viewer`` and the
-socket is relayed, frame for frame (viser's frames are binary), both ways, with the
-``viser-v<version>`` subprotocol the browser offered passed through and the one the
-viser server chose answered. A view that cannot start closes with 1011.
+see is 4404 too. Then the viewer process makes the view (or joins the one that
+exists) and the socket is relayed to its viser server (127.0.0.1), frame for frame
+(viser's frames are binary), both ways, with the ``viser-v<version>`` subprotocol the
+browser offered passed through and the one the viser server chose answered. A cap on
+views closes with 4429, a view that cannot start with 1011, and a view whose process
+ended (killed, crashed) with 1011 and ``app.viewer.remote.LOST_REASON`` (the web server
+starts a new viewer process at once; viser's client reconnects by itself).
 
 **Why the ``websockets`` library** for the upstream side: it is already installed (it
 is viser's own server and uvicorn's WebSocket backend), it is asyncio-native, so the
@@ -57,6 +62,7 @@ import asyncio
 import contextlib
 import dataclasses
 import logging
+from collections.abc import Callable
 from typing import Any
 
 import jwt
@@ -70,7 +76,8 @@ from websockets.asyncio.client import ClientConnection, connect
 from websockets.typing import Subprotocol
 
 from ...viewer.client import client_html, script_hashes
-from ...viewer.hub import SessionSetup, View, ViewerBusy, ViewerError, ViewerHub
+from ...viewer.common import SessionSetup, ViewerBusy, ViewerError
+from ...viewer.remote import LOST_REASON, Handle, ViewerProcess
 from .. import exercises as ex
 from ..headers import ViewerHeadersMiddleware, dashboard_origins, host_header, viewer_origin
 from ..limits import TOO_MANY
@@ -81,6 +88,7 @@ from ..security import (
     SettingsDep,
     create_view_token,
     decode_token,
+    guard_socket,
     token_user,
 )
 from ..settings import Settings
@@ -117,14 +125,18 @@ def viser_page_slash() -> Response:
     return RedirectResponse("/viser/", status_code=308)
 
 
-def _hub(websocket: WebSocket | Request) -> ViewerHub | None:
+def _hub(websocket: WebSocket | Request) -> ViewerProcess | None:
     hub = getattr(websocket.app.state, "viewer", None)
-    return hub if isinstance(hub, ViewerHub) else None
+    return hub if isinstance(hub, ViewerProcess) else None
 
 
-async def relay(websocket: WebSocket, port: int) -> None:
+async def relay(
+    websocket: WebSocket, port: int, why_ended: Callable[[], str | None] | None = None
+) -> None:
     """Relay ``websocket`` (not yet accepted) to the viser server on 127.0.0.1:``port``
-    until either side closes."""
+    until either side closes. ``why_ended()`` (blocking: run in a thread), asked when
+    the browser is still there: a reason to close with 1011 (the view's process
+    ended), or ``None`` (1000, the view ended)."""
     offered = list(websocket.scope.get("subprotocols") or [])
     try:
         upstream = await connect(
@@ -143,15 +155,19 @@ async def relay(websocket: WebSocket, port: int) -> None:
         await websocket.accept(subprotocol=upstream.subprotocol)
         down = asyncio.create_task(_to_browser(upstream, websocket))
         up = asyncio.create_task(_to_viser(websocket, upstream))
-        _done, pending = await asyncio.wait({down, up}, return_when=asyncio.FIRST_COMPLETED)
-        for task in pending:
-            task.cancel()
-        for task in pending:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await task
+        try:
+            await asyncio.wait({down, up}, return_when=asyncio.FIRST_COMPLETED)
+        finally:  # also when the relay itself is cancelled (a revoked token: guard_socket)
+            for task in (down, up):
+                task.cancel()
+            for task in (down, up):
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await task
     if websocket.client_state == WebSocketState.CONNECTED:
+        why = await run_in_threadpool(why_ended) if why_ended is not None else None
+        code, reason = (1000, "the 3D view ended") if why is None else (1011, why)
         with contextlib.suppress(RuntimeError, WebSocketDisconnect):
-            await websocket.close(code=1000, reason="the 3D view ended")
+            await websocket.close(code=code, reason=reason)
 
 
 async def _to_browser(upstream: ClientConnection, websocket: WebSocket) -> None:
@@ -175,9 +191,9 @@ async def _to_viser(websocket: WebSocket, upstream: ClientConnection) -> None:
                 await upstream.send(message["text"])
 
 
-async def _open(websocket: WebSocket, make: Any, *args: Any) -> View | None:
+async def _open(websocket: WebSocket, make: Any, *args: Any) -> Handle | None:
     try:
-        view: View = await run_in_threadpool(make, *args)
+        view: Handle = await run_in_threadpool(make, *args)
     except ViewerBusy as exc:  # a cap on views (app.viewer.hub): a reason in words
         await refuse_socket(websocket, TOO_MANY, str(exc)[:120])
         return None
@@ -187,12 +203,12 @@ async def _open(websocket: WebSocket, make: Any, *args: Any) -> View | None:
     return view
 
 
-async def _watch(websocket: WebSocket, hub: ViewerHub, view: View, user: Any) -> None:
-    """Relay ``websocket`` to ``view``; ``user`` holds the view until it ends."""
+async def _watch(websocket: WebSocket, hub: ViewerProcess, view: Handle) -> None:
+    """Relay ``websocket`` to ``view``; its user holds the view until the relay ends."""
     try:
-        await relay(websocket, view.port)
+        await relay(websocket, view.port, lambda: LOST_REASON if hub.lost(view, True) else None)
     finally:
-        hub.release(view, user)
+        await run_in_threadpool(hub.release, view)
 
 
 def _subject(websocket: WebSocket, token: str) -> str | None:
@@ -223,13 +239,15 @@ async def session_viser(websocket: WebSocket, session_id: int, token: str = "") 
     )
     user = _subject(websocket, token)
     view = await _open(websocket, hub.session_view, row.id, setup, user)
-    if view is not None:
-        await _watch(websocket, hub, view, user)
+    if view is not None:  # closed with 4401 within 5 s of the token's revocation
+        work = _watch(websocket, hub, view)
+        await guard_socket(websocket, token, f"sessions/{row.id}", work)
 
 
 def _exercise_preview(app: Any, exercise_id: str, token: str) -> tuple[int, Any]:
     with app.state.sessionmaker() as db:
-        user = token_user(token, app.state.settings, db, view_of=f"exercises/{exercise_id}")
+        view_of = f"exercises/{exercise_id}"
+        user = token_user(token, app.state.settings, db, view_of=view_of, app=app)
         if user is None:
             return 4401, None
         entry = ex.find(db, user, exercise_id) if len(exercise_id) <= 64 else None
@@ -261,9 +279,13 @@ def viewer_url(request: Request) -> str:
 
 
 def _view_token(
-    user: User, settings: Settings, target: str, request: Request, hub: ViewerHub | None = None
+    user: User,
+    settings: Settings,
+    target: str,
+    request: Request,
+    hub: ViewerProcess | None = None,
 ) -> ViewToken:
-    """429 when a cap on views would refuse this one now (``ViewerHub.refusal``)."""
+    """429 when a cap on views would refuse this one now (``ViewerProcess.refusal``)."""
     why = hub.refusal(target.replace("s/", "-", 1), str(user.id)) if hub is not None else None
     if why is not None:
         raise HTTPException(429, why)
@@ -308,7 +330,8 @@ async def exercise_viser(websocket: WebSocket, exercise_id: str, token: str = ""
     user = _subject(websocket, token)
     view = await _open(websocket, hub.exercise_view, exercise_id, preview.t, preview.q, user)
     if view is not None:
-        await _watch(websocket, hub, view, user)
+        work = _watch(websocket, hub, view)
+        await guard_socket(websocket, token, f"exercises/{exercise_id}", work)
 
 
 def _ancestors(state: Any) -> Any:

@@ -24,6 +24,8 @@ import { mount3d } from "../view3d.js";
 
 const WINDOW_S = 10;
 const CAPACITY = 1500; // frames kept: 15 s at the stream's 100 Hz
+const PLOT_HZ = 15; // [1/s] redraw cycles of the live plots (at most)
+const PLOTS_PER_FRAME = 2; // plots redrawn in one animation frame (of 8)
 const N = 7;
 const ACTIONS = {
   start: ["idle", "armed"],
@@ -206,7 +208,13 @@ export async function render(main, params) {
   let cols = defaultColumns();
   // Frames come from the server in bursts (~10 a second); they are released to the
   // plots smoothly, at the pace the session's clock runs (estimated from the bursts),
-  // ~150 ms behind the newest, so the window slides at the redraw rate (~30 Hz).
+  // ~150 ms behind the newest, so the window slides at the redraw rate.
+  //
+  // Redraws are light so that STOP never waits behind them (issue 10; the figures:
+  // README, "STOP in the browser"): they run in animation frames (none while the page
+  // is hidden), a cycle of all plots at most PLOT_HZ times a second, and at most
+  // PLOTS_PER_FRAME plots in one frame, so no single task of the page's main thread
+  // draws all eight (the longest task is what a press of STOP may wait for).
   const pending = [];
   let shownT = null;
   let pace = 1; // session seconds per wall second: 1 in real time, more with clock=fast
@@ -231,6 +239,8 @@ export async function render(main, params) {
       lastT = f[cols.t];
       pending.push(f);
     }
+    // hidden, the page draws nothing (no animation frames): keep the newest only
+    if (pending.length > CAPACITY) pending.splice(0, pending.length - CAPACITY);
   }
 
   function restart() {
@@ -241,35 +251,53 @@ export async function render(main, params) {
     lastT = -Infinity;
   }
 
-  function tick() {
-    const now = performance.now();
+  // Release the frames due by now to the ring; true if any was released.
+  function release(now) {
     const dt = (now - lastTick) / 1000;
     lastTick = now;
-    if (!alive || !pending.length) return;
+    if (!alive || !pending.length) return false;
     const newest = pending[pending.length - 1][cols.t];
     const lag = 0.15 * Math.max(1, pace);
     shownT = shownT === null ? newest - lag : shownT + dt * pace;
     shownT = Math.min(newest, Math.max(newest - 3 * lag, shownT));
     let k = 0;
     while (k < pending.length && pending[k][cols.t] <= shownT) ring.push(pending[k++]);
-    if (!k) return;
+    if (!k) return false;
     pending.splice(0, k);
-    draw();
+    return true;
   }
 
-  function draw() {
-    const t = ring.column(cols.t);
-    for (let j = 0; j < N; j++) {
-      const q = ring.column(cols.q[j]);
-      const r = ring.column(cols.q_ref[j]);
-      const p = ring.column(cols.phi[j], (v) => v * DEG);
-      const e = q.map((v, k) => (v === null || r[k] === null ? null : (v - r[k]) * DEG));
-      errCharts[j].plot.setData([t, e, p, p.map((v) => (v === null ? null : -v))]);
+  const charts = N + 1; // the joints' error plots, then the torques
+  let queue = 0; // plots left to draw in this cycle (drawn from the last down)
+  let time = []; // the cycle's time column
+  let lastCycle = -Infinity;
+  let raf = 0;
+
+  function frame(now) {
+    raf = requestAnimationFrame(frame);
+    if (!queue) {
+      if (now - lastCycle < 1000 / PLOT_HZ - 4) return;
+      lastCycle = now;
+      if (!release(now)) return;
+      time = ring.column(cols.t);
+      queue = charts;
     }
-    torqueChart.plot.setData([t, ...cols.tau.map((c) => ring.column(c))]);
-    window.exorehab.plotUpdates += 1;
+    for (let n = 0; n < PLOTS_PER_FRAME && queue; n++) drawChart(charts - queue--);
+    if (!queue) window.exorehab.plotUpdates += 1;
   }
-  const ticker = setInterval(tick, 30);
+
+  function drawChart(j) {
+    if (j === N) {
+      torqueChart.plot.setData([time, ...cols.tau.map((c) => ring.column(c))]);
+      return;
+    }
+    const q = ring.column(cols.q[j]);
+    const r = ring.column(cols.q_ref[j]);
+    const p = ring.column(cols.phi[j], (v) => v * DEG);
+    const e = q.map((v, k) => (v === null || r[k] === null ? null : (v - r[k]) * DEG));
+    errCharts[j].plot.setData([time, e, p, p.map((v) => (v === null ? null : -v))]);
+  }
+  raf = requestAnimationFrame(frame);
 
   // ---------------------------------------------------------------- state
   let busy = false;
@@ -305,10 +333,10 @@ export async function render(main, params) {
       document.body.dataset.sessionState = st;
       timeline.refresh();
     }
-    el.stateWords.textContent = STATE_WORDS[st] || "";
+    setText(el.stateWords, STATE_WORDS[st] || "");
     noteState(id, st);
     const fault = view.fault || "";
-    if (el.fault.textContent !== fault) el.fault.textContent = fault;
+    setText(el.fault, fault);
     const latched = Boolean(view.latched) || st === "faulted" || st === "aborted";
     setLatched(latched, st === "faulted" ? "fault" : st === "aborted" ? "aborted" : "estop");
     rearm.hidden = !(latched || st === "stopped"); // a stopped session restarts only after a re-arm
@@ -320,15 +348,15 @@ export async function render(main, params) {
     el.progress.value = frac;
     const item = session.exercises[Math.min(view.exerciseIndex || 0, session.exercises.length - 1)];
     const itemName = item ? names.get(item.exercise_id) || item.exercise_id : "";
-    el.percent.textContent = `${(frac * 100).toFixed(0)} %`;
-    el.progressText.textContent = `Exercise ${
+    setText(el.percent, `${(frac * 100).toFixed(0)} %`);
+    setText(el.progressText, `Exercise ${
       (view.exerciseIndex || 0) + 1
     } of ${session.exercises.length} (${itemName}), repetition ${(view.repetition || 0) + 1} of ${
       item ? item.repetitions : 1
-    }`;
+    }`);
     showHealth();
     el.done.hidden = !DONE.has(st);
-    if (DONE.has(st)) {
+    if (DONE.has(st) && !el.done.firstChild) {
       clear(el.done, "The session has ended: ", h("a", { href: `#/history/${id}` }, "see its record and report"), ".");
     }
   }
@@ -340,12 +368,12 @@ export async function render(main, params) {
     // loop still runs at its rate); braked, the loop does not run: show the set rate
     const running = view.state === "running" || view.state === "paused";
     const set = `${num(1000 / (loop.period_ms || 1), 0)} Hz set`;
-    hv.rate.textContent = running && typeof loop.rate_hz === "number" && loop.rate_hz > 0 ? `${num(loop.rate_hz, 0)} Hz` : set;
-    hv.p99.textContent = `${num(loop.lateness_p99_us, 0)} µs`;
-    hv.max.textContent = `${num(loop.lateness_max_us / 1000, 1)} ms`;
+    setText(hv.rate, running && typeof loop.rate_hz === "number" && loop.rate_hz > 0 ? `${num(loop.rate_hz, 0)} Hz` : set);
+    setText(hv.p99, `${num(loop.lateness_p99_us, 0)} µs`);
+    setText(hv.max, `${num(loop.lateness_max_us / 1000, 1)} ms`);
     const lastSecond = typeof loop.missed_per_s === "number" ? ` (${loop.missed_per_s} in the last s)` : "";
-    hv.missed.textContent = `${loop.missed_deadlines} of ${loop.cycles}${lastSecond}`;
-    hv.cost.textContent = typeof loop.own_cost_p99_us === "number" ? `${num(loop.own_cost_p99_us, 0)} µs` : "—";
+    setText(hv.missed, `${loop.missed_deadlines} of ${loop.cycles}${lastSecond}`);
+    setText(hv.cost, typeof loop.own_cost_p99_us === "number" ? `${num(loop.own_cost_p99_us, 0)} µs` : "—");
     hv.cost.title = typeof loop.own_cost_max_us === "number" ? `max ${num(loop.own_cost_max_us / 1000, 1)} ms` : "";
     el.health.classList.toggle("warn", loop.lateness_max_us > 5000 || loop.missed_deadlines > 0);
   }
@@ -453,7 +481,7 @@ export async function render(main, params) {
   return () => {
     alive = false;
     clearInterval(poll);
-    clearInterval(ticker);
+    cancelAnimationFrame(raf);
     clearTimeout(retryTimer);
     document.removeEventListener("exorehab:estop", onEstop);
     if (ws) ws.close(1000, "page left");
@@ -462,6 +490,12 @@ export async function render(main, params) {
     timeline.destroy();
     if (dialog.open) dialog.close();
   };
+}
+
+// Write a text only when it changes (a status message every ~100 ms: unchanged texts
+// cost the page no style or layout work).
+function setText(node, text) {
+  if (node.textContent !== text) node.textContent = text;
 }
 
 function defaultColumns() {
