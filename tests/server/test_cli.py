@@ -70,12 +70,21 @@ def test_admin_create_with_a_therapist_role_and_a_duplicate(cli_env, monkeypatch
     assert _admin_create(monkeypatch, GOOD_PASSWORD, *args) == 0
     assert _admin_create(monkeypatch, GOOD_PASSWORD, *args) == 1
     assert "exists already" in capsys.readouterr().err
+    variant = ("--username", "TINA", "--password-stdin", "--role", "therapist")
+    assert _admin_create(monkeypatch, GOOD_PASSWORD, *variant) == 1  # names ignore case
+    assert "exists already" in capsys.readouterr().err
     assert _users(cli_env) == [("tina", "therapist")]
 
 
 @pytest.mark.parametrize(
     ("stdin", "message"),
-    [("\n", "at least 12"), ("", "at least 12"), ("short\n", "at least 12"), (" " * 20, "blank")],
+    [
+        ("\n", "at least 12"),
+        ("", "at least 12"),
+        ("short\n", "at least 12"),
+        (" " * 20, "blank"),
+        ("aaaaaaaaaaaa\n", "too easy to guess"),  # the policy of the API (security)
+    ],
 )
 def test_admin_create_refuses_empty_or_short_passwords(
     cli_env, monkeypatch, capsys, stdin, message
