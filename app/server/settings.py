@@ -254,6 +254,26 @@ class Settings(BaseSettings):
         description="Worker processes for heavy checks (exercise validation, scene paths), "
         "off the web process's event loop and GIL; 0 runs them in the web process.",
     )
+    hardware_networks: Annotated[list[str], NoDecode] = Field(
+        default_factory=lambda: list(_default_hardware_networks()),
+        description="Networks a hardware session's host may be in, comma-separated "
+        "(default: loopback, 10.0.0.0/8, 172.16.0.0/12, 192.168.0.0/16, fc00::/7). "
+        "Link-local (cloud metadata), multicast, broadcast and unspecified addresses are "
+        "refused whatever this says (app.runtime.targets).",
+    )
+
+    @field_validator("hardware_networks", mode="before")
+    @classmethod
+    def _check_hardware_networks(cls, value: Any) -> Any:
+        from ..runtime.targets import parse_networks
+
+        if isinstance(value, str):
+            value = [n.strip() for n in value.split(",") if n.strip()]
+        try:
+            parse_networks(value)
+        except ValueError as e:
+            raise ValueError(f"EXOREHAB_HARDWARE_NETWORKS: {e}") from None
+        return value
 
     @field_validator("cors_origins", "trusted_proxies", mode="before")
     @classmethod
@@ -426,3 +446,9 @@ def _development_secret(path: Path) -> str:
     with os.fdopen(fd, "w") as f:
         f.write(key + "\n")
     return key
+
+
+def _default_hardware_networks() -> tuple[str, ...]:
+    from ..runtime.targets import DEFAULT_NETWORKS
+
+    return DEFAULT_NETWORKS

@@ -172,12 +172,14 @@ def test_a_patch_is_validated_against_the_whole_record(client, team):
 
 
 def test_duplicate_codes_are_409(client, team):
-    _create(client, team.alice, code="P-7")
+    """Codes are unique per therapist (issue 11: no enumeration of others' codes)."""
+    _create(client, team.bob, code="P-7")
     r = client.post(PATIENTS, json=patient_body(code="P-7"), headers=team.bob.headers)
     assert r.status_code == 409 and "P-7" in r.json()["detail"]
     other = _create(client, team.bob, code="P-8")
     r = client.patch(f"{PATIENTS}/{other['id']}", json={"code": "P-7"}, headers=team.bob.headers)
     assert r.status_code == 409
+    _create(client, team.alice, code="P-7")  # alice's own P-7: no conflict with bob's
     r = client.patch(f"{PATIENTS}/{other['id']}", json={"code": "P-8"}, headers=team.bob.headers)
     assert r.status_code == 200  # keeping one's own code is no conflict
 
@@ -242,7 +244,7 @@ def test_a_duplicate_that_slips_past_the_check_is_still_409(client, team, monkey
 
     _create(client, team.alice, code="RACE")
     monkeypatch.setattr(patients, "_code_free", lambda *args: None)
-    r = client.post(PATIENTS, json=patient_body(code="RACE"), headers=team.bob.headers)
+    r = client.post(PATIENTS, json=patient_body(code="RACE"), headers=team.alice.headers)
     assert r.status_code == 409 and "conflicts with existing data" in r.json()["detail"]
     listed = client.get(PATIENTS, headers=team.admin.headers).json()
     assert listed["total"] == 1  # and nothing half-written

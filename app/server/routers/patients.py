@@ -11,6 +11,10 @@
   ``patient.update`` (other fields, by name only: notes and body data are not copied
   into the audit), ``patient.reassign``.
 - A patient with sessions cannot be deleted (409): the sessions are clinical records.
+- Patient codes are unique **per therapist** (``(therapist_id, code)``): two clinics'
+  therapists may both use ``PB-001``, and a taken code's 409 is about the caller's own
+  (or, for an admin, the named owner's) patients only, so it reveals nothing of anyone
+  else's. Reassigning a patient needs its code to be free at the new owner.
 """
 
 from __future__ import annotations
@@ -77,10 +81,16 @@ def _owner(session: Session, user: User, therapist_id: int | None) -> int:
     return owner.id
 
 
-def _code_free(session: Session, code: str, patient_id: int | None = None) -> None:
-    taken = session.scalars(select(Patient.id).where(Patient.code == code)).first()
+def _code_free(
+    session: Session, user: User, code: str, owner: int, patient_id: int | None = None
+) -> None:
+    """409 if ``owner`` already has another patient with ``code`` (codes are per therapist)."""
+    taken = session.scalars(
+        select(Patient.id).where(Patient.therapist_id == owner, Patient.code == code)
+    ).first()
     if taken is not None and taken != patient_id:
-        raise HTTPException(409, f"a patient with code {code!r} already exists")
+        whose = "you already have" if owner == user.id else f"user {owner} already has"
+        raise HTTPException(409, f"{whose} a patient with code {code!r}")
 
 
 @router.get("")
@@ -110,7 +120,7 @@ def create_patient(body: PatientCreate, user: CurrentUser, session: SessionDep) 
         values["rom_upper_deg"] = list(lim.upper_deg)
     validate_patient(values)
     owner = _owner(session, user, body.therapist_id)
-    _code_free(session, body.code)
+    _code_free(session, user, body.code, owner)
     patient = Patient(**values, therapist_id=owner)
     session.add(patient)
     session.flush()
@@ -202,19 +212,20 @@ def update_patient(
     merged = {name: getattr(patient, name) for name in EDITABLE}
     merged.update({k: v for k, v in sent.items() if k != "therapist_id"})
     validate_patient(merged)
+    owner = patient.therapist_id
     if "therapist_id" in sent:
         owner = _owner(session, user, sent["therapist_id"])
-        if owner != patient.therapist_id:
-            audit.record(
-                session,
-                user,
-                "patient.reassign",
-                f"patient:{patient.id}",
-                {"from": patient.therapist_id, "to": owner},
-            )
-            patient.therapist_id = owner
-    if merged["code"] != patient.code:
-        _code_free(session, merged["code"], patient.id)
+    if merged["code"] != patient.code or owner != patient.therapist_id:
+        _code_free(session, user, merged["code"], owner, patient.id)
+    if owner != patient.therapist_id:
+        audit.record(
+            session,
+            user,
+            "patient.reassign",
+            f"patient:{patient.id}",
+            {"from": patient.therapist_id, "to": owner},
+        )
+        patient.therapist_id = owner
     changed = [n for n in EDITABLE if merged[n] != getattr(patient, n)]
     limits = [n for n in changed if n in LIMIT_FIELDS]
     if limits:

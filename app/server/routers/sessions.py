@@ -26,7 +26,15 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, WebSocket
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    FiniteFloat,
+    StrictBool,
+    StrictInt,
+)
 from sqlalchemy import select
 from starlette.websockets import WebSocketDisconnect
 
@@ -45,24 +53,32 @@ from ...runtime.manager import (
 )
 from ...runtime.spec import PlanItem, SessionSpec
 from ...runtime.states import STATES
+from ...runtime.targets import (
+    Resolver,
+    TargetRefused,
+    check_target,
+    parse_networks,
+    system_resolver,
+)
 from ...runtime.telemetry import GROUPS, read_telemetry
 from .. import audit
 from .. import exercises as ex
 from ..broadcast import Broadcasts, Read, Row, pump
 from ..models import Patient, TherapySession, User
-from ..schemas import MAX_ID, Id, IdPath, Page
-from ..security import CurrentUser, SessionDep, guard_socket, token_user
+from ..schemas import MAX_ID, Id, IdPath, Page, StrictBody
+from ..security import CurrentUser, SessionDep, SettingsDep, guard_socket, token_user
+from ..settings import Settings
 
 router = APIRouter(prefix="/sessions", tags=["sessions"])
 
 
-class PlanEntry(BaseModel):
+class PlanEntry(StrictBody):
     exercise_id: str = Field(min_length=1, max_length=64)
     repetitions: int = Field(1, ge=1, le=100)
     speed: float = Field(1.0, gt=0.0, le=4.0)
 
 
-class PlantSpec(BaseModel):
+class PlantSpec(StrictBody):
     kind: Literal["sim", "hardware"] = "sim"
     host: str | None = Field(None, max_length=255)
     port: int | None = Field(None, ge=1, le=65535)
@@ -71,12 +87,27 @@ class PlantSpec(BaseModel):
     stale_ms: int | None = Field(None, ge=5, le=100)
 
 
-class SessionCreate(BaseModel):
+def _finite_gain(value: Any) -> Any:
+    """A clear message for a non-finite gain (Python's JSON reader takes ``Infinity``)."""
+    values = value if isinstance(value, list) else [value]
+    if any(isinstance(v, float) and not math.isfinite(v) for v in values):
+        raise ValueError("a gain must be a finite number (no NaN or Infinity)")
+    return value
+
+
+GainValue = Annotated[
+    StrictBool | StrictInt | FiniteFloat | list[FiniteFloat] | str, BeforeValidator(_finite_gain)
+]
+"""A gain override: a number (every joint), one per joint, a choice (``"lyapunov"``) or a
+switch (``true``); its range is the controller's own (``control.gains``)."""
+
+
+class SessionCreate(StrictBody):
     patient_id: Id  # bounded: a huge id overflowed SQLite's integer (schemathesis found it)
     mode: Literal["passive", "active", "assistive"] = "passive"
     exercises: list[PlanEntry] = Field(min_length=1, max_length=20)
     controller: str = "rbf-ftsmc-pp"
-    gains: dict[str, float | list[float] | str] = Field(default_factory=dict, max_length=40)
+    gains: dict[str, GainValue] = Field(default_factory=dict, max_length=40)
     plant: PlantSpec = Field(
         default_factory=lambda: PlantSpec(kind="sim", host=None, port=None, stale_ms=None)
     )
@@ -167,6 +198,27 @@ def _public(row: TherapySession, rt: RuntimeManager | None) -> SessionPublic:
     return out
 
 
+def get_resolver() -> Resolver:
+    """The host-name resolver of hardware targets (tests override this dependency)."""
+    return system_resolver
+
+
+ResolverDep = Annotated[Resolver, Depends(get_resolver)]
+
+
+def checked_host(plant: dict[str, Any], settings: Settings, resolver: Resolver) -> str:
+    """The checked address of a hardware plant's host (``app.runtime.targets``); 422."""
+    try:
+        return check_target(
+            str(plant.get("host") or ""),
+            plant.get("port"),
+            parse_networks(settings.hardware_networks),
+            resolver,
+        )
+    except TargetRefused as exc:
+        raise HTTPException(422, f"plant: {exc}") from None
+
+
 def _validate_gains(controller: str, gains: dict[str, Any]) -> None:
     if controller not in CONTROLLER_NAMES:
         raise HTTPException(
@@ -180,7 +232,12 @@ def _validate_gains(controller: str, gains: dict[str, Any]) -> None:
 
 @router.post("", status_code=201, response_model=SessionPublic)
 def create_session(
-    body: SessionCreate, user: CurrentUser, db: SessionDep, request: Request
+    body: SessionCreate,
+    user: CurrentUser,
+    db: SessionDep,
+    request: Request,
+    settings: SettingsDep,
+    resolver: ResolverDep,
 ) -> SessionPublic:
     patient = db.get(Patient, body.patient_id)
     if patient is None or (user.role != "admin" and patient.therapist_id != user.id):
@@ -194,6 +251,7 @@ def create_session(
             )
         if body.clock != "realtime":
             raise HTTPException(422, 'a hardware plant runs in real time: use "clock": "realtime"')
+        checked_host(body.plant.model_dump(), settings, resolver)
     _validate_gains(body.controller, body.gains)
     problems: list[str] = []
     for i, item in enumerate(body.exercises):
@@ -266,9 +324,19 @@ def get_session(row: OwnedSession, request: Request) -> SessionPublic:
 
 
 def _spec(
-    row: TherapySession, db: Any, user: User, rt: RuntimeManager, q0: Any = None
+    row: TherapySession,
+    db: Any,
+    user: User,
+    rt: RuntimeManager,
+    q0: Any = None,
+    resolver: Resolver = system_resolver,
 ) -> SessionSpec:
     patient = db.get(Patient, row.patient_id)
+    plant = dict(row.plant)
+    if plant.get("kind") == "hardware":
+        # checked again at every start (DNS may have changed since the session was made);
+        # the control process and its lease get the checked address, not the name
+        plant["host"] = checked_host(plant, rt.settings, resolver)
     plan = []
     for item in row.exercises:
         entry = ex.find(db, user, item["exercise_id"])
@@ -286,7 +354,7 @@ def _spec(
         plan=tuple(plan),
         controller=row.controller,
         gains=dict(row.gains or {}),
-        plant=dict(row.plant),
+        plant=plant,
         clock=row.clock,
         patient=dataclasses.asdict(ex.patient_profile(patient)),
         rom_lower_deg=tuple(patient.rom_lower_deg),
@@ -306,7 +374,12 @@ def _spec(
     responses={409: {"description": "not allowed in the current state"}},
 )
 def act(
-    row: OwnedSession, action: str, user: CurrentUser, db: SessionDep, rt: RuntimeDep
+    row: OwnedSession,
+    action: str,
+    user: CurrentUser,
+    db: SessionDep,
+    rt: RuntimeDep,
+    resolver: ResolverDep,
 ) -> SessionPublic:
     """One action, relayed to the control runtime, which serialises actions per session
     and makes them idempotent (concurrent starts: one control process, every answer the
@@ -323,7 +396,7 @@ def act(
         )
     spec = None
     if action in ("start", "rearm") and proc is None:
-        spec = _spec(row, db, user, rt, (row.loop_health or {}).get("q"))
+        spec = _spec(row, db, user, rt, (row.loop_health or {}).get("q"), resolver)
     audit.record(db, user, f"session.{action}", f"session:{row.id}", {"from": state})
     db.commit()
     # give the connection back while the runtime works (arming can take many seconds):
@@ -380,7 +453,17 @@ def session_metrics(row: OwnedSession, request: Request) -> dict[str, Any]:
     }
 
 
-@router.get("/{session_id}/telemetry")
+@router.get(
+    "/{session_id}/telemetry",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "100 Hz telemetry: CSV (the default) or Parquet (format=parquet)",
+            "content": {"text/csv": {}, "application/vnd.apache.parquet": {}},
+        },
+        503: {"description": "the control runtime is not configured on this server"},
+    },
+)
 def session_telemetry(
     row: OwnedSession,
     request: Request,
