@@ -145,6 +145,11 @@ def normalise_username(username: str) -> str:
     return unicodedata.normalize("NFKC", username).casefold()
 
 
+def _username_key(context: Any) -> str:
+    """``username_key``'s default in an INSERT that does not give it (Core inserts)."""
+    return normalise_username(context.get_current_parameters()["username"])
+
+
 class User(Base):
     """An account. ``username_key`` (:func:`normalise_username` of ``username``, kept in
     step by :meth:`_key`) is unique, so names differing only by case or width are one
@@ -158,7 +163,7 @@ class User(Base):
 
     id: Mapped[int] = mapped_column(primary_key=True)
     username: Mapped[str] = mapped_column(String(64), unique=True)
-    username_key: Mapped[str] = mapped_column(String(64), unique=True)
+    username_key: Mapped[str] = mapped_column(String(64), unique=True, default=_username_key)
     password_hash: Mapped[str] = mapped_column(String(255))
     role: Mapped[str] = mapped_column(String(16))
     active: Mapped[bool] = mapped_column(default=True, server_default=true())
