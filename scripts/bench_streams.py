@@ -5,7 +5,9 @@ real-time passive session on the simulated arm, opens ``--streams`` WebSocket st
 on it (``app.bench_soak._streams``, in a child process), and over ``--seconds`` after
 a warm-up measures the web process's CPU (``/proc/<pid>/stat``, % of one core), the
 latency of ``GET /healthz`` (one request every 100 ms) and the messages the clients
-received. Prints one JSON object, with the machine's load average.
+received; and, over the clients' whole run, the web process's CPU time per message
+received (the figure a loaded machine bends least). Prints one JSON object, with the
+machine's load average.
 
     .venv/bin/python scripts/bench_streams.py --streams 200 --seconds 20
 
@@ -83,6 +85,7 @@ def main() -> None:
                 total = a.warmup + a.seconds + 30
                 args = (port, token, [s], a.streams, total, stop, out)
                 clients = ctx.Process(target=_streams, args=args, daemon=True)
+                cpu_all = _cpu_s(proc.pid)
                 clients.start()
                 time.sleep(a.warmup)
                 lat: list[float] = []
@@ -96,6 +99,7 @@ def main() -> None:
                 state = c.get(f"/api/v1/sessions/{s}").json()
                 stop.set()
                 counts = out.get(timeout=60)
+                cpu_all = _cpu_s(proc.pid) - cpu_all  # over the clients' whole run
                 clients.join(10)
                 print(
                     json.dumps(
@@ -110,6 +114,11 @@ def main() -> None:
                                 "max": round(max(lat), 1),
                             },
                             "clients": counts,
+                            # the web process's CPU per message the clients received: the
+                            # figure least bent by a shared machine's load
+                            "web_cpu_us_per_message": round(
+                                cpu_all / max(1, counts["messages"]) * 1e6, 1
+                            ),
                             "session": {"state": state["state"], "fault": state["fault"]},
                             "loadavg": os.getloadavg(),
                         }

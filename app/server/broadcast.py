@@ -18,6 +18,13 @@ drops its oldest messages** (the queue holds ``queue`` messages, 8 by default: ~
 of stream); :attr:`Subscriber.dropped` counts them. Live plots then miss those frames;
 nothing queues without bound.
 
+**A late tick sends only the newest** ``max_rows`` frames (30: 0.3 s; a tick on time
+carries ~3), :attr:`Broadcaster.skipped` counts the others. Measured with 200 streams
+on a starved web process (``scripts/bench_streams.py``, VM load ≈ 8): a tick late by a
+second made 100-frame messages, each costlier to send to every socket (framing,
+per-connection deflate), which made the next tick later still; without the cap one run
+ended with 90 KB messages and ``/healthz`` at 13 s.
+
 A subscriber that joins a running broadcaster gets, in its first message, the frames
 the broadcaster has already sent (up to ``history`` rows, the runtime's own 6 s at
 100 Hz), as the first message of a stream always did; that message is encoded once
@@ -55,6 +62,7 @@ frames newer than index ``after`` (``-1``: all kept), ``last`` the newest's inde
 PERIOD_S = 1 / 30  # [s] the stream's ~30 Hz
 QUEUE = 8  # messages a subscriber may fall behind before dropping its oldest
 HISTORY = 600  # rows a late joiner gets at once (the runtime keeps 6 s at 100 Hz)
+MAX_ROWS = 30  # rows one tick sends at most (0.3 s at 100 Hz; a tick on time has ~3)
 
 
 def encode_json(message: Any) -> str:
@@ -93,6 +101,7 @@ class Broadcaster:
         read: Read,
         encode: Callable[[Any], str] = encode_json,
         history: int = HISTORY,
+        max_rows: int = MAX_ROWS,
     ) -> None:
         self.session_id = session_id
         self.read = read
@@ -100,12 +109,17 @@ class Broadcaster:
         self.subscribers: list[Subscriber] = []
         self.last = -1  # the newest frame index sent
         self.ticks = 0
+        self.max_rows = max_rows
+        self.skipped = 0  # rows not sent because a tick came late (the server was busy)
         self._sent: deque[Row] = deque(maxlen=history)
 
     def tick(self) -> None:
         """Read the runtime once and hand every subscriber this tick's message."""
         self.last, head, rows = self.read(self.session_id, self.last)
         self.ticks += 1
+        if len(rows) > self.max_rows:  # late: the newest only, or big messages feed back
+            self.skipped += len(rows) - self.max_rows
+            rows = rows[-self.max_rows :]
         joining = [s for s in self.subscribers if not s.joined]
         others = [s for s in self.subscribers if s.joined]
         if joining and self._sent:  # a late joiner's first message: what was sent so far

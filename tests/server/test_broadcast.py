@@ -225,3 +225,24 @@ def test_the_streams_of_a_session_share_one_broadcaster_in_the_app(client, team,
     while app.state.broadcasts.active() and time.monotonic() < deadline:
         time.sleep(0.02)
     assert app.state.broadcasts.active() == {}
+
+
+def test_a_late_tick_sends_only_the_newest_frames() -> None:
+    """A busy server's late tick does not make a message bigger (and costlier to send
+    to every socket) than ``max_rows``: the newest go, the rest are counted."""
+
+    async def main() -> None:
+        src = Source()
+        b = Broadcaster(1, src, max_rows=5)
+        sub = Subscriber(64)
+        b.subscribers.append(sub)
+        src.push(3)
+        b.tick()
+        src.push(12)  # a tick late by 12 frames' worth
+        b.tick()
+        first, late = (json.loads(t)["frames"] for t in _drain(sub))
+        assert [f[0] for f in first] == [0.0, 1.0, 2.0]
+        assert [f[0] for f in late] == [10.0, 11.0, 12.0, 13.0, 14.0]
+        assert b.skipped == 7 and b.last == 14  # nothing is sent twice later
+
+    asyncio.run(main())
