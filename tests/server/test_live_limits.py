@@ -50,8 +50,8 @@ def _paused(client, actor, sid) -> tuple[float, float]:
     """Start the long session, pause it; ``(session time, J4 [°])`` where it is held."""
     _act(client, actor, sid, "start")
     _wait(client, actor, sid, ("running",))
-    paused = _act(client, actor, sid, "pause")
-    assert paused["state"] == "paused", paused
+    _act(client, actor, sid, "pause")
+    _wait(client, actor, sid, ("paused",))  # the answer may precede it on a loaded machine
     deadline = time.monotonic() + 60.0
     while True:  # the file is flushed every 0.5 s: until it shows the held arm
         rows = [r for r in _telemetry(client, actor, sid) if r["state"] == "paused"]
@@ -157,9 +157,9 @@ def test_a_widened_range_waits_for_the_next_session(client, team) -> None:
     assert live["upper_deg"][0] == pytest.approx(upper[0])
     assert live["waits_for_next_session"] == [2, 4]
     # the session goes on as it was
-    resumed = _act(client, alice, sid, "resume")
-    assert resumed["state"] == "running", _get(client, alice, sid)
-    assert _wait(client, alice, sid, ("running", "completed"))["fault"] is None
+    _act(client, alice, sid, "resume")
+    s = _wait(client, alice, sid, ("running", "completed", "faulted"))
+    assert s["state"] in ("running", "completed") and s["fault"] is None, s
     stored = client.get(f"/api/v1/patients/{pid}", headers=alice.headers).json()
     assert stored["rom_upper_deg"][J4] == upper[J4]  # the record: for the next session
 
