@@ -61,6 +61,10 @@ log = logging.getLogger("exorehab.runtime")
 N = 7
 DECIMATE = 10  # 1 kHz → 100 Hz in the file and the stream
 STATUS_EVERY_S = 0.1  # status events to clients between transitions
+WEB_BUSY_GRACE = 5.0
+"""A silent dashboard server that is still computing (its CPU time grew within the last
+``web_timeout_s``) gets this many times ``web_timeout_s`` before the protective stop
+(:meth:`Supervisor.check_web`)."""
 FRAMES_EVERY_S = 1 / 30
 OBSERVER_OPS = ("sessions", "journal", "leases")  # an observer reads; it never acts
 
@@ -80,6 +84,18 @@ class RuntimeConfig:
     parent_pid: int | None = None  # exit (after a protective stop) when it is gone
     journal_floor: int = 0  # the highest journal seq the web side has stored
     max_realtime: int = 0  # real-time sessions live at once (0: no cap; app.runtime.cpu)
+
+
+def process_cpu_seconds(pid: int | None) -> float | None:
+    """User + system CPU time of process ``pid`` [s] from ``/proc`` (None if unknown)."""
+    if pid is None:
+        return None
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            fields = f.read().rsplit(b")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 class RuntimeError_(Exception):
@@ -375,8 +391,17 @@ class Client:
 class Supervisor:
     """The runtime (see the module docstring). ``now`` is injected for tests."""
 
-    def __init__(self, config: RuntimeConfig, now: Any = time.monotonic) -> None:
+    def __init__(
+        self,
+        config: RuntimeConfig,
+        now: Any = time.monotonic,
+        web_cpu: Callable[[], float | None] | None = None,
+    ) -> None:
         self.config, self.now = config, now
+        # the dashboard server's CPU time [s] (None: unknown), for check_web
+        self.web_cpu = web_cpu or (lambda: process_cpu_seconds(config.parent_pid))
+        self._web_cpu_seen: float | None = None
+        self._web_cpu_moved_at = -math.inf
         self.data_dir = Path(config.data_dir)
         self.sessions: dict[int, SessionProcess] = {}
         self.leases = Leases()
@@ -418,16 +443,33 @@ class Supervisor:
 
     def check_web(self) -> str | None:
         """Once per tick of the watch thread: a protective stop when the web side is
-        silent past ``web_timeout_s`` or gone (returns the reason when it acts)."""
+        gone or silent past ``web_timeout_s`` (returns the reason when it acts).
+
+        *Gone*: its connection closed (crashed, killed): at once. *Silent*: no line from
+        it for ``web_timeout_s`` while its process used no CPU for as long (stopped,
+        deadlocked, hung in the kernel). A silent server whose CPU time still grows is
+        busy, not gone — under a CPU-bound flood on 2 cores its heartbeat thread waited
+        more than 2 s for the interpreter lock while it served (the soak bench): it gets
+        ``WEB_BUSY_GRACE`` × ``web_timeout_s`` before the stop. Where the CPU time cannot
+        be read (no /proc, no parent pid) silence alone counts, as before."""
+        now = self.now()
+        cpu = self.web_cpu()
+        if cpu is not None and cpu != self._web_cpu_seen:
+            self._web_cpu_seen, self._web_cpu_moved_at = cpu, now
         web = self._web
         if web is None or not web.expired or self._web_lost_reported:
             return None
+        silent = web.silent_for()
+        computing = cpu is not None and now - self._web_cpu_moved_at < web.timeout
+        if not web.closed and computing and silent <= WEB_BUSY_GRACE * web.timeout:
+            return None
         self._web_lost_reported = True
-        why = (
-            "the dashboard server disconnected from the control runtime"
-            if web.closed
-            else f"the dashboard server did not answer for {web.silent_for():.1f} s"
-        )
+        if web.closed:
+            why = "the dashboard server disconnected from the control runtime"
+        elif computing:
+            why = f"the dashboard server did not answer for {silent:.1f} s (busy)"
+        else:
+            why = f"the dashboard server did not answer for {silent:.1f} s"
         self.protective_stop_all(why + ": protective stop")
         return why
 
