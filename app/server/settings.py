@@ -149,6 +149,13 @@ class Settings(BaseSettings):
         "for the rest, half a CPU per session: 2 on 2 CPUs) or a number (app.runtime.cpu). "
         "One more is refused with 503, saying which sessions run.",
     )
+    heartbeat_timeout_s: float = Field(
+        default=0.5,
+        ge=0.1,
+        le=10.0,
+        description="A control process brakes and exits when the runtime's 100 ms heartbeat "
+        "is silent this long (the runtime hung; a dead runtime is seen at once).",
+    )
     web_timeout_s: float = Field(
         default=2.0,
         ge=0.5,

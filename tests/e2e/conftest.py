@@ -171,6 +171,7 @@ def _env(data_dir: Path) -> dict[str, str]:
     # the web watchdog (2 s by default) is tested where it is the subject
     # (tests/runtime/test_crash.py): a loaded CI run must not stop these sessions
     env["EXOREHAB_WEB_TIMEOUT_S"] = "10"
+    env["EXOREHAB_HEARTBEAT_TIMEOUT_S"] = "5"  # the heartbeat's logic: tests/runtime
     return env
 
 

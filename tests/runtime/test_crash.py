@@ -75,6 +75,9 @@ def env(tmp_path: Path) -> dict[str, str]:
         EXOREHAB_DATA_DIR=str(tmp_path / "data"),
         EXOREHAB_ENV="development",
         EXOREHAB_WEB_TIMEOUT_S="2",
+        # a hung runtime is not what these tests do (a dead one breaks the pipe: at once);
+        # the 0.5 s default was starved under load (its logic: test_worker_policy.py)
+        EXOREHAB_HEARTBEAT_TIMEOUT_S="5",
     )
     r = subprocess.run(
         [*EXE, "admin", "create", "--username", "admin", "--password-stdin"],

@@ -61,7 +61,14 @@ def database_url(request: pytest.FixtureRequest, tmp_path) -> Iterator[str]:
 @pytest.fixture
 def settings(tmp_path, database_url: str) -> Settings:
     # the web watchdog's 2 s is tested where it is the subject (tolerant_settings below)
-    return Settings(data_dir=tmp_path / "data", database_url=database_url, web_timeout_s=10.0)
+    # so is the control process's 0.5 s heartbeat watch (tests/runtime, injected clocks):
+    # at load 13-17 a test's runtime supervisor was starved 0.5 s and the session faulted
+    return Settings(
+        data_dir=tmp_path / "data",
+        database_url=database_url,
+        web_timeout_s=10.0,
+        heartbeat_timeout_s=5.0,
+    )
 
 
 @pytest.fixture
@@ -172,5 +179,6 @@ def tolerant_settings(tmp_path, database_url: str, **changes) -> Settings:
         "deadline_max_missed_per_s": 500,
         "deadline_max_gap_ms": 100.0,
         "web_timeout_s": 10.0,
+        "heartbeat_timeout_s": 5.0,
     }
     return Settings(data_dir=tmp_path / "data", database_url=database_url, **{**base, **changes})

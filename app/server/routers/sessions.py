@@ -365,6 +365,7 @@ def _spec(
         max_gap_s=rt.settings.deadline_max_gap_ms / 1e3,
         rt_cpu=rt.rt_cpu,
         braked_linger_s=rt.settings.braked_linger_s,
+        heartbeat_timeout_s=rt.settings.heartbeat_timeout_s,
     )
 
 
