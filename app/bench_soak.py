@@ -409,6 +409,8 @@ def _streams(
                 async with gate:
                     ws = await websockets.connect(url, max_size=2**24, open_timeout=30)
                 counts["opened"] += 1
+                if counts["opened"] == 1:
+                    out.put(UP)  # the abuse is under way
                 async with ws:
                     while not stop.is_set() and time.monotonic() < deadline:
                         try:
@@ -685,6 +687,15 @@ def _web(args: dict[str, Any], stop: Any, out: Any) -> None:
     main = [threading.Thread(target=f, daemon=True) for f in (rest, body, viewer, views)]
     for t in main:
         t.start()
+    for _ in range(1200):  # ≤ 120 s: up once a body and a request have had their answers
+        with lock:
+            up = (counts["body"] or float(args["body_mb"]) <= 0) and (
+                counts["rest_ms"] or float(args["rest_per_s"]) <= 0
+            )
+        if up or stop.is_set():
+            break
+        time.sleep(0.1)
+    out.put(UP)
     for t in main:
         t.join(seconds + 60)
     stop.wait(max(0.0, deadline - time.monotonic()))
@@ -697,11 +708,28 @@ def _web(args: dict[str, Any], stop: Any, out: Any) -> None:
     out.put(counts)
 
 
+UP = {"up": True}
+"""What an abuse child puts on its queue once its abuse is under way (before its result)."""
+
+
+def _wait_up(children: list[tuple[str, Any, Any]], names: tuple[str, ...], timeout: float) -> None:
+    """Wait (bounded) for each child named in ``names`` to say its abuse is under way, so
+    that every session starts under all of it however slowly the children start."""
+    deadline = time.monotonic() + timeout
+    for name, _proc, q in children:
+        if name in names:
+            with contextlib.suppress(Exception):
+                q.get(timeout=max(0.1, deadline - time.monotonic()))
+
+
 def _collect(proc: Any, q: Any, timeout: float) -> dict[str, Any] | None:
     """A child's result (``None`` if it gave none in time); it is ended by its PID."""
     result: dict[str, Any] | None = None
+    deadline = time.monotonic() + timeout
     with contextlib.suppress(Exception):
         result = q.get(timeout=timeout)
+        while result == UP:  # not taken by _wait_up (it gave up waiting)
+            result = q.get(timeout=max(0.1, deadline - time.monotonic()))
     proc.join(10)
     if proc.is_alive():
         proc.terminate()  # only a process this bench started, by its handle (PID)
@@ -1135,6 +1163,9 @@ def _soak(server: _Server, cfg: SoakConfig, data: Path) -> dict[str, Any]:
     children.append(("web", p, q))
     results: dict[str, list[dict[str, Any]]] = {"baseline": [], "streams": [], "web": []}
     try:
+        if cfg.streams > 0:
+            _wait_up(children, ("streams",), 180.0)
+        _wait_up(children, ("web",), 180.0)
         time.sleep(max(0.0, t0_unix - time.time()))
         t0 = time.monotonic()
         for s in soak.sessions:
