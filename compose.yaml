@@ -24,6 +24,10 @@ services:
       EXOREHAB_DATABASE_PASSWORD_FILE: /run/secrets/db_password
       EXOREHAB_SECRET_KEY_FILE: /run/secrets/token_key
       EXOREHAB_TOKEN_MINUTES: "60"
+      # /metrics answers an admin's token; a Prometheus scraper gets a token of its own:
+      # make deploy/secrets/metrics_token (as token_key), then uncomment this line and the
+      # two metrics_token lines below (deploy/prometheus.yml is the scrape job).
+      # EXOREHAB_METRICS_TOKEN_FILE: /run/secrets/metrics_token
       # The control runtime's e-stop listener: the proxy routes /estop/* there, so the
       # dashboard posts STOP to a relative /estop/<id> on its own origin.
       EXOREHAB_ESTOP_HOST: 0.0.0.0
@@ -45,6 +49,7 @@ services:
     secrets:
       - token_key
       - db_password
+      # - metrics_token
     volumes:
       - appdata:/data
     expose:
@@ -126,6 +131,8 @@ secrets:
     file: ./deploy/secrets/token_key
   db_password:
     file: ./deploy/secrets/db_password
+  # metrics_token:
+  #   file: ./deploy/secrets/metrics_token
 
 volumes:
   appdata:

@@ -718,7 +718,13 @@ class Supervisor:
             return {"state": None, "latched": False, "live": False}
         if not proc.status.get("latched"):
             proc.pending = {"action": "estop", "who": who, "user_id": user_id, "via": via}
-        proc.send("estop", who=who or "operator")
+        try:
+            proc.send("estop", who=who or "operator")
+        except (OSError, EOFError):
+            # its control process ended just now (the pipe is closed): it drives no
+            # torque any more, which is what the stop asks; the watch records its end.
+            # Found by the stateful API run (a 503 "could not estop: BrokenPipeError").
+            return {"state": proc.state, "latched": bool(proc.status.get("latched")), "live": False}
         state = proc.wait_for(("stopped",), 1.0)
         return {"state": state, "latched": bool(proc.status.get("latched")), "live": True}
 

@@ -43,7 +43,7 @@ from sqlalchemy.exc import SQLAlchemyError
 from uvicorn.middleware.proxy_headers import ProxyHeadersMiddleware
 
 from ..runtime.manager import RuntimeManager as _RuntimeManager
-from . import errors, migrate, workers
+from . import errors, migrate, openapi, workers
 from .db import make_engine, make_sessionmaker
 from .headers import SecurityHeadersMiddleware, origin_of
 from .limits import BodyLimitMiddleware, InflightLimit, Slots
@@ -219,6 +219,7 @@ def create_app(
     app.include_router(api_router, prefix=API_PREFIX)
     app.include_router(_probes)
     mount_ui(app, settings.static_dir)  # the browser UI at /: what no route answers, not /api
+    openapi.install(app)  # the document names the answers no route declares
     return app
 
 

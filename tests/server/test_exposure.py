@@ -17,6 +17,7 @@ from fastapi.testclient import TestClient
 
 from app.bench_runtime import launch_serve
 from app.server import Settings, create_app
+from app.server.headers import CSP, DOCS_CSP, csp, viser_csp
 
 DOCS = ("/docs", "/redoc", "/openapi.json", "/docs/oauth2-redirect")
 SECRET = "test-secret-" + "Xq7pL2" * 8
@@ -122,3 +123,24 @@ def test_no_listener_of_exorehab_serve_sends_a_server_banner(tmp_path) -> None:
     assert statuses["estop PUT (stdlib's 501)"] == 501, statuses
     banners = {what: _banner(r) for what, r in answers.items() if _banner(r) is not None}
     assert not banners, banners
+
+
+def _script_src(policy: str) -> str:
+    directives = dict(d.strip().split(" ", 1) for d in policy.split(";") if d.strip())
+    return directives["script-src"]
+
+
+def test_only_the_3d_view_allows_webassembly_and_nothing_allows_eval(
+    tmp_path, database_url
+) -> None:
+    """``'wasm-unsafe-eval'`` (viser's zstd decoder) on the 3D view's origin only; no
+    ``'unsafe-eval'`` anywhere (the browser side: tests/e2e/test_csp.py)."""
+    view = _script_src(viser_csp(["'sha256-abc='"], ["http://127.0.0.1:8000"]))
+    assert "'wasm-unsafe-eval'" in view.split() and "'unsafe-eval'" not in view.split()
+    with _app(tmp_path, database_url) as client:
+        for path in ("/healthz", "/", "/api/v1/patients", "/docs"):
+            page = _script_src(client.get(path).headers["content-security-policy"])
+            assert "'wasm-unsafe-eval'" not in page.split(), path
+            assert "'unsafe-eval'" not in page.split(), path
+    for policy in (CSP, DOCS_CSP, csp(["http://127.0.0.1:8001"], ["http://127.0.0.1:8002"])):
+        assert "unsafe-eval" not in _script_src(policy)
