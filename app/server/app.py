@@ -158,14 +158,15 @@ def create_app(
     app.state.runtime = runtime
     app.state.login_limiter = LoginLimiter(LoginPolicy.from_settings(settings))
     app.state.metrics = Metrics(app.state)
-    # first, so innermost of the middlewares (none of which reads a body) but still
-    # before the routing: a too large body is a 413 before parsing and authentication
-    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
-    # outside it: a refused body never waits for a place; inside the rest, so a busy
-    # answer carries the request id and security headers
+    # first, so innermost of the middlewares: a request waits for a place only once its
+    # body's size has passed (BodyLimitMiddleware is outside it); a busy answer carries
+    # the request id and security headers
     app.add_middleware(
         InflightLimit, limit=settings.max_inflight_requests, wait_s=settings.busy_wait_s
     )
+    # still before the routing: a too large body is a 413 before parsing and
+    # authentication (none of the middlewares outside it reads a body)
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     app.add_middleware(RequestIdMiddleware, observe=app.state.metrics.observe)
     from ..viewer.listener import ViewerListener
     from ..viewer.remote import ViewerProcess

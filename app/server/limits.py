@@ -29,7 +29,11 @@ that a request waiting for a thread holds: a circular wait that only the pool's 
 timeout breaks (measured: the soak bench's 50 REST/s flood jammed the dashboard for
 five minutes, 500s with ``TimeoutError`` and re-arms that failed). With fewer requests
 in flight than connections (``app.server.db``: 45), a request always gets its
-connection. An e-stop (``POST …/estop``) never waits: it passes the limit.
+connection. A session's action (``POST /api/v1/sessions/{id}/{action}``: start, pause,
+resume, stop, e-stop, re-arm) never waits: it passes the limit, so a flood of reads
+cannot hold a therapist's STOP or Pause (measured: the soak bench's final stops were
+answered 503 busy behind its 50 REST/s); they are few, and the pool keeps 13
+connections beyond the limit for them and the runtime's journal.
 
 **Caps** (:class:`Slots`): a per-user and a global count of something held open (a
 live stream, a 3D view). ``take(user)`` answers ``None`` (taken; ``give_back`` later)
@@ -44,6 +48,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import re
 import threading
 from collections.abc import Awaitable, Callable, Mapping, MutableMapping
 from typing import Any
@@ -178,11 +183,15 @@ async def _answer_413(send: Send, limit: int) -> None:
     await send({"type": "http.response.body", "body": body})
 
 
+ACTION_PATH = re.compile(r"/api/v1/sessions/[0-9]+/(start|pause|resume|stop|estop|rearm)/?")
+"""A session's action: it passes :class:`InflightLimit` (never queues behind reads)."""
+
+
 class InflightLimit:
     """At most ``limit`` API requests inside the app; more wait ``wait_s``, then 503.
 
     Only ``http`` scopes under ``prefix`` count (health probes, static files and
-    WebSockets pass); a path ending in ``/estop`` passes too (STOP never queues).
+    WebSockets pass); a session's action (:data:`ACTION_PATH`) passes too.
     """
 
     def __init__(
@@ -200,7 +209,7 @@ class InflightLimit:
         if (
             scope["type"] != "http"
             or not path.startswith(self.prefix)
-            or path.rstrip("/").endswith("/estop")
+            or (scope.get("method") == "POST" and ACTION_PATH.fullmatch(path))
         ):
             await self.app(scope, receive, send)
             return

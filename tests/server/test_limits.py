@@ -318,7 +318,7 @@ def test_requests_over_the_inflight_limit_wait_and_stop_never_does() -> None:
 
     async def held(scope, receive, send) -> None:
         entered.append(scope["path"])
-        if scope["path"] != "/api/v1/x/estop" and scope["path"].startswith("/api/"):
+        if scope["path"].startswith("/api/") and scope["method"] == "GET":
             await release.wait()
         await send({"type": "http.response.start", "status": 200, "headers": []})
         await send({"type": "http.response.body", "body": b""})
@@ -330,15 +330,27 @@ def test_requests_over_the_inflight_limit_wait_and_stop_never_does() -> None:
         for _ in range(50):
             await asyncio.sleep(0)
         inside_while_full = limited.inside
-        # STOP, a health probe and a static file pass a full limit at once
-        others = [await _one(limited, p) for p in ("/api/v1/x/estop", "/healthz", "/static/a.js")]
+        # a session's actions, a health probe and a static file pass a full limit at once
+        passing = [("POST", f"/api/v1/sessions/7/{a}") for a in ("estop", "stop", "pause")]
+        passing += [("GET", "/healthz"), ("GET", "/static/a.js")]
+        others = [await _one(limited, p, method=m) for m, p in passing]
+        # … a GET of the same path, or another POST, waits like any request
+        late = asyncio.create_task(_one(limited, "/api/v1/sessions/7/stop"))
+        for _ in range(50):
+            await asyncio.sleep(0)
+        waited = not late.done()
         release.set()
         statuses = [await t for t in tasks]
-        return {"inside": inside_while_full, "others": others, "statuses": statuses}
+        return {
+            "inside": inside_while_full,
+            "others": others,
+            "statuses": statuses,
+            "waited": waited and await late == 200,
+        }
 
     got = asyncio.run(scenario())
     assert got["inside"] == 2  # the third waited outside the application
-    assert got["others"] == [200, 200, 200]
+    assert got["others"] == [200] * 5 and got["waited"]
     assert got["statuses"] == [200, 200, 200]  # the one that waited got in once a place freed
     assert entered[:2] == ["/api/v1/a0", "/api/v1/a1"] and "/api/v1/a2" in entered
     assert limited.inside == 0 and limited.refused == 0
@@ -363,7 +375,7 @@ def test_a_request_that_finds_no_place_in_time_is_a_503_busy() -> None:
     assert limited.refused == 1
 
 
-async def _sent(app, path: str) -> list[dict]:
+async def _sent(app, path: str, method: str = "GET") -> list[dict]:
     sent: list[dict] = []
 
     async def receive() -> dict:
@@ -372,12 +384,12 @@ async def _sent(app, path: str) -> list[dict]:
     async def send(message: dict) -> None:
         sent.append(message)
 
-    await app({"type": "http", "method": "GET", "path": path, "headers": []}, receive, send)
+    await app({"type": "http", "method": method, "path": path, "headers": []}, receive, send)
     return sent
 
 
-async def _one(app, path: str) -> int:
-    return int((await _sent(app, path))[0]["status"])
+async def _one(app, path: str, method: str = "GET") -> int:
+    return int((await _sent(app, path, method))[0]["status"])
 
 
 def test_a_flood_larger_than_the_database_pool_never_waits_for_a_connection(
@@ -425,3 +437,10 @@ def test_a_flood_larger_than_the_database_pool_never_waits_for_a_connection(
 
         statuses = asyncio.run(flood())
     assert statuses == [200] * 400, sorted(set(statuses))
+
+
+def test_a_too_large_body_is_refused_before_it_waits_for_a_place(settings) -> None:
+    """The body limit is outside the in-flight limit: a 10 MB body is a 413 at once,
+    never a 503 after waiting (the soak bench saw 503s while the order was reversed)."""
+    order = [m.cls for m in create_app(settings, runtime=None).user_middleware]  # outer first
+    assert order.index(BodyLimitMiddleware) < order.index(InflightLimit)  # type: ignore[arg-type]
