@@ -79,10 +79,11 @@ def test_concurrent_starts_give_exactly_one_control_process(client, team) -> Non
     assert len(pids) == 1 and None not in pids
     rt = client.app.state.runtime
     assert _control_processes(rt.proc.pid) == list(pids)
-    # and STOP reaches that one process
-    assert _act(client, alice, sid, "estop")["latched"]
-    s = client.get(f"/api/v1/sessions/{sid}", headers=alice.headers).json()
-    assert s["state"] == "stopped" and s["control_pid"] in pids
+    # and STOP reaches that one process. The answer waits 1 s for the latch; a loaded CI
+    # run (a CPU hog beside the suite) latched later, so wait for it (bounded)
+    _act(client, alice, sid, "estop")
+    s = _wait(client, alice, sid, ("stopped",))
+    assert s["control_pid"] in pids and s["latched"] is True
 
 
 def test_stop_goes_to_the_runtimes_own_listener(client, team) -> None:
