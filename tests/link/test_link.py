@@ -277,6 +277,25 @@ def _hold_cycles(plant: HardwarePlant, clock: LinkClock, q0: np.ndarray, n: int)
     return refused
 
 
+def _hold_until_settled(
+    plant: HardwarePlant, clock: LinkClock, q0: np.ndarray, settled: int = 100
+) -> None:
+    """Hold (PD+gravity) until the arm has stayed within :data:`BAND_RAD` of ``q0`` on
+    every joint for ``settled`` consecutive periods, every write accepted; bounded by
+    WAIT_S. *That* it holds is the subject, not how soon: a host or target stall
+    leaves the last torque applied open-loop for the stall (up to the 500 ms
+    watchdog), so one sample taken a fixed number of periods after the re-arm judges
+    the scheduler (CI once saw 0.245 rad on J3 that way, loaded)."""
+    end, run = time.perf_counter() + WAIT_S, 0
+    while run < settled:
+        assert time.perf_counter() < end, (
+            f"not holding q0 within {BAND_RAD} rad after {WAIT_S} s: "
+            f"|q - q0| = {np.abs(plant.read().q - q0).round(3)}"
+        )
+        assert _hold_cycles(plant, clock, q0, 1) == 0, "a write was refused while enabled"
+        run = run + 1 if np.abs(plant.read().q - q0).max() < BAND_RAD else 0
+
+
 def _hold_until_fault(plant: HardwarePlant, clock: LinkClock, q0: np.ndarray) -> LinkError:
     """Hold (PD+gravity) until the host latches a fault; bounded by WAIT_S."""
     end = time.perf_counter() + WAIT_S
@@ -322,8 +341,7 @@ def test_reconnect_never_resumes_motion_without_a_new_enable(emulator: Any) -> N
         # a re-arm (activate: a fresh enable id) is what resumes
         plant.activate()
         assert plant.fault is None and emu.status()["enabled"]
-        assert _hold_cycles(plant, clock, q0, 200) == 0
-        assert np.abs(plant.read().q - q0).max() < BAND_RAD  # holding, not timing
+        _hold_until_settled(plant, clock, q0)  # the host has the arm again: it holds q0
         plant.close()
 
 
