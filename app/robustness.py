@@ -592,6 +592,11 @@ def study(
     figures = [margins_figure(results, out / "margins.png")]
     for h in results["heatmaps"]:
         figures.append(heatmap_figure(results, h, out / h["file"]))
+    chat = chattering_figure(results, out / "chattering_noise.png")
+    if chat is not None:
+        figures.append(chat)
+    results["targets"] = hardened_targets(results)
+    (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "report.md").write_text(render_report(results, [f.name for f in figures]))
     return results
 
@@ -734,6 +739,204 @@ def _heat_cell(r: Mapping[str, Any], h: Mapping[str, Any]) -> tuple[float, float
     return None
 
 
+# --------------------------------------------------------------------------- targets
+HARDENED = "rbf-ftsmc-pp-hardened"
+BAND_TARGETS = (("lag_ms", 5.0), ("noise_mrad", 0.5))
+"""Issue 12: the hardened law stays inside its band with 5 ms of lag and 0.5 mrad noise."""
+CHATTER_NOISE_MRAD = 0.1
+CHATTER_RATIO_MAX = 2.0
+"""Issue 12: its chattering at 0.1 mrad is at most twice its noise-free value."""
+
+
+def _runs_at(runs: Sequence[Mapping[str, Any]], axis: str, value: float) -> list[Mapping[str, Any]]:
+    """The single-axis runs at ``axis = value`` (the nominal runs for the nominal value)."""
+    nominal = AXES[axis].nominal if axis in AXES else None
+    return [
+        r
+        for r in runs
+        if "axis2" not in r
+        and (
+            (r["axis"] == axis and r["value"] == value)
+            or (r["axis"] == "nominal" and value == nominal)
+        )
+    ]
+
+
+def _mean_chattering(runs: Sequence[Mapping[str, Any]]) -> float | None:
+    vals = [
+        float(r["chattering_mean"]) for r in runs if isinstance(r.get("chattering_mean"), float)
+    ]
+    return float(np.mean(vals)) if vals and len(vals) == len(runs) else None
+
+
+def chattering_frontier(results: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """Per law, the mean chattering [N·m/s] (over exercises, joint mean) at each swept
+    encoder noise σ, and the ratio at :data:`CHATTER_NOISE_MRAD` to the noise-free value.
+
+    ``implied_gain``: ``(c(σ) − c(0)) / (2/√π · σ / dt)`` [N·m/rad] — white noise of
+    std σ through a static gain K gives ``E|Δτ| = 2Kσ/√π`` per period, whatever the
+    law's noise-free smoothness; a law's noise-driven chattering is this gain times a
+    floor set by σ and dt, and its *ratio* to the noise-free value is largest for the
+    smoothest law."""
+    grid = results["grid"].get("noise_mrad")
+    if grid is None:
+        return {}
+    dt = float(results["dt"])
+    out: dict[str, dict[str, Any]] = {}
+    for c, entry in results["controllers"].items():
+        by = {
+            float(v): _mean_chattering(_runs_at(entry["runs"], "noise_mrad", v))
+            for v in grid["values"]
+        }
+        c0, c1 = by.get(0.0), by.get(CHATTER_NOISE_MRAD)
+        ratio = c1 / c0 if c0 and c1 is not None else None
+        floor = 2.0 / math.sqrt(math.pi) * CHATTER_NOISE_MRAD * 1e-3 / dt
+        gain = (c1 - c0) / floor if c0 is not None and c1 is not None else None
+        out[c] = {"by_noise": by, "ratio": ratio, "implied_gain": gain}
+    return out
+
+
+def hardened_targets(results: Mapping[str, Any], law: str = HARDENED) -> dict[str, Any] | None:
+    """Issue 12's targets for the hardened law, each judged from ``results`` alone
+    (``None``: the law is not in the study). A target whose point was not swept is
+    ``"met": None``. Baselines: every other law of the study but the ablation rows."""
+    ctrls = results["controllers"]
+    if law not in ctrls:
+        return None
+    runs = ctrls[law]["runs"]
+    nonfinite = [r for r in runs if not r["finite"]]
+    band: list[dict[str, Any]] = []
+    for axis, value in BAND_TARGETS:
+        at = _runs_at(runs, axis, value) if axis in results["grid"] else []
+        entries = sum(int(r.get("band_violations", 0) or 0) for r in at) if at else None
+        met = None if not at else all(r["finite"] and r.get("band_violations") == 0 for r in at)
+        band.append(
+            {"axis": axis, "value": value, "runs": len(at), "band_entries": entries, "met": met}
+        )
+    frontier = chattering_frontier(results)
+    ratio = frontier.get(law, {}).get("ratio")
+    meets = sorted(
+        c for c, f in frontier.items() if f["ratio"] is not None and f["ratio"] <= CHATTER_RATIO_MAX
+    )
+    baselines = [c for c in ctrls if c != law and c not in ABLATIONS]
+    below: dict[str, dict[str, list[str]]] = {}
+    for key in ("margins", "margins_without_band"):
+        below[key] = {}
+        for a in results["grid"]:
+            ax = _axis(results, a)
+            mine = extent(ax, ctrls[law][key][a])
+            wider = [b for b in baselines if extent(ax, ctrls[b][key][a]) > mine]
+            if wider:
+                below[key][a] = wider
+    return {
+        "law": law,
+        "finite": {"runs": len(runs), "nonfinite": len(nonfinite), "met": not nonfinite},
+        "band": band,
+        "chattering": {
+            "noise_mrad": CHATTER_NOISE_MRAD,
+            "ratio_max": CHATTER_RATIO_MAX,
+            "ratio": ratio,
+            "met": None if ratio is None else ratio <= CHATTER_RATIO_MAX,
+            "laws_meeting": meets,
+        },
+        "margins_below_a_baseline": below,
+        "baselines": baselines,
+    }
+
+
+def chattering_figure(results: Mapping[str, Any], path: Path) -> Path | None:
+    """The noise frontier: each law's mean chattering against the encoder noise σ (log
+    scale), with the hardened law's target (twice its noise-free value) dashed."""
+    import matplotlib.pyplot as plt
+
+    from .plots import _COLOURS, _save
+
+    frontier = chattering_frontier(results)
+    if not frontier:
+        return None
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    for c, f in frontier.items():
+        pts = sorted((v, y) for v, y in f["by_noise"].items() if y is not None)
+        if pts:
+            ax.plot(*zip(*pts, strict=True), "o-", label=c, color=_COLOURS.get(c), lw=1.2)
+    c0 = frontier.get(HARDENED, {}).get("by_noise", {}).get(0.0)
+    if c0:
+        ax.axhline(CHATTER_RATIO_MAX * c0, color="k", ls="--", lw=0.9,
+                   label=f"target: {CHATTER_RATIO_MAX:g}× {HARDENED} noise-free")  # fmt: skip
+    ax.set_yscale("log")
+    ax.set_xlabel("encoder noise σ [mrad]")
+    ax.set_ylabel("chattering [N·m/s, joint mean]")
+    ax.legend(fontsize=7, ncol=2)
+    ax.grid(True, which="both", alpha=0.3)
+    return _save(fig, path, "Chattering against encoder noise (mean over exercises)")
+
+
+def _targets_lines(results: Mapping[str, Any]) -> list[str]:
+    """The report's section on the hardened law's targets (empty: the law is absent)."""
+    t = hardened_targets(results)
+    if t is None:
+        return []
+    yes = {True: "**met**", False: "**not met**", None: "not judged (the point was not swept)"}
+    law = t["law"]
+    fin = t["finite"]
+    lines = [
+        f"## {law} against its targets (issue 12)",
+        "",
+        f"- Finite at every sweep point: {yes[fin['met']]} "
+        f"({fin['nonfinite']} of {fin['runs']} runs non-finite).",
+    ]
+    for b in t["band"]:
+        unit = results["grid"].get(b["axis"], {}).get("unit", "")
+        got = (
+            ""
+            if b["band_entries"] is None
+            else f": {b['band_entries']} band entries over {b['runs']} runs"
+        )
+        lines.append(
+            f"- Inside its band at {b['axis']} = {b['value']:g} {unit}: {yes[b['met']]}{got}."
+        )
+    ch = t["chattering"]
+    fr = chattering_frontier(results)
+    if ch["ratio"] is None:
+        lines.append(f"- Chattering at {ch['noise_mrad']:g} mrad: {yes[None]}.")
+    else:
+        c0 = fr[law]["by_noise"][0.0]
+        c1 = fr[law]["by_noise"][ch["noise_mrad"]]
+        who = ", ".join(ch["laws_meeting"]) or "no law of this study"
+        lines.append(
+            f"- Chattering at {ch['noise_mrad']:g} mrad no more than {ch['ratio_max']:g}× the "
+            f"noise-free value: {yes[ch['met']]} ({c1:.3g} against {c0:.3g} N·m/s, "
+            f"{ch['ratio']:.3g}×); meeting it: {who}. The frontier, per law:"
+        )
+        lines += [
+            "",
+            "| law | noise-free [N·m/s] | at "
+            f"{ch['noise_mrad']:g} mrad | ratio | implied noise gain [N·m/rad] |",
+            "|---|---|---|---|---|",
+        ]
+        for c, f in fr.items():
+            lines.append(
+                f"| {c} | {_num(f['by_noise'].get(0.0))} | "
+                f"{_num(f['by_noise'].get(ch['noise_mrad']))} | {_num(f['ratio'])} | "
+                f"{_num(f['implied_gain'])} |"
+            )
+        lines += [
+            "",
+            "  Why: white encoder noise of σ through a gain K adds 2Kσ/(√π·dt) of torque "
+            "variation per second whatever the law's noise-free smoothness, so the ratio is "
+            "largest for the smoothest law; the absolute value at a given σ is the fair "
+            "comparison (chattering_noise.png).",
+        ]
+    for key, what in (("margins", "all criteria"), ("margins_without_band", "without the band")):
+        below = t["margins_below_a_baseline"][key]
+        if not below:
+            lines.append(f"- Margins not below any other law's ({what}): **met** on every axis.")
+        else:
+            where = "; ".join(f"{a} (wider: {', '.join(w)})" for a, w in below.items())
+            lines.append(f"- Margins not below any other law's ({what}): **not met** on {where}.")
+    return [*lines, ""]
+
+
 # --------------------------------------------------------------------------- report
 def _num(x: Any, scale: float = 1.0) -> str:
     """A recorded number (maybe ``"nan"``/``"inf"`` as JSON strings, or missing)."""
@@ -853,7 +1056,8 @@ def render_report(results: Mapping[str, Any], figures: Sequence[str] = ()) -> st
             f"- **{a}** ({results['grid'][a]['label']}): {_words(results, a, 'margins')}"
             f"; without the band criterion, {_words(results, a, 'margins_without_band')}."
         )
-    lines += ["", "## Failure reasons at the first failing point", ""]
+    lines += ["", *_targets_lines(results)]
+    lines += ["## Failure reasons at the first failing point", ""]
     for c in ctrls:
         entry = results["controllers"][c]
         lines.append(f"### {c}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -222,7 +223,7 @@ def test_a_tiny_real_study_through_the_cli(tmp_path: Path, capsys: pytest.Captur
     assert not rbf_lag10["pass"] and rbf_lag10["reasons"]
     assert [h["file"] for h in res["heatmaps"]] == ["heatmap_lag_noise.png"]
     assert not (out / "heatmap_noise_filter.png").exists()  # its filter axis was not studied
-    for name in ("margins.png", "heatmap_lag_noise.png"):
+    for name in ("margins.png", "heatmap_lag_noise.png", "chattering_noise.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     report = (out / "report.md").read_text()
     assert "| lag_ms (0 ms) |" in report and "widest" in report
@@ -276,3 +277,76 @@ def test_the_ablation_rows_revert_one_switch_each() -> None:
     assert lag["rbf-ftsmc-pp-hardened"]["pass"], lag["rbf-ftsmc-pp-hardened"]["reasons"]
     assert not lag["hardened-without-slow-eq44"]["pass"]
     assert any(r.startswith("band") for r in lag["hardened-without-slow-eq44"]["reasons"])
+
+
+# ------------------------------------------------------------------ the hardened law's targets
+def _target_results(
+    chat: dict[str, tuple[float, float]], band_at_lag5: int, nonfinite: bool = False
+) -> dict[str, Any]:
+    """Two laws on lag and noise: ``chat[law] = (noise-free, at 0.1 mrad)`` chattering
+    [N·m/s]; the hardened law has ``band_at_lag5`` band entries at 5 ms of lag."""
+    res = _results(
+        {
+            "rbf-ftsmc-pp-hardened": {"lag_ms": 2.0 if band_at_lag5 else 10.0, "noise_mrad": 0.5},
+            "pd-gravity": {"lag_ms": 10.0 if band_at_lag5 else 2.0, "noise_mrad": 0.25},
+        }
+    )
+    for law, (c0, c1) in chat.items():
+        runs = res["controllers"][law]["runs"]
+        for axis, vals in (
+            ("lag_ms", AXES["lag_ms"].full),
+            ("noise_mrad", AXES["noise_mrad"].full),
+        ):
+            for v in vals:
+                nominal = v == AXES[axis].nominal
+                c = c0 if axis == "lag_ms" or v == 0.0 else (c1 if v == 0.1 else 10 * c1)
+                bad = law == "rbf-ftsmc-pp-hardened" and axis == "lag_ms" and v == 5.0
+                runs.append(
+                    {
+                        "axis": "nominal" if nominal else axis,
+                        "value": 0.0 if nominal else v,
+                        "exercise": "a",
+                        "finite": not (nonfinite and bad),
+                        "band_violations": band_at_lag5 if bad else 0,
+                        "chattering_mean": float(c),
+                        "pass": True,
+                    }
+                )
+    return res
+
+
+def test_the_hardened_laws_targets_follow_the_numbers_both_ways() -> None:
+    from app.robustness import chattering_frontier, hardened_targets
+
+    good = _target_results(
+        {"rbf-ftsmc-pp-hardened": (100.0, 150.0), "pd-gravity": (50.0, 900.0)}, 0
+    )
+    t = hardened_targets(good)
+    assert t is not None
+    assert t["finite"]["met"] and all(b["met"] for b in t["band"])
+    assert t["chattering"]["ratio"] == pytest.approx(1.5) and t["chattering"]["met"]
+    assert t["chattering"]["laws_meeting"] == ["rbf-ftsmc-pp-hardened"]
+    assert t["margins_below_a_baseline"]["margins"] == {}
+    text = render_report(good)
+    assert "Inside its band at lag_ms = 5 ms: **met**" in text
+    assert "2× the noise-free value: **met** (150 against 100 N·m/s, 1.5×)" in text
+    assert "Margins not below any other law's (all criteria): **met** on every axis" in text
+    # the implied gain: (900 − 50) N·m/s over 2/√π · 0.1 mrad / 1 ms
+    gain = chattering_frontier(good)["pd-gravity"]["implied_gain"]
+    assert gain == pytest.approx(850.0 / (2 / math.pi**0.5 * 1e-4 / 1e-3))
+
+    bad = _target_results(
+        {"rbf-ftsmc-pp-hardened": (20.0, 250.0), "pd-gravity": (50.0, 60.0)}, 7, True
+    )
+    t = hardened_targets(bad)
+    assert t is not None and not t["finite"]["met"] and t["finite"]["nonfinite"] == 1
+    assert [b["met"] for b in t["band"]] == [False, True]
+    assert not t["chattering"]["met"] and t["chattering"]["laws_meeting"] == ["pd-gravity"]
+    assert t["margins_below_a_baseline"]["margins"] == {"lag_ms": ["pd-gravity"]}
+    text = render_report(bad)
+    assert "(all criteria): **not met** on lag_ms (wider: pd-gravity)" in text
+    assert "Finite at every sweep point: **not met** (1 of" in text
+    assert "Inside its band at lag_ms = 5 ms: **not met**: 7 band entries over 1 runs" in text
+    assert "**not met** (250 against 20 N·m/s, 12.5×); meeting it: pd-gravity" in text
+    # a law absent from the study: no section; a grid without 0.1 mrad: not judged
+    assert "against its targets" not in render_report(_results({"ftsmc": {"lag_ms": 1.0}}))
