@@ -602,18 +602,11 @@ def study(
 
 
 def command_saturation(name: str) -> str | None:
-    """How law ``name`` (default gains) saturates its own command; ``None``: it does not.
-
-    From its gains (``tau_max``, finite: ``rbf-ftsmc-pp-hardened``) or its class
-    (``computed-torque-dob`` clips at the device limits so its observer sees the
-    applied torque, ``control.controllers``)."""
-    law, g = law_and_gains(name)
-    tau_max = getattr(g, "tau_max", None)
-    if tau_max is not None and np.all(np.isfinite(tau_max)):
-        return f"inside the law at tau_max = {np.asarray(tau_max).tolist()} N·m"
-    if law == "computed-torque-dob":
-        return "inside the law at the device limits"
-    return None
+    """How law ``name`` (its study gains) saturates its own command; ``None``: it does
+    not. Read from the gains (``GainConfig.command_limit``), never from the law's name."""
+    g = law_and_gains(name)[1]
+    lim = g.command_limit(load_robot("ets-marse").effort)
+    return None if lim is None else f"inside the law at {np.asarray(lim).tolist()} N·m"
 
 
 def _band_text(controllers: Sequence[str]) -> str:

@@ -179,6 +179,13 @@ class GainConfig:
     def _check(self) -> None:
         """Cross-field constraints (override in a subclass)."""
 
+    def command_limit(self, effort: np.ndarray) -> np.ndarray | None:
+        """The per-joint bound [N·m], shape (n,), at which the law saturates its *own*
+        command, given the device's ``effort`` limits (n,); ``None``: the law does not
+        saturate its command (the plant's actuators still do). A property of the law
+        any study can read (``app.robustness`` declares it per law)."""
+        return None
+
     @property
     def n(self) -> int:
         return len(self.phi0)  # type: ignore[attr-defined]
@@ -395,6 +402,11 @@ class FtsmcGains(GainConfig):
     def _check(self) -> None:
         self._cross("phi0", "phif", "eq 4: φ0 > φf")
 
+    def command_limit(self, effort: np.ndarray) -> np.ndarray | None:
+        """``tau_max`` where finite (the hardening switch); ``None`` when it is off."""
+        tau = np.asarray(self.tau_max, dtype=float)
+        return tau if np.isfinite(tau).any() else None
+
 
 @dataclass(frozen=True)
 class NftsmcGains(GainConfig):
@@ -556,6 +568,11 @@ class ComputedTorqueDobGains(ComputedTorqueGains):
         default=_j(40.0, 40.0, 20.0, 20.0, 9.0, 9.0, 9.0),
         metadata=_m(0.0, 1e4, doc="bound on |d̂| [N·m] (the device's limits by default)"),
     )
+
+    def command_limit(self, effort: np.ndarray) -> np.ndarray | None:
+        """The device's limits: the law clips its command there so that its observer
+        sees the torque actually applied (``control._law.ctdob_step``)."""
+        return np.asarray(effort, dtype=float)
 
 
 GAIN_TYPES: dict[str, type[GainConfig]] = {

@@ -247,13 +247,41 @@ def test_mismatch_reaches_the_plant_and_not_the_controller() -> None:
     assert run_one(spec("friction_scale", 3.0))["iae_mean"] != nominal["iae_mean"]
 
 
-def test_command_saturation_is_declared_per_law() -> None:
-    from app.robustness import command_saturation
+def test_command_saturation_is_declared_per_law_and_is_what_the_law_does() -> None:
+    """The declaration (``GainConfig.command_limit``) matches the law's behaviour: far
+    off its reference (0.3 rad and 3 rad/s on every joint) a law that declares a limit
+    stays within it, and a law that declares none commands beyond the device's limits."""
+    import numpy as np
 
-    assert command_saturation("rbf-ftsmc-pp") is None  # the paper's law: τ not clipped
-    assert command_saturation("pd-gravity") is None
-    assert "tau_max" in (command_saturation("rbf-ftsmc-pp-hardened") or "")
-    assert command_saturation("computed-torque-dob") is not None
+    from app.robustness import command_saturation, law_and_gains
+    from app.studies import SEVEN_DOF_LAWS
+    from control.base import RefSample
+    from control.controllers import make_controller
+    from plant import JointState, load_robot
+
+    robot = load_robot("ets-marse")
+    q0 = 0.5 * (robot.lower + robot.upper)  # mid-range
+    ref = RefSample(q0, np.zeros(robot.n), np.zeros(robot.n))
+    far = JointState(0.0, q0 + 0.3, np.full(robot.n, 3.0), np.zeros(robot.n), np.zeros(3), 0)
+    declared = {}
+    for label in (*SEVEN_DOF_LAWS, "hardened-without-saturation"):
+        law, g = law_and_gains(label)
+        lim = g.command_limit(robot.effort)
+        declared[label] = lim is not None
+        assert (command_saturation(label) is None) == (lim is None)
+        ctrl = make_controller(law, robot, gains=g)
+        ctrl.reset(far)
+        tau = np.abs(ctrl.update(0.0, 1e-3, far, ref).tau)
+        if lim is None:
+            assert np.any(tau > robot.effort), (label, tau)
+        else:
+            assert np.all(tau <= lim + 1e-9), (label, tau, lim)
+    assert declared == {
+        **dict.fromkeys(SEVEN_DOF_LAWS, False),
+        "rbf-ftsmc-pp-hardened": True,
+        "computed-torque-dob": True,
+        "hardened-without-saturation": False,
+    }
 
 
 def test_the_ablation_rows_revert_one_switch_each() -> None:
