@@ -65,7 +65,7 @@ from typing import Any
 
 import numpy as np
 
-from plant import PatientProfile, SimConfig
+from plant import PatientProfile
 
 from .parallel import RunBar, add_executor_arguments, executor_options, pmap
 from .studies import SEVEN_DOF_LAWS
@@ -176,18 +176,15 @@ def _num(x: Any) -> float | None:
 
 def run_one(task: PopulationRun) -> dict[str, Any]:
     """Run ``task`` (in whichever process :func:`pmap` chose) and measure it."""
-    from .studies import Scenario, run_controller
+    from .studies import run_controller, seven_dof_scenario
 
-    scn = Scenario(
-        name="population",
-        robot="ets-marse",
-        controllers=(task.controller,),
-        exercise=task.exercise,
-        duration=task.duration,
-        description=f"virtual patient {task.patient.id}",
-        sim=SimConfig(integrator="ode3"),
+    scn = seven_dof_scenario(
+        "population",
+        task.controller,
+        task.exercise,
+        task.duration,
+        f"virtual patient {task.patient.id}",
         patient=task.patient.profile,
-        pretrain_rbf=True,
     )
     head = {"patient": task.patient.id, "controller": task.controller, "exercise": task.exercise}
     try:

@@ -76,7 +76,7 @@ import numpy as np
 from plant import PatientProfile, SimConfig, load_robot
 
 from .parallel import RunBar, add_executor_arguments, executor_options, pmap
-from .studies import SEVEN_DOF_LAWS, Scenario, _json_value, run_controller
+from .studies import SEVEN_DOF_LAWS, Scenario, _json_value, run_controller, seven_dof_scenario
 
 __all__ = [
     "AXES",
@@ -286,17 +286,14 @@ def scenario_for(spec: RunSpec) -> Scenario:
         mas_level=int(s["mas"]),
         tremor_amplitude_nm=s["tremor_nm"],
     )
-    return Scenario(
-        name="robustness",
-        robot="ets-marse",
-        controllers=(spec.controller,),
-        exercise=spec.exercise,
-        duration=spec.duration,
-        description=f"{spec.controller} on {spec.exercise}, {spec.settings() or 'nominal'}",
-        dt=DT,
+    return seven_dof_scenario(
+        "robustness",
+        spec.controller,
+        spec.exercise,
+        spec.duration,
+        f"{spec.controller} on {spec.exercise}, {spec.settings() or 'nominal'}",
         sim=sim,
         patient=patient,
-        pretrain_rbf=True,
         mass_mismatch=s["mass_mismatch"],
         friction_scale=s["friction_scale"],
     )

@@ -149,6 +149,24 @@ SCENARIOS: dict[str, Scenario] = {
 }
 
 
+def seven_dof_scenario(
+    name: str, controller: str, exercise: str, duration: float, description: str, **changes: Any
+) -> Scenario:
+    """``seed-7dof``'s plant, patient and pre-trained RBF for one ``controller`` on
+    ``exercise`` for ``duration`` [s], with ``changes`` (any other :class:`Scenario`
+    field: ``sim``, ``patient``, ``mass_mismatch``, ...) applied: the one place the
+    7-DoF studies (robustness, population) build their runs from."""
+    return dataclasses.replace(
+        SCENARIOS["seed-7dof"],
+        name=name,
+        controllers=(controller,),
+        exercise=exercise,
+        duration=duration,
+        description=description,
+        **changes,
+    )
+
+
 @dataclass
 class Run:
     """One controller's run of a scenario."""
