@@ -16,7 +16,7 @@ May import: ``numpy``, ``control``, ``plant``.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -414,6 +414,21 @@ def _fixed_time_table(results: dict[str, Any]) -> list[str]:
     return rows
 
 
+def _beaters(
+    by: str, metric: Mapping[str, float], verbs: tuple[str, str], than: str, unit: str
+) -> str:
+    """One sentence: the laws with a lower ``metric`` than the proposed law, e.g. "By
+    mean IAE, `a` (x) beats `rbf-ftsmc-pp` (y rad·s)." or "…, no controller beats …".
+    ``verbs``: the singular and plural verb; ``than``: what follows it (" less than")."""
+    ours = metric[PROPOSED]
+    better = [k for k in metric if k != PROPOSED and metric[k] < ours]
+    if not better:
+        return f"{by}, no controller {verbs[0]}{than} `{PROPOSED}`."
+    who = ", ".join(f"`{k}` ({_fmt(metric[k])})" for k in better)
+    verb = verbs[0] if len(better) == 1 else verbs[1]
+    return f"{by}, {who} {verb}{than} `{PROPOSED}` ({_fmt(ours)} {unit})."
+
+
 def claims(results: dict[str, Any]) -> list[str]:
     """The paragraph "Does the paper reproduce?": one sentence per claim, from the numbers.
 
@@ -444,27 +459,9 @@ def claims(results: dict[str, Any]) -> list[str]:
         )
     ours = c.get(PROPOSED)
     if ours is not None and ours["finite"]:
-        better = [k for k in mean_iae if k != PROPOSED and mean_iae[k] < mean_iae[PROPOSED]]
-        calmer = [k for k in mean_chat if k != PROPOSED and mean_chat[k] < mean_chat[PROPOSED]]
+        lines.append(_beaters("By mean IAE", mean_iae, ("beats", "beat"), "", "rad·s"))
         lines.append(
-            (
-                "By mean IAE, "
-                + ", ".join(f"`{k}` ({_fmt(mean_iae[k])})" for k in better)
-                + (" beats" if len(better) == 1 else " beat")
-                + f" `{PROPOSED}` ({_fmt(mean_iae[PROPOSED])} rad·s)."
-            )
-            if better
-            else f"By mean IAE, no controller beats `{PROPOSED}`."
-        )
-        lines.append(
-            (
-                "By chattering, "
-                + ", ".join(f"`{k}` ({_fmt(mean_chat[k])})" for k in calmer)
-                + (" chatters" if len(calmer) == 1 else " chatter")
-                + f" less than `{PROPOSED}` ({_fmt(mean_chat[PROPOSED])} N·m/s)."
-            )
-            if calmer
-            else f"By chattering, no controller chatters less than `{PROPOSED}`."
+            _beaters("By chattering", mean_chat, ("chatters", "chatter"), " less than", "N·m/s")
         )
         for other in names:
             if other == PROPOSED or not c[other]["finite"]:
