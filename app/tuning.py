@@ -17,9 +17,12 @@ One procedure, applied identically to every controller of a scenario:
   each multiplied by one factor drawn log-uniformly from ``[1/4, 4]``: the defaults
   sit at the geometric centre of every axis, two octaves from either edge.
 - **Objective:** total IAE over joints [rad·s] (the Table 3 metric), minimised.
-- **Constraints** (the same for all): finite; ``max |τ| ≤ torque ceiling`` on every
-  joint (the scenario's ``tune_torque_max``, the device limits when unset); chattering
-  index ≤ ``tune_chatter_max`` on every joint [N·m/s].
+- **Constraints** (the same for all): the scaled gains inside every gain's declared
+  valid range (``control.gains``; e.g. the 7-DoF ``K`` of J7, 600 1/s, leaves its
+  ≤ 2/dt range above a factor 3.3: such a trial is inadmissible, not run, and recorded
+  with the reason); finite; ``max |τ| ≤ torque ceiling`` on every joint (the
+  scenario's ``tune_torque_max``, the device limits when unset); chattering index ≤
+  ``tune_chatter_max`` on every joint [N·m/s].
 - **Chosen:** the admissible trial with the least objective (the defaults, flagged,
   when no trial is admissible).
 
@@ -36,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from control.base import InvalidGain
 from control.gains import GainConfig, default_gains, with_overrides
 from plant import load_robot
 
@@ -63,6 +67,8 @@ SEARCH_SPACE = {
     for name, (a, b) in TUNE_GROUPS.items()
 }
 DEFAULT_TRIALS = 40
+CONSTRAINTS = ("gains_in_range", "finite", "torque", "chattering")
+"""The constraint keys every trial sets (≤ 0: satisfied, Optuna's convention)."""
 SAMPLER = "optuna.samplers.TPESampler(multivariate=True), constrained (Trial.set_constraint)"
 
 
@@ -113,18 +119,31 @@ def tune(
     def objective(trial: optuna.Trial) -> float:
         fa = trial.suggest_float("scale_a", *SCALE_RANGE, log=True)
         fb = trial.suggest_float("scale_b", *SCALE_RANGE, log=True)
-        r = run_controller(scn, name, _scaled(base, name, fa, fb))
-        m = r.metrics
+        try:
+            gains = _scaled(base, name, fa, fb)
+        except InvalidGain as exc:  # outside a gain's valid range: inadmissible, not run
+            for key in CONSTRAINTS:
+                trial.set_constraint(key, 1.0)
+            records.append(
+                {"trial": trial.number, "scale_a": fa, "scale_b": fb, "iae_total": math.inf,
+                 "admissible": False, "finite": False, "max_abs_torque": None,
+                 "chattering": None, "invalid": str(exc)}
+            )  # fmt: skip
+            if progress:
+                progress(len(records), trials)
+            return 1e12
+        m = run_controller(scn, name, gains).metrics
         peak = np.asarray(m["max_abs_torque"], float)
         chat = np.asarray(m["chattering"], float)
         finite = bool(m["finite"]) and bool(np.isfinite(peak).all() and np.isfinite(chat).all())
         # constraint values: <= 0 means satisfied (Optuna's convention)
         cons = [
+            0.0,  # the gains are in range (checked above)
             0.0 if finite else 1.0,
             float(np.max(peak / tau_max) - 1.0) if finite else 1.0,
             float(np.max(chat) / scn.tune_chatter_max - 1.0) if finite else 1.0,
         ]
-        for key, value in zip(("finite", "torque", "chattering"), cons, strict=True):
+        for key, value in zip(CONSTRAINTS, cons, strict=True):
             trial.set_constraint(key, value)
         total = float(np.sum(m["iae"])) if finite else math.inf
         records.append(
@@ -159,6 +178,7 @@ def tune(
         "search_space": SEARCH_SPACE[name],
         "objective": "total IAE over joints [rad·s], minimised",
         "constraints": {
+            "gains_in_range": True,
             "finite": True,
             "torque_ceiling_nm": tau_max.tolist(),
             "chattering_ceiling": scn.tune_chatter_max,

@@ -81,6 +81,26 @@ def test_a_law_whose_defaults_break_the_torque_ceiling_is_not_kept_at_them() -> 
     assert _admissible(rerun.metrics, SHORT)
 
 
+def test_a_trial_outside_a_gains_valid_range_is_inadmissible_not_a_crash(monkeypatch) -> None:
+    """A scale that takes a gain past its declared range (here: a space up to ×10⁴) is
+    recorded as an inadmissible trial with the reason, never run and never chosen; the
+    study goes on (on seed-7dof, ×3.6 on K took J7 past 2/dt and ended the study)."""
+    import app.tuning as T
+    from control.base import InvalidGain
+
+    monkeypatch.setattr(T, "SCALE_RANGE", (0.25, 1e4))
+    _, info = tune(SHORT, "computed-torque", trials=6, seed=1)
+    bad = [t for t in info["trials"] if "invalid" in t]
+    assert bad, "no trial left the valid range: the test does not test it"
+    base = default_gains("computed-torque", 2)
+    for t in bad:
+        assert not t["admissible"] and "must be in" in t["invalid"]
+        with pytest.raises(InvalidGain):
+            _scaled(base, "computed-torque", t["scale_a"], t["scale_b"])
+    assert info["best"] is not None and "invalid" not in info["trials"][info["best"]["trial"]]
+    assert info["constraints"]["gains_in_range"] is True
+
+
 def test_the_search_is_seeded() -> None:
     a = tune(SHORT, "nftsmc", trials=3, seed=5)[1]["trials"]
     b = tune(SHORT, "nftsmc", trials=3, seed=5)[1]["trials"]
