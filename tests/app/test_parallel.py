@@ -229,6 +229,6 @@ def test_the_studies_bench_section_maps_a_fixed_batch_of_real_runs() -> None:
 
     assert "studies" in SECTIONS
     tasks = batch()
-    assert tasks == batch() and len(tasks) == 8
+    assert tasks == batch() and len(tasks) == 16
     assert {t.controller for t in tasks} == {"ftsmc-pp", "pd-gravity"}
-    assert {t.patient.id for t in tasks} == {"P001", "P002", "P003", "P004"}
+    assert {t.patient.id for t in tasks} == {f"P{i:03d}" for i in range(1, 9)}
