@@ -39,9 +39,17 @@ Arr = npt.NDArray[np.float64]
 
 OK, BAD_OUTPUT = 0, 2
 
-# workspace rows (0-6 = Diagnostics rows)
+# workspace rows (0-6 = Diagnostics rows); W_X1..W_X3 are scratch vectors and the
+# n rows from W_ROWS on the scratch matrix of :func:`_solve`, so that no step allocates
 W_E, W_PHI, W_EPS, W_S, W_TEQ, W_TRL, W_TNN, W_TAU, W_V1, W_V2, W_U, W_B = range(12)
-W_ROWS = 12
+W_X1, W_X2, W_X3 = 12, 13, 14
+W_ROWS = 15
+
+
+def workspace_rows(n: int) -> int:
+    """Rows of a law's workspace ``w`` (shape ``(workspace_rows(n), n)``) for n joints."""
+    return W_ROWS + n
+
 
 # composed-law parameter rows
 (
@@ -127,18 +135,21 @@ def _finish(w: Arr, dmat: Arr, n: int) -> bool:  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True)
-def _solve(a: Arr, b: Vec, out: Vec) -> bool:  # pragma: no cover
+def _solve(a: Arr, b: Vec, out: Vec, w: Arr) -> bool:  # pragma: no cover
     """``out = a⁻¹ b`` for a small (n, n) ``a``, Gaussian elimination with partial pivoting.
 
     (Not Cholesky: the printed eq 48 arm's D is indefinite near θ2 = 0.) False if ``a``
-    is numerically singular or the result is not finite.
+    is numerically singular or the result is not finite. ``a`` and ``b`` are left
+    untouched: the elimination works on copies in the workspace ``w`` (rows
+    ``W_ROWS..W_ROWS+n-1`` for ``a``, row ``W_X3`` for ``b``; no allocation).
     """
     n = b.shape[0]
-    m = np.empty((n, n + 1))
+    m = w[W_ROWS : W_ROWS + n]
+    r_ = w[W_X3]
     for i in range(n):
         for j in range(n):
             m[i, j] = a[i, j]
-        m[i, n] = b[i]
+        r_[i] = b[i]
     for c in range(n):
         piv = c
         for r in range(c + 1, n):
@@ -147,14 +158,16 @@ def _solve(a: Arr, b: Vec, out: Vec) -> bool:  # pragma: no cover
         if abs(m[piv, c]) < 1e-300:
             return False
         if piv != c:
-            for j in range(c, n + 1):
+            for j in range(c, n):
                 m[c, j], m[piv, j] = m[piv, j], m[c, j]
+            r_[c], r_[piv] = r_[piv], r_[c]
         for r in range(c + 1, n):
             f = m[r, c] / m[c, c]
-            for j in range(c, n + 1):
+            for j in range(c, n):
                 m[r, j] -= f * m[c, j]
+            r_[r] -= f * r_[c]
     for i in range(n - 1, -1, -1):
-        acc = m[i, n]
+        acc = r_[i]
         for j in range(i + 1, n):
             acc -= m[i, j] * out[j]
         out[i] = acc / m[i, i]
@@ -244,7 +257,7 @@ def composite_step(
         w[W_TNN, i] = model[i] if comp == COMP_MODEL else 0.0
     if comp == COMP_RBF:
         rbf_features(q, qd, c, a, phi_buf)
-        nhat = np.empty(n)
+        nhat = w[W_X1]
         rbf_predict(phi_buf, wt, owner, nhat)
         for i in range(n):
             w[W_TNN, i] = -nhat[i]
@@ -257,12 +270,12 @@ def composite_step(
             w[W_TAU, i] = lim if w[W_TAU, i] > 0.0 else -lim
             saturated = True
     if comp == COMP_RBF and adapt != ADAPT_OFF and not saturated:
-        u = np.empty(n)
+        u = w[W_X2]
         ok = True
         if adapt == ADAPT_LYAPUNOV:
             for i in range(n):
                 w[W_B, i] *= w[W_U, i]
-            ok = _solve(dmat, w[W_B], u)
+            ok = _solve(dmat, w[W_B], u, w)
         else:
             for i in range(n):
                 u[i] = w[W_U, i]
@@ -474,7 +487,7 @@ def ctdob_step(
         w[W_TNN, i] = model[i] - dhat[i]
     if not _finish(w, dmat, n):
         return BAD_OUTPUT
-    rhs = np.empty(n)
+    rhs = w[W_X1]
     for i in range(n):
         tau = w[W_TAU, i]
         if abs(tau) > effort[i]:
@@ -482,8 +495,8 @@ def ctdob_step(
             w[W_TAU, i] = tau
         rhs[i] = model[i] - tau - dhat[i]
     if fresh:
-        x = np.empty(n)
-        if _solve(dmat, rhs, x):  # a bad sample never corrupts the observer
+        x = w[W_X2]
+        if _solve(dmat, rhs, x, w):  # a bad sample never corrupts the observer
             for i in range(n):
                 c = p[O_C, i]
                 lim = p[O_MAX, i]

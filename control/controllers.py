@@ -142,7 +142,7 @@ class _Base:
         self.robot = robot
         self.gains = gains
         self.n = n
-        self._w = np.zeros((L.W_ROWS, n))
+        self._w = np.zeros((L.workspace_rows(n), n))
         self._diag = Diagnostics(n, self._w[:7])
         self._tau = self._w[L.W_TAU]
         self._last_tau = np.zeros(n)

@@ -496,3 +496,26 @@ def test_adaptation_inside_the_controller_is_eq_44(arm: plant.Robot, law: str) -
     np.testing.assert_allclose(
         net.weights - w0, 2e-3 * np.outer(phi_x, np.array([0.5, 0.2]) * u), rtol=1e-9, atol=1e-15
     )
+
+
+def test_the_kernels_linear_solve_matches_numpy_and_leaves_its_inputs_alone() -> None:
+    """``control._law._solve`` (Gaussian elimination with partial pivoting, in the
+    workspace's scratch rows): equal to ``numpy.linalg.solve`` on random well-posed
+    systems (including ones that need pivoting), ``a`` and ``b`` untouched, False on a
+    singular matrix."""
+    from control import _law as L
+
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 7):
+        for _ in range(20):
+            a = rng.normal(size=(n, n)) + (0.0 if n > 1 else 1.0)
+            a[0, 0] = 0.0 if n > 1 else a[0, 0]  # the first pivot needs a row swap
+            b = rng.normal(size=n)
+            a0, b0 = a.copy(), b.copy()
+            w = np.full((L.workspace_rows(n), n), np.nan)
+            out = np.zeros(n)
+            assert L._solve(a, b, out, w)
+            np.testing.assert_allclose(out, np.linalg.solve(a0, b0), rtol=1e-9, atol=1e-12)
+            assert np.array_equal(a, a0) and np.array_equal(b, b0)
+    w = np.zeros((L.workspace_rows(2), 2))
+    assert not L._solve(np.array([[1.0, 2.0], [2.0, 4.0]]), np.ones(2), np.zeros(2), w)
