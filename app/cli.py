@@ -88,6 +88,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         trials=args.trials,
         seed=args.seed,
         workers=args.workers,
+        controllers=[c for c in args.controllers.split(",") if c] if args.controllers else None,
     )
     if args.json:
         print(json.dumps(results))
@@ -145,6 +146,11 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, default=0, help="the tuning sampler's seed")
     c.add_argument(
         "--workers", type=int, default=None, help="processes for tuning (default: every CPU)"
+    )
+    c.add_argument(
+        "--controllers",
+        help="comma-separated laws instead of the scenario's own (e.g. seed-7dof's Table 3 "
+        "laws plus rbf-ftsmc-pp-hardened,computed-torque-dob)",
     )
     c.add_argument("--json", action="store_true")
     c.add_argument("--quiet", action="store_true")

@@ -116,17 +116,23 @@ def surface_figure(runs: Runs, path: Path, title: str, t_max: float = 1.0) -> Pa
     first = next(iter(runs.values()))
     n = first["s"].shape[1]
     fig, axes = _grid(n)
+    drawn = False
     for j, ax in enumerate(axes):
         for name, a in runs.items():
             if not np.any(a["s"][:, j]):
                 continue  # PD / computed torque have no surface
             m = _window(a, t_max)
             ax.plot(a["t"][m], a["s"][m, j], lw=1.0, color=_COLOURS.get(name), label=name)
+            drawn = True
         ax.set_ylabel(f"s{j + 1}")
         ax.set_yscale("symlog", linthresh=1e-2)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time (s)")
-    axes[0].legend(fontsize=7, ncol=2)
+    if drawn:
+        axes[0].legend(fontsize=7, ncol=2)
+    else:
+        axes[0].text(0.5, 0.5, "no law here has a sliding surface", ha="center",
+                     transform=axes[0].transAxes)  # fmt: skip
     return _save(fig, path, title)
 
 

@@ -322,14 +322,27 @@ def compare(
     trials: int | None = None,
     seed: int = 0,
     workers: int | None = None,
+    controllers: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """Run a scenario's controllers; write ``results.json``, figures and ``report.md``.
 
     ``tune_gains``: tune every law first by the one procedure of :mod:`app.tuning`
-    (``trials`` each, seeded by ``seed``, the laws in parallel on ``workers``)."""
+    (``trials`` each, seeded by ``seed``, the laws in parallel on ``workers``).
+    ``controllers``: these laws instead of the scenario's own (e.g. Table 3's with the
+    hardened law and ``computed-torque-dob`` beside them)."""
+    from control.controllers import CONTROLLER_NAMES
+
     if scenario not in SCENARIOS:
         raise SystemExit(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}")
     scn = SCENARIOS[scenario]
+    if controllers is not None:
+        bad = [c for c in controllers if c not in CONTROLLER_NAMES]
+        if bad or not controllers or len(set(controllers)) != len(controllers):
+            raise SystemExit(
+                f"controllers must be distinct names of {', '.join(CONTROLLER_NAMES)}; "
+                f"got {', '.join(controllers) or 'none'}"
+            )
+        scn = dataclasses.replace(scn, controllers=tuple(controllers))
     out.mkdir(parents=True, exist_ok=True)
     tuned: dict[str, GainConfig] = {}
     tuning: dict[str, Any] = {}

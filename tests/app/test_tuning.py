@@ -155,3 +155,17 @@ def test_compare_tune_records_one_procedure_for_every_law(tmp_path, monkeypatch)
         best = rec["best"]
         want = f"×{best['scale_a']:.3g}, ×{best['scale_b']:.3g}" if best else "none admissible"
         assert want in row
+
+
+def test_compare_runs_the_laws_asked_for_and_refuses_unknown_ones(tmp_path, monkeypatch) -> None:
+    scn = dataclasses.replace(SHORT, duration=0.3)
+    monkeypatch.setitem(SCENARIOS, "seed-2dof", scn)
+    out = tmp_path / "chosen"
+    main(["compare", "--scenario", "seed-2dof", "--out", str(out), "--quiet",
+          "--controllers", "computed-torque-dob,pd-gravity"])  # fmt: skip
+    results = json.loads((out / "results.json").read_text())
+    assert list(results["controllers"]) == ["computed-torque-dob", "pd-gravity"]
+    for bad in ("pd-gravity,no-such-law", "pd-gravity,pd-gravity", ","):
+        with pytest.raises(SystemExit, match="controllers must be distinct names"):
+            main(["compare", "--scenario", "seed-2dof", "--out", str(tmp_path / "x"),
+                  "--quiet", "--controllers", bad])  # fmt: skip
