@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from control.controllers import STRUCTURES, uses_rbf
+from control.gains import default_gains
 from control.settling import EPS_LEVEL, SETTLE_TOL_S
 from plant import load_robot
 
@@ -166,6 +167,12 @@ def _hardened_text(results: dict[str, Any], _scn: Any) -> str:
             + ", ".join("–" if _off(x) else _fmt(float(x)) for x in g["tau_max"])
             + ") N·m, eq 44 held still while saturated"
         )
+    paper_delta = default_gains("rbf-ftsmc-pp", len(g["beta4"])).delta  # type: ignore[attr-defined]
+    if float(g["delta"]) != paper_delta:
+        parts.append(
+            f"the band-edge gain bounded: the transform continued linearly past |e/φ| = "
+            f"1 − δ with δ = {_fmt(float(g['delta']))} (the paper's law: {_fmt(paper_delta)})"
+        )
     return (
         f"`{k}` is not the paper's law: the proposed law with declared deviations ("
         + "; ".join(parts)
@@ -174,13 +181,16 @@ def _hardened_text(results: dict[str, Any], _scn: Any) -> str:
 
 
 def _delta_text(results: dict[str, Any], _scn: Any) -> str:
-    names = _pp_laws(results)
-    d = results["controllers"][names[0]]["gains"]["delta"]
+    by: dict[float, list[str]] = {}
+    for k in _pp_laws(results):
+        by.setdefault(float(results["controllers"][k]["gains"]["delta"]), []).append(k)
+    which = "; ".join(
+        f"δ = {_fmt(d)} for " + ", ".join(f"`{k}`" for k in names) for d, names in by.items()
+    )
     return (
-        f"Beyond |e/φ| = 1 − δ (δ = {_fmt(float(d))}) the transform of eq 8 (undefined "
-        "outside the band) is continued linearly, C¹, instead of clipped "
-        "(`control/performance.py`), for " + ", ".join(f"`{k}`" for k in names) + "; a "
-        "sample with |e| ≥ φ still counts as a band violation."
+        "Beyond |e/φ| = 1 − δ the transform of eq 8 (undefined outside the band) is "
+        "continued linearly, C¹, instead of clipped (`control/performance.py`): "
+        f"{which}; a sample with |e| ≥ φ still counts as a band violation."
     )
 
 

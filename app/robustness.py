@@ -225,6 +225,7 @@ ABLATIONS: dict[str, tuple[str, dict[str, Any]]] = {
     "hardened-without-slow-eq44": ("rbf-ftsmc-pp-hardened", {"beta4": 0.3}),
     "hardened-without-ed-filter": ("rbf-ftsmc-pp-hardened", {"ed_filter_hz": math.inf}),
     "hardened-without-saturation": ("rbf-ftsmc-pp-hardened", {"tau_max": math.inf}),
+    "hardened-without-wide-edge": ("rbf-ftsmc-pp-hardened", {"delta": 0.05}),
 }
 
 

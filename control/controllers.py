@@ -5,8 +5,9 @@ name                      law
 ========================  ==========================================================
 ``rbf-ftsmc-pp``          the proposed law, eq 37: PP transform × fixed-time surface ×
                           bi-power reaching × RBF compensator (adaptive, eq 44)
-``rbf-ftsmc-pp-hardened`` the same law, three declared deviations on (a slower eq 44,
-                          ė filtered, τ saturated inside the law): ``gains.HARDENED``
+``rbf-ftsmc-pp-hardened`` the same law, four declared deviations on (a slower eq 44,
+                          ė filtered, τ saturated inside the law, the band-edge gain
+                          bounded by a wide δ): ``gains.HARDENED``
 ``ftsmc-pp``              the same without the RBF: reading (b), ``τ_nn = C q̇ + G``
 ``ftsmc``                 the same without PP either (ε := e), ``τ_nn = C q̇ + G``
 ``nftsmc``                Controller 1 of §4.1, eq 49, ``|ė|`` floor

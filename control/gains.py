@@ -630,6 +630,7 @@ _TWO_DOF: dict[str, dict[str, Any]] = {
         beta4=0.03,
         ed_filter_hz=25.0,
         tau_max=(500.0, 500.0),
+        delta=0.5,
     ),
     "nftsmc": dict(lam2=0.2, k1=1.0, k2=1.0, k3=0.0),
     "fxtsmc": dict(lam1=2.0, lam2=2.0, lam3=20.0, k1=5.0, k2=5.0, k3=80.0),
@@ -640,7 +641,7 @@ _TWO_DOF: dict[str, dict[str, Any]] = {
     "computed-torque-dob": dict(kp=1600.0, kd=80.0, dob_c=(60.0, 19.0), dob_max=(500.0, 500.0)),
 }
 
-# The hardened proposed law (issue 12): the paper's gains and three declared deviations,
+# The hardened proposed law (issue 12): the paper's gains and four declared deviations,
 # each with its own switch (their ablation: ``exorehab study robustness``). Measured with
 # app.studies.run_controller on seed-7dof (mean IAE [rad·s], band entries), the paper's
 # law → this preset: nominal 6.9e-4, 0 → 4.1e-3, 0 (still under ftsmc-pp's 0.026);
@@ -654,8 +655,22 @@ _TWO_DOF: dict[str, dict[str, Any]] = {
 #   chattering 175 → 21 N·m/s noise-free, mean IAE 4.06e-3 → 4.07e-3 rad·s).
 # - tau_max: the command saturated at the device's limits inside the law (the
 #   ETS-MARSE estimates of plant/params.py), eq 44 holding still while saturated.
+# - delta 0.05 → 0.5: a bound on the prescribed-performance gain Φ⁻¹R⁻¹ near the band
+#   edge. Inside |e| < (1 − δ)φ the law is the paper's, sample for sample; beyond it the
+#   transform is continued linearly (control.performance), so the authority stays
+#   ≥ φκ with κ = δ(2 − δ) = 0.75 instead of 0.0975 and R ≤ 1/(φ²κ) (7.7× smaller at the
+#   edge). Without it the three switches above collapse once an error leaves the band:
+#   measured (run_one / run_controller, seed-7dof plant), handle error max 95 cm with
+#   3 N·m tremor on shoulder flexion, 116 cm with no friction on elbow flexion, 82 cm
+#   for population patient P018 (2.9 N·m tremor) on the square; with it 1.0 cm, 0.22 cm
+#   and 0.5 cm (the band is still left: those runs still fail the band criterion), and
+#   the nominal, 0.5 mrad noise, 10 ms lag and 5 ms delay runs are unchanged to the bit.
+#   δ = 0.3 still collapsed with 3 N·m tremor (55 cm).
 HARDENED: dict[str, Any] = dict(
-    beta4=0.03, ed_filter_hz=25.0, tau_max=(40.0, 40.0, 20.0, 20.0, 9.0, 9.0, 9.0)
+    beta4=0.03,
+    ed_filter_hz=25.0,
+    tau_max=(40.0, 40.0, 20.0, 20.0, 9.0, 9.0, 9.0),
+    delta=0.5,
 )
 
 C = TypeVar("C", bound=GainConfig)

@@ -235,8 +235,10 @@ def test_the_added_laws_are_declared_where_they_run() -> None:
     assert (
         f"`{h}` is not the paper's law: the proposed law with declared deviations (a slower "
         "eq 44, β4 = 0.03; ė low-passed at 25 Hz inside the law; τ saturated inside the law at "
-        "(500, 500) N·m, eq 44 held still while saturated)"
+        "(500, 500) N·m, eq 44 held still while saturated; the band-edge gain bounded: the "
+        "transform continued linearly past |e/φ| = 1 − δ with δ = 0.5 (the paper's law: 0.05))"
     ) in text
+    assert f"δ = 0.05 for `{P}`; δ = 0.5 for `{h}`" in text  # the continuation, per law
     assert f"`{dob}` is not in the paper" in text
     assert f"β4 = 0.3 (`{P}`), 0.03 (`{h}`)" in text
     info = model_information(r, SCENARIOS["seed-2dof"])

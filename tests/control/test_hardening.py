@@ -116,3 +116,34 @@ def test_with_5_ms_of_actuator_lag_the_hardened_law_stays_in_its_band() -> None:
     assert hard["finite"] and hard["band_violations"] == 0
     assert hard["cartesian_error_max_m"] < 0.015
     assert max(hard["max_abs_torque"]) <= 40.0
+
+
+def test_the_wide_band_edge_is_the_papers_law_inside_and_a_bounded_gain_outside(arm) -> None:
+    """``delta``: with |e/φ| < 1 − δ on every joint the torque is the paper's (δ = 0.05)
+    to the bit; beyond it the transform is continued linearly, so the authority
+    Φ⁻¹R⁻¹ = 1/(φ R) the law applies stays at φκ, κ = δ(2 − δ), where the paper's law's
+    falls towards 0.0975 φ — a smaller gain on the error near the edge."""
+    from control.performance import transform
+
+    paper = default_gains("ftsmc-pp", 2)
+    wide = with_overrides(paper, delta=0.5)
+    a = CompositeController("paper", arm, paper, NO_COMP)
+    b = CompositeController("wide", arm, wide, NO_COMP)
+    t = 3.0  # φ ≈ φf
+    r = ref(t)
+    at_ref = JointState(t, r.q, r.qd, np.zeros(2), np.zeros(3), 0)
+    a.reset(at_ref)
+    a.update(t, 1e-3, at_ref, r)
+    phi = float(np.min(a.diag.phi))  # the narrower joint's band [rad]
+    for frac, same in ((0.0, True), (0.3, True), (0.49, True), (0.7, False), (0.9, False)):
+        s = JointState(t, r.q + frac * phi, r.qd, np.zeros(2), np.zeros(3), 1)
+        a.reset(s)
+        b.reset(s)
+        ta, tb = a.update(t, 1e-3, s, r).tau, b.update(t, 1e-3, s, r).tau
+        assert np.array_equal(ta, tb) == same, (frac, ta, tb)
+    # the authority at 0.9 φ: φκ with δ = 0.5, vs φ(1 − 0.81) for the paper's transform
+    e = np.array([0.9 * phi])
+    tw = transform(e, np.zeros(1), np.array([phi]), np.zeros(1), 0.5)
+    tp = transform(e, np.zeros(1), np.array([phi]), np.zeros(1), 0.05)
+    assert 1.0 / (phi * float(tw.R[0])) == pytest.approx(phi * 0.75, rel=1e-12)
+    assert 1.0 / (phi * float(tp.R[0])) == pytest.approx(phi * (1 - 0.81), rel=1e-12)
