@@ -13,7 +13,14 @@ from __future__ import annotations
 
 from .disturbances import NaNSensor, Pulse, Push, Sinusoid, StaleSensor, Step
 from .errors import IKError, InvalidParameter, LifecycleError, PlantError, UnknownRobot
-from .human import HumanArm, PatientProfile, human_loads, winter_segments
+from .human import (
+    HumanArm,
+    PatientProfile,
+    VoluntaryMotion,
+    VoluntaryParams,
+    human_loads,
+    winter_segments,
+)
 from .params import DEFAULT_ETS_MARSE, DEFAULT_TWO_LINK, EtsMarseParams, TwoLinkParams, param_tags
 from .robot import BodyLoad, Robot, TwoLinkClosedForm
 from .sim import STOP_TOLERANCE_RAD, SimConfig, SimulatedPlant
@@ -50,6 +57,8 @@ __all__ = [
     "TwoLinkClosedForm",
     "TwoLinkParams",
     "UnknownRobot",
+    "VoluntaryMotion",
+    "VoluntaryParams",
     "ets_marse_urdf",
     "human_loads",
     "load_robot",

@@ -7,7 +7,10 @@ table from height H and mass M), and (b) torques the simulated plant adds each s
 - spasticity: ``τ = −MAS · b_s · max(|q̇| − v_c, 0) · sign(q̇)`` [E];
 - tremor: ``τ = A sin(2π f t + φ)`` on the elbow/forearm/wrist [E];
 - voluntary effort: a handle force ``F`` mapped by ``τ = Jᵀ F`` (``plant.md``), either
-  set directly or produced toward a target: ``F = sat(k (x* − x), F_max)`` [E].
+  set directly or produced toward a target: ``F = sat(k (x* − x), F_max)`` [E];
+- voluntary *motion* (:class:`VoluntaryMotion`, for assessments): joint torques that
+  move one joint toward the end of the patient's true range with a bounded drive,
+  hold the others and the arm's own weight, and a tissue resistance past that range.
 
 The controller never sees any of this: only the plant does.
 """
@@ -25,7 +28,17 @@ from .params import WINTER, WINTER_AXIAL_GYRATION_FRAC, EtsMarseParams
 from .robot import BodyLoad
 from .urdf import cylinder_inertia, ets_segment_point
 
-__all__ = ["SPASTICITY_B", "HumanArm", "PatientProfile", "human_loads", "winter_segments"]
+__all__ = [
+    "SPASTICITY_B",
+    "TRUE_ROM_DEG",
+    "VOLUNTARY_MAX_TORQUE",
+    "HumanArm",
+    "PatientProfile",
+    "VoluntaryMotion",
+    "VoluntaryParams",
+    "human_loads",
+    "winter_segments",
+]
 
 Vec = npt.NDArray[np.float64]
 
@@ -116,7 +129,8 @@ def human_loads(params: EtsMarseParams, p: PatientProfile) -> list[BodyLoad]:
 
 
 class HumanArm:
-    """Spasticity, tremor and voluntary handle force as joint torques (n=7)."""
+    """Spasticity, tremor and voluntary handle force as joint torques (n=7); and, when
+    :attr:`motion` is set, the voluntary motion of :class:`VoluntaryMotion`."""
 
     def __init__(self, profile: PatientProfile, n: int = 7, seed: int = 0) -> None:
         self.profile = profile
@@ -131,6 +145,7 @@ class HumanArm:
         self.gain = 150.0  # [N/m] voluntary stiffness toward the target [E]
         self.max_force = 30.0  # [N] voluntary force ceiling [E]
         self.active = bool(self._b.any() or self._tremor.any())
+        self.motion: VoluntaryMotion | None = None  # voluntary joint motion (assessments)
 
     def set_force(self, force: Vec | None) -> None:
         """Push the handle with a fixed force (3,) [N]; ``None`` relaxes."""
@@ -162,3 +177,131 @@ class HumanArm:
         """Spasticity + tremor (n,) [N·m] at time ``t`` with joint velocity ``qd``."""
         over = np.maximum(np.abs(qd) - SPASTICITY_CATCH, 0.0)
         return -self._b * over * np.sign(qd) + self._tremor * np.sin(self._w * t + self._phase)
+
+
+TRUE_ROM_DEG = (
+    (-30.0, 100.0),
+    (-20.0, 120.0),
+    (-60.0, 55.0),
+    (5.0, 105.0),
+    (-70.0, 70.0),
+    (-20.0, 15.0),
+    (-40.0, 50.0),
+)
+"""The simulated patient's default *true* active range per joint, J1–J7 [deg] [E]: a
+moderately limited adult, every end at least 5° inside the device's limits
+(``plant.md``), so the device never hides where the patient stops."""
+VOLUNTARY_MAX_TORQUE = (8.0, 8.0, 4.0, 4.0, 1.5, 1.5, 1.5)
+"""The largest voluntary torque per joint [N·m] beyond holding the arm's own weight [E]
+(well under the device's 40/20/9 N·m)."""
+
+
+@dataclass(frozen=True)
+class VoluntaryParams:
+    """The voluntary-motion model's parameters (all [E]); arrays (n,) per joint.
+
+    ``lower``, ``upper`` [rad]: the patient's true range; ``max_torque`` [N·m]: the
+    bound on the voluntary drive; ``kp`` [N·m/rad], ``kd`` [N·m·s/rad]: the drive's
+    stiffness and damping toward its aim; ``overshoot`` [rad]: how far past the end of
+    their range the patient aims ("as far as you can"); ``end_feel`` [rad]: how far past the true range the full drive
+    reaches, which sets the passive resistance past the range (ligaments, capsule,
+    antagonists: there whether or not the patient moves), ``tissue_k = max_torque /
+    end_feel`` per joint [N·m/rad] (a strong joint's end is as firm, for its strength,
+    as a weak one's); ``tissue_c`` [N·m·s/rad]: its damping.
+    """
+
+    lower: Vec
+    upper: Vec
+    max_torque: Vec
+    kp: float = 30.0
+    kd: float = 1.5
+    overshoot: float = math.radians(15.0)
+    end_feel: float = math.radians(1.5)
+    tissue_c: float = 1.0
+
+    @classmethod
+    def default(cls, n: int = 7) -> VoluntaryParams:
+        """:data:`TRUE_ROM_DEG` and :data:`VOLUNTARY_MAX_TORQUE` (first ``n`` joints)."""
+        rom = np.radians(np.array(TRUE_ROM_DEG[:n], dtype=float))
+        return cls(rom[:, 0].copy(), rom[:, 1].copy(), np.array(VOLUNTARY_MAX_TORQUE[:n]))
+
+    def __post_init__(self) -> None:
+        lo, hi = np.asarray(self.lower, float), np.asarray(self.upper, float)
+        mx = np.asarray(self.max_torque, float)
+        if not (lo.shape == hi.shape == mx.shape and lo.ndim == 1):
+            raise InvalidParameter("lower, upper and max_torque must be (n,) arrays")
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all() and (lo < hi).all()):
+            raise InvalidParameter("the true range needs finite lower < upper on every joint")
+        if not (np.isfinite(mx).all() and (mx >= 0).all()):
+            raise InvalidParameter("max_torque must be finite and >= 0")
+        for name in ("kp", "kd", "overshoot", "tissue_c"):
+            _check(name, getattr(self, name), 0.0, 1e4)
+        _check("end_feel", self.end_feel, 1e-4, 1.0)
+        object.__setattr__(self, "lower", lo)
+        object.__setattr__(self, "upper", hi)
+        object.__setattr__(self, "max_torque", mx)
+
+    @property
+    def tissue_k(self) -> Vec:
+        """The resistance past the true range (n,) [N·m/rad]."""
+        k: Vec = self.max_torque / self.end_feel
+        return k
+
+class VoluntaryMotion:
+    """The simulated patient moving on instruction (an assessment's "move as far as you
+    can"), and resisting past their true range. Joint torques (n,) [N·m] on the arm::
+
+        τ = G_p(q)                                            (holds their own arm)
+          + sat(kp (q* − q) − kd q̇, ±max_torque)              (drive, per joint)
+          − tissue_k (q − upper)₊ + tissue_k (lower − q)₊ − tissue_c q̇ [outside]
+
+    ``G_p`` is the gravity torque of the patient's own segments (a person holds their
+    arm up without thinking; the plant passes it in). The aim ``q*``: for the
+    instructed joint moving ``+1`` it is ``upper + overshoot``, for ``−1``
+    ``lower − overshoot``; every other joint (and every joint with no instruction) aims
+    at the posture it had when the instruction was given, inside their range (a patient
+holds a joint at the end of their range, not past it). The drive is bounded, so past
+    the true range the tissue wins: the arm comes to rest at most ``end_feel`` (1.5°)
+    past the end, against a robot that yields to it. ``relaxed`` (the default) switches the drive and ``G_p`` off (the
+    patient lets the robot carry their arm); the tissue resistance always acts.
+    """
+
+    def __init__(self, params: VoluntaryParams) -> None:
+        self.p = params
+        self.n = params.lower.size
+        self._k = params.tissue_k  # (n,) [N·m/rad]
+        self.joint: int | None = None  # the instructed joint (0-based)
+        self.direction = 0  # +1 toward upper, -1 toward lower, 0 hold
+        self.relaxed = True
+        self._aim = np.zeros(self.n)  # [rad]
+
+    def instruct(self, q: Vec, joint: int | None, direction: int) -> None:
+        """From now on: move ``joint`` toward its upper (``+1``) or lower (``−1``) end,
+        or hold (``0``); every other joint holds the current posture ``q`` (n,) [rad]."""
+        if direction not in (-1, 0, 1):
+            raise InvalidParameter(f"direction must be -1, 0 or +1, not {direction!r}")
+        if joint is not None and not 0 <= joint < self.n:
+            raise InvalidParameter(f"joint must be 0..{self.n - 1}, not {joint!r}")
+        np.clip(q, self.p.lower, self.p.upper, out=self._aim)
+        self.joint, self.direction, self.relaxed = joint, direction, False
+        if joint is not None and direction:
+            p = self.p
+            self._aim[joint] = (
+                p.upper[joint] + p.overshoot if direction > 0 else p.lower[joint] - p.overshoot
+            )
+
+    def relax(self) -> None:
+        """No more drive (the robot carries the arm); the tissue still resists."""
+        self.relaxed, self.joint, self.direction = True, None, 0
+
+    def torque(self, q: Vec, qd: Vec, own_gravity: Vec) -> Vec:
+        """The patient's torque (n,) [N·m] at ``q`` [rad], ``qd`` [rad/s]; ``own_gravity``
+        (n,) [N·m] is ``G_p(q)`` (only used when not relaxed)."""
+        p = self.p
+        over = np.maximum(q - p.upper, 0.0)
+        under = np.maximum(p.lower - q, 0.0)
+        tau = self._k * (under - over) - p.tissue_c * qd * ((over > 0) | (under > 0))
+        if not self.relaxed:
+            drive = np.clip(p.kp * (self._aim - q) - p.kd * qd, -p.max_torque, p.max_torque)
+            tau += drive + own_gravity
+        return tau

@@ -13,7 +13,8 @@ Integration (fixed step, default dt = 1 ms):
 Inside each stage: Pinocchio ABA on the robot *plus the patient's arm* (loads on links
 3, 5, 7), viscous + smooth-Coulomb friction, and the joint stops. Inputs sampled at
 the control rate — the command, scripted torque events, spasticity, tremor and the
-voluntary ``Jᵀ F`` — are held over the step (zero-order hold), as a 1 kHz DAC does.
+voluntary ``Jᵀ F`` and the voluntary motion (``plant.human.VoluntaryMotion``, off
+unless ``plant.human.motion`` is set) — are held over the step (zero-order hold), as a 1 kHz DAC does.
 
 Joint stops are one-sided spring-dampers outside ``[lower, upper]``: per joint,
 ``k = ω_s² I_i`` and ``c = 2 ω_s I_i``, with ``I_i = 1/(D⁻¹)_ii`` the effective
@@ -299,6 +300,14 @@ class SimulatedPlant:
                 r = self.true_robot
                 f = h.update_force(r.fk(self.q, "handle"))
                 tau += r.jacobian(self.q, "handle").T @ f
+            m = h.motion
+            if m is not None:
+                own = (
+                    self._no_noise
+                    if m.relaxed
+                    else self.true_robot.gravity(self.q) - self.robot.gravity(self.q)
+                )
+                tau += m.torque(self.q, self.qd, own)
 
     def _ode3(self) -> None:
         """Bogacki–Shampine, fixed step: c = (0, 1/2, 3/4), b = (2/9, 1/3, 4/9)."""

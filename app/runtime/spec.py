@@ -19,7 +19,7 @@ class PlanItem:
 @dataclass(frozen=True)
 class SessionSpec:
     session_id: int
-    mode: str  # passive | active | assistive
+    mode: str  # passive | active | assistive | assessment
     plan: tuple[PlanItem, ...]
     controller: str
     gains: dict[str, Any] = field(default_factory=dict)
@@ -36,6 +36,9 @@ class SessionSpec:
     max_gap_s: float = 0.02
     braked_linger_s: float = 120.0  # stopped/faulted: braked and recorded, then exit
     rt_cpu: int | None = None  # the CPU the real-time loop is pinned to (app.runtime.cpu)
+    # mode "assessment" only: {"kind": "rom-active", "joints": [0-based...]}
+    # (control.assessment; the plan is then empty)
+    assessment: dict[str, Any] | None = None
 
 
 def spec_to_dict(spec: SessionSpec) -> dict[str, Any]:

@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from control.assessment import TransparentMode, rom_protocol
 from control.base import RefSample
 from control.controllers import make_controller, pretrained_rbf, uses_rbf
 from control.gains import FtsmcGains, default_gains, with_overrides
@@ -53,7 +54,16 @@ from control.modes import ActiveMode, AssistiveMode, PassiveMode
 from control.performance import Envelope
 from control.references import Limits, approach
 from control.trajectories import Piecewise, Trajectory
-from plant import JointState, Lifecycle, PatientProfile, SimConfig, SimulatedPlant, load_robot
+from plant import (
+    JointState,
+    Lifecycle,
+    PatientProfile,
+    SimConfig,
+    SimulatedPlant,
+    VoluntaryMotion,
+    VoluntaryParams,
+    load_robot,
+)
 
 from ..runner import ControlLoop, FastClock, RealtimeClock
 from ..safety import FaultCode, Safety, SafetyConfig
@@ -104,6 +114,9 @@ class SessionReference:
 
     def reset(self, state: JointState) -> None:
         """Build the plan from the measured pose: approach, items, approaches between."""
+        if self.spec.mode == "assessment":
+            self._reset_assessment(state)
+            return
         parts: list[Trajectory] = []
         q = np.asarray(state.q, float)
         t = 0.0
@@ -126,6 +139,19 @@ class SessionReference:
             self.mode = ActiveMode(self.robot, self.limits)
         else:
             self.mode = AssistiveMode(whole, self.robot, self.spec.assistance)
+        self.mode.reset(state)
+        if self._narrowed is not None:
+            self.mode.tighten(*self._narrowed)
+        self._t0 = float(state.t)
+        self._hold, self._paused_at, self._shift, self._tau = None, None, 0.0, 0.0
+
+    def _reset_assessment(self, state: JointState) -> None:
+        """Mode ``assessment``: the guided protocol (``control.assessment``), no plan."""
+        spec = self.spec.assessment or {}
+        protocol = rom_protocol([int(j) for j in spec.get("joints", ())])
+        self.mode = TransparentMode(self.robot, self.limits, protocol)
+        self.duration = self.mode.duration
+        self.segments = [(0.0, self.duration, 0, self.duration)]
         self.mode.reset(state)
         if self._narrowed is not None:
             self.mode.tighten(*self._narrowed)
@@ -202,6 +228,13 @@ class Worker:
                 robot, SimConfig(dt=self.dt), patient, q0=np.clip(q0, robot.lower, robot.upper)
             )
             link_clock = None
+            if spec.mode == "assessment" and self.plant.human is not None:
+                # the simulated patient follows the protocol's instructions as a patient
+                # follows the therapist's (plant.human.VoluntaryMotion)
+                self.plant.human.motion = VoluntaryMotion(VoluntaryParams.default(robot.n))
+        self._instructed = -1  # the protocol phase last told to the simulated patient
+        if spec.mode == "assessment":  # a bad protocol fails the arming, in words
+            rom_protocol([int(j) for j in (spec.assessment or {}).get("joints", ())])
         gains = default_gains(spec.controller, robot.n)
         if spec.gains:
             gains = with_overrides(gains, **spec.gains)
@@ -346,6 +379,8 @@ class Worker:
         if st in ("running", "paused"):
             self._record_until = None
             self.loop.cycle()
+            if self.spec.mode == "assessment":
+                self._instruct()
             s, t = self.loop.last_state, self.loop.t - self.dt
             assert s is not None
             ref = self.ref._last if self.ref._hold is None else self.ref._hold
@@ -410,6 +445,33 @@ class Worker:
         else:
             self._braked_since = None
 
+    def _instruct(self) -> None:
+        """Tell the simulated patient a new protocol phase, once per phase (O(1) else)."""
+        mode = self.ref.mode
+        human = getattr(self.plant, "human", None)
+        if not isinstance(mode, TransparentMode) or human is None or human.motion is None:
+            return
+        if mode.phase_index != self._instructed:
+            self._instructed = mode.phase_index
+            ph = mode.phase
+            if ph is None:
+                human.motion.instruct(self.plant.q.copy(), None, 0)
+            else:
+                human.motion.instruct(self.plant.q.copy(), ph.joint, ph.direction)
+
+    def assessment_status(self) -> dict[str, Any] | None:
+        """The assessment's instruction in force and its results so far (mode
+        ``assessment`` only): ``{"kind", "phase": {joint, direction} | None, "results"}``."""
+        mode = self.ref.mode
+        if self.spec.mode != "assessment" or not isinstance(mode, TransparentMode):
+            return None
+        ph = mode.phase
+        return {
+            "kind": (self.spec.assessment or {}).get("kind"),
+            "phase": None if ph is None else {"joint": ph.joint, "direction": ph.direction},
+            "results": mode.results(),
+        }
+
     def status(self) -> dict[str, Any]:
         frac, idx, rep = self.ref.progress() if self.ref.segments else (0.0, 0, 0)
         s = self.loop.last_state
@@ -421,6 +483,9 @@ class Worker:
         if m is not None:
             m["rom_min_deg"] = np.degrees(self.q_min).round(2).tolist()
             m["rom_max_deg"] = np.degrees(self.q_max).round(2).tolist()
+        assessment = self.assessment_status()
+        if m is not None and assessment is not None:
+            m["assessment"] = assessment  # kept with the session's metrics when it ends
         return {
             "type": "status",
             "state": self.state,
@@ -438,6 +503,7 @@ class Worker:
             "q": None if s is None else np.asarray(s.q).round(6).tolist(),
             "loop": self.loop.stats.health(self.dt, self.clock.now()),
             "metrics": m,
+            "assessment": assessment,
             "limits": {
                 "seq": self.limits_seq,
                 "lower_deg": np.degrees(self.safety.config.lower).round(3).tolist(),

@@ -50,6 +50,7 @@ from sqlalchemy.types import TypeDecorator
 
 __all__ = [
     "ARM_SIDES",
+    "ASSESSMENT_KINDS",
     "CLOCKS",
     "EVENT_KINDS",
     "EXERCISE_KINDS",
@@ -57,6 +58,7 @@ __all__ = [
     "NAMING",
     "ROLES",
     "SESSION_STATES",
+    "Assessment",
     "AuditAppendOnly",
     "AuditEntry",
     "Base",
@@ -87,6 +89,8 @@ SESSION_STATES = (
     "aborted",
 )
 """``idle → armed → running ⇄ paused → completed | stopped | faulted | aborted``."""
+ASSESSMENT_KINDS = ("rom-active", "rom-passive", "strength")
+"""Assessments with the robot (``Assessment.kind``; ``control.assessment`` runs them)."""
 EVENT_KINDS = ("start", "pause", "resume", "fault", "estop", "rearm", "stop", "complete", "abort")
 """What happened to a session (``SessionEvent.kind``); the state it entered is separate."""
 
@@ -305,6 +309,39 @@ class SessionEvent(Base):
     reason: Mapped[str | None] = mapped_column(Text)
     who: Mapped[str | None] = mapped_column(String(64))
     session_t: Mapped[float | None] = mapped_column(Float)  # [s]
+
+
+class Assessment(Base):
+    """An assessment with the robot: a guided protocol run as a session of its own
+    (``session_id``; the runtime's mode ``assessment``), its results and the range of
+    motion it proposes, and whether the therapist accepted it (migration 0006).
+
+    - ``joints``: the assessed joints, 1-based (J1..J7);
+    - ``results``: per joint, what was measured (``{"lower_deg": [7], "upper_deg":
+      [7]}``, ``None`` where not assessed), once the run ended;
+    - ``proposed_*_deg``: the patient's range of motion as the assessment proposes it
+      (7 values each; the joints not assessed keep the patient's values);
+    - ``accepted_*_deg``, ``accepted_by``, ``accepted_at``: what the therapist accepted
+      (the proposal, or their edit of it), written into the patient's range (audited).
+    """
+
+    __tablename__ = "assessments"
+    __table_args__ = (one_of("kind", ASSESSMENT_KINDS),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    patient_id: Mapped[int] = mapped_column(ForeignKey("patients.id"), index=True)
+    therapist_id: Mapped[int] = mapped_column(ForeignKey("users.id"), index=True)
+    session_id: Mapped[int | None] = mapped_column(ForeignKey("sessions.id"), index=True)
+    kind: Mapped[str] = mapped_column(String(16))
+    joints: Mapped[list[Any]] = mapped_column()
+    results: Mapped[dict[str, Any] | None] = mapped_column()
+    proposed_lower_deg: Mapped[list[Any] | None] = mapped_column()  # (7,) [deg]
+    proposed_upper_deg: Mapped[list[Any] | None] = mapped_column()
+    accepted_lower_deg: Mapped[list[Any] | None] = mapped_column()
+    accepted_upper_deg: Mapped[list[Any] | None] = mapped_column()
+    accepted_by: Mapped[int | None] = mapped_column(ForeignKey("users.id"))
+    accepted_at: Mapped[datetime | None] = mapped_column()
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 
 class AuditEntry(Base):

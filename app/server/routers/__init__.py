@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from . import audit, auth, events, exercises, patients, sessions, users
+from . import assessments, audit, auth, events, exercises, patients, sessions, users
 
 __all__ = ["api_router"]
 
@@ -12,6 +12,7 @@ api_router = APIRouter()
 api_router.include_router(auth.router)
 api_router.include_router(users.router)
 api_router.include_router(patients.router)
+api_router.include_router(assessments.router)
 api_router.include_router(exercises.router)
 # before sessions: its paths must not take /sessions/{id}/events
 api_router.include_router(events.router)

@@ -406,6 +406,10 @@ def act(
         )
     spec = None
     if action in ("start", "rearm") and proc is None:
+        if not row.exercises:  # an assessment's run (routers.assessments): no plan
+            raise HTTPException(
+                409, "this was an assessment's run, which is not restarted: start a new one"
+            )
         spec = _spec(row, db, user, rt, (row.loop_health or {}).get("q"), resolver)
     audit.record(db, user, f"session.{action}", f"session:{row.id}", {"from": state})
     db.commit()

@@ -1,0 +1,304 @@
+"""Assessments with the robot (``/patients/{id}/assessments``).
+
+- ``POST /patients/{id}/assessments`` ``{"kind", "joints", "clock"}``: runs a guided
+  protocol as a session of its own (a ``sessions`` row, the runtime's mode
+  ``assessment``: the same control process, safety layer, e-stop listener, status
+  stream and timeline as a therapy session). ``kind`` ``"rom-active"``: the robot is
+  transparent on one joint at a time (its own dynamics compensated) and the patient
+  moves it as far as they can each way (``control.assessment``). ``joints`` are 1-based
+  (1 = J1 … 7 = J7). The safety layer checks the *device's* limits during an
+  assessment (its purpose is to find the patient's range), at the same margins.
+- ``GET /patients/{id}/assessments``: the patient's assessments, newest first;
+  ``GET …/{aid}``: one, with its run's state, progress and the instruction in force.
+- ``POST …/{aid}/accept`` ``{"rom_lower_deg"?, "rom_upper_deg"?}``: the therapist
+  accepts the proposed range of motion, or their edit of it (7 values each), into the
+  patient's record: validated as any patient edit, applied at once to the patient's
+  live sessions if narrower, and audited (``patient.limits`` with the assessment's id,
+  and ``assessment.accept``).
+
+The results come from the run's last status (``metrics["assessment"]``, kept on the
+session row when it ends); the proposal is the measured range on the assessed joints,
+rounded inward to whole degrees and inside the device's limits; every other joint keeps
+the patient's value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Depends, HTTPException, Request
+from pydantic import BaseModel, ConfigDict, Field
+from sqlalchemy import select
+
+from ...runtime.manager import IllegalTransition, LeaseConflict, RuntimeUnavailable
+from .. import audit
+from ..models import Assessment, Patient, TherapySession, utcnow
+from ..schemas import Degrees, IdPath, StrictBody
+from ..security import CurrentUser, SessionDep
+from ..validation import JOINT_NAMES, device_limits, validate_patient
+from .patients import OwnedPatient, _tighten_live
+from .sessions import RuntimeDep, _spec
+
+router = APIRouter(prefix="/patients/{patient_id}/assessments", tags=["assessments"])
+
+RUNNABLE = ("rom-active",)
+"""The kinds this server runs today (passive ROM and isometric strength: not yet)."""
+CONTROLLER = "rbf-ftsmc-pp"
+ENDED = ("completed", "stopped", "faulted", "aborted")
+
+
+class AssessmentCreate(StrictBody):
+    kind: Literal["rom-active", "rom-passive", "strength"]
+    joints: list[Annotated[int, Field(ge=1, le=7)]] = Field(min_length=1, max_length=7)
+    clock: Literal["realtime", "fast"] = "realtime"
+
+
+class AssessmentAccept(StrictBody):
+    """The range to write into the patient's record (7 values each, degrees); omitted:
+    the assessment's proposal."""
+
+    rom_lower_deg: Degrees | None = None
+    rom_upper_deg: Degrees | None = None
+
+
+class AssessmentPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    patient_id: int
+    session_id: int | None
+    kind: str
+    joints: list[int]  # 1-based
+    created_at: datetime
+    state: str = "idle"  # the run's (the session's) state
+    progress: float = 0.0
+    fault: str | None = None
+    estop_url: str | None = None
+    instruction: str | None = None  # what the patient is asked to do now, in words
+    results: dict[str, Any] | None = None
+    proposed_lower_deg: list[float] | None = None
+    proposed_upper_deg: list[float] | None = None
+    accepted_lower_deg: list[float] | None = None
+    accepted_upper_deg: list[float] | None = None
+    accepted_at: datetime | None = None
+
+
+def _instruction(phase: dict[str, Any] | None) -> str | None:
+    if not phase:
+        return None
+    name = JOINT_NAMES[int(phase["joint"])]
+    d = int(phase["direction"])
+    if d == 0:
+        return f"{name}: rest"
+    return f"{name}: move as far as you can, {'up (+)' if d > 0 else 'down (−)'}"
+
+
+def proposal(
+    results: dict[str, Any], lower: list[float], upper: list[float]
+) -> tuple[list[float], list[float]]:
+    """The proposed range (7,) each [deg]: the measured range where assessed, rounded
+    inward to whole degrees and inside the device's limits; elsewhere ``lower``/``upper``."""
+    dev = device_limits()
+    lo, hi = list(lower), list(upper)
+    for j, (a, b) in enumerate(zip(results["lower_deg"], results["upper_deg"], strict=True)):
+        if a is None or b is None:
+            continue
+        lo[j] = float(max(math.ceil(a - 1e-6), math.ceil(dev.lower_deg[j])))
+        hi[j] = float(min(math.floor(b + 1e-6), math.floor(dev.upper_deg[j])))
+    return lo, hi
+
+
+def _refresh(db: Any, a: Assessment, patient: Patient, rt: Any) -> AssessmentPublic:
+    """The public view, with the run's live state; stores the results once it completed."""
+    out = AssessmentPublic.model_validate(a)
+    out.joints = list(a.joints)
+    row = db.get(TherapySession, a.session_id) if a.session_id is not None else None
+    if row is None:
+        return out
+    out.state, out.progress, out.fault = row.state, row.progress, row.fault
+    known = rt.get(row.id) if rt is not None else None
+    status: dict[str, Any] = known.status if known is not None else {}
+    if known is not None and (known.alive or known.ended.is_set()):
+        out.state = known.state
+        out.progress = float(status.get("progress", out.progress))
+        out.fault = status.get("fault", out.fault)
+    if rt is not None:
+        out.estop_url = rt.estop_url(row.id)
+    live = status.get("assessment") or {}
+    if out.state not in ENDED:
+        out.instruction = _instruction(live.get("phase"))
+    if a.results is None and out.state == "completed":
+        found = (row.metrics or {}).get("assessment") or live
+        if found.get("results") is not None:
+            a.results = found["results"]
+            a.proposed_lower_deg, a.proposed_upper_deg = proposal(
+                a.results, patient.rom_lower_deg, patient.rom_upper_deg
+            )
+            db.commit()
+            out = _refresh(db, a, patient, rt)
+    elif a.results is None and out.state not in ENDED:
+        out.results = live.get("results")  # so far
+    return out
+
+
+def owned_assessment(assessment_id: IdPath, patient: OwnedPatient, db: SessionDep) -> Assessment:
+    a = db.get(Assessment, assessment_id)
+    if a is None or a.patient_id != patient.id:
+        raise HTTPException(404, f"assessment {assessment_id} not found")
+    return a
+
+
+OwnedAssessment = Annotated[Assessment, Depends(owned_assessment)]
+
+
+def _runtime_or_none(request: Request) -> Any:
+    from ...runtime.manager import RuntimeManager
+
+    rt = request.app.state.runtime
+    return rt if isinstance(rt, RuntimeManager) else None
+
+
+@router.post("", status_code=201, response_model=AssessmentPublic)
+def start_assessment(
+    body: AssessmentCreate,
+    patient: OwnedPatient,
+    user: CurrentUser,
+    db: SessionDep,
+    rt: RuntimeDep,
+) -> AssessmentPublic:
+    """Start an assessment on the simulated arm (answers once its run has started)."""
+    if body.kind not in RUNNABLE:
+        raise HTTPException(
+            422,
+            f"the {body.kind} assessment is not available yet; "
+            f"available: {', '.join(RUNNABLE)} (active range of motion)",
+        )
+    if len(set(body.joints)) != len(body.joints):
+        raise HTTPException(422, "joints: name each joint once")
+    row = TherapySession(
+        patient_id=patient.id,
+        therapist_id=patient.therapist_id,
+        mode="active",  # the patient moves; the runtime's mode is "assessment"
+        exercises=[],
+        controller=CONTROLLER,
+        gains={},
+        plant={"kind": "sim"},
+        clock=body.clock,
+        state="idle",
+    )
+    db.add(row)
+    db.flush()
+    a = Assessment(
+        patient_id=patient.id,
+        therapist_id=patient.therapist_id,
+        session_id=row.id,
+        kind=body.kind,
+        joints=list(body.joints),
+    )
+    db.add(a)
+    db.flush()
+    detail = {"session_id": row.id, "kind": body.kind, "joints": list(body.joints)}
+    audit.record(db, user, "assessment.start", f"assessment:{a.id}", detail)
+    spec = dataclasses.replace(
+        _spec(row, db, user, rt),
+        mode="assessment",
+        assessment={"kind": body.kind, "joints": [j - 1 for j in body.joints]},
+        rom_lower_deg=None,  # the device's limits: the assessment looks for the range
+        rom_upper_deg=None,
+    )
+    db.commit()
+    aid, who, uid = a.id, user.username, user.id
+    try:
+        rt.launch(spec, "start", "idle", who=who, user_id=uid)
+    except (IllegalTransition, LeaseConflict) as exc:
+        raise HTTPException(409, str(exc)) from None
+    except RuntimeUnavailable as exc:
+        raise HTTPException(503, f"the control runtime could not start it: {exc}") from None
+    fresh = db.get(Assessment, aid)
+    assert fresh is not None
+    return _refresh(db, fresh, patient, rt)
+
+
+@router.get("", response_model=list[AssessmentPublic])
+def list_assessments(
+    patient: OwnedPatient, db: SessionDep, request: Request
+) -> list[AssessmentPublic]:
+    rows = db.scalars(
+        select(Assessment).where(Assessment.patient_id == patient.id).order_by(Assessment.id.desc())
+    ).all()
+    rt = _runtime_or_none(request)
+    return [_refresh(db, a, patient, rt) for a in rows]
+
+
+@router.get("/{assessment_id}", response_model=AssessmentPublic)
+def read_assessment(
+    a: OwnedAssessment, patient: OwnedPatient, db: SessionDep, request: Request
+) -> AssessmentPublic:
+    return _refresh(db, a, patient, _runtime_or_none(request))
+
+
+@router.post(
+    "/{assessment_id}/accept",
+    response_model=AssessmentPublic,
+    responses={409: {"description": "no results yet"}},
+)
+def accept_assessment(
+    body: AssessmentAccept,
+    a: OwnedAssessment,
+    patient: OwnedPatient,
+    user: CurrentUser,
+    db: SessionDep,
+    request: Request,
+) -> AssessmentPublic:
+    """Write the proposed (or edited) range of motion into the patient's record."""
+    rt = _runtime_or_none(request)
+    _refresh(db, a, patient, rt)
+    if a.proposed_lower_deg is None or a.proposed_upper_deg is None:
+        raise HTTPException(
+            409, "this assessment has no results to accept (it has not completed)"
+        )
+    lower = list(body.rom_lower_deg if body.rom_lower_deg is not None else a.proposed_lower_deg)
+    upper = list(body.rom_upper_deg if body.rom_upper_deg is not None else a.proposed_upper_deg)
+    merged = {
+        name: getattr(patient, name)
+        for name in (
+            "height_m",
+            "mass_kg",
+            "arm_side",
+            "upper_arm_m",
+            "forearm_m",
+            "mas_level",
+        )
+    }
+    merged.update(rom_lower_deg=lower, rom_upper_deg=upper)
+    validate_patient(merged)
+    live = _tighten_live(rt, db, patient.id, lower, upper)
+    audit.record(
+        db,
+        user,
+        "patient.limits",
+        f"patient:{patient.id}",
+        {
+            "rom_lower_deg": {"from": patient.rom_lower_deg, "to": lower},
+            "rom_upper_deg": {"from": patient.rom_upper_deg, "to": upper},
+            "live": live,
+            "assessment": a.id,
+        },
+    )
+    edited = lower != a.proposed_lower_deg or upper != a.proposed_upper_deg
+    audit.record(
+        db,
+        user,
+        "assessment.accept",
+        f"assessment:{a.id}",
+        {"edited": edited, "rom_lower_deg": lower, "rom_upper_deg": upper},
+    )
+    patient.rom_lower_deg, patient.rom_upper_deg = lower, upper
+    a.accepted_lower_deg, a.accepted_upper_deg = lower, upper
+    a.accepted_by = user.id
+    a.accepted_at = utcnow()
+    db.commit()
+    return _refresh(db, a, patient, rt)
