@@ -203,10 +203,10 @@ class VoluntaryParams:
     ``lower``, ``upper`` [rad]: the patient's true range; ``max_torque`` [N·m]: the
     bound on the voluntary drive; ``kp`` [N·m/rad], ``kd`` [N·m·s/rad]: the drive's
     stiffness and damping toward its aim; ``overshoot`` [rad]: how far past the end of
-    their range the patient aims ("as far as you can"); ``end_feel`` [rad]: how far past the true range the full drive
-    reaches, which sets the passive resistance past the range (ligaments, capsule,
-    antagonists: there whether or not the patient moves), ``tissue_k = max_torque /
-    end_feel`` per joint [N·m/rad] (a strong joint's end is as firm, for its strength,
+    their range the patient aims ("as far as you can"); ``end_feel`` [rad]: how far
+    past the true range the full drive reaches, which sets the passive resistance past
+    the range (ligaments, capsule, antagonists: there whether or not the patient
+    moves), ``tissue_k = max_torque / end_feel`` per joint [N·m/rad] (a strong joint's end is as firm, for its strength,
     as a weak one's); ``tissue_c`` [N·m·s/rad]: its damping.
     """
 
@@ -247,23 +247,25 @@ class VoluntaryParams:
         k: Vec = self.max_torque / self.end_feel
         return k
 
+
 class VoluntaryMotion:
     """The simulated patient moving on instruction (an assessment's "move as far as you
-    can"), and resisting past their true range. Joint torques (n,) [N·m] on the arm::
+        can"), and resisting past their true range. Joint torques (n,) [N·m] on the arm::
 
-        τ = G_p(q)                                            (holds their own arm)
-          + sat(kp (q* − q) − kd q̇, ±max_torque)              (drive, per joint)
-          − tissue_k (q − upper)₊ + tissue_k (lower − q)₊ − tissue_c q̇ [outside]
+            τ = G_p(q)                                            (holds their own arm)
+              + sat(kp (q* − q) − kd q̇, ±max_torque)              (drive, per joint)
+              − tissue_k (q − upper)₊ + tissue_k (lower − q)₊ − tissue_c q̇ [outside]
 
-    ``G_p`` is the gravity torque of the patient's own segments (a person holds their
-    arm up without thinking; the plant passes it in). The aim ``q*``: for the
-    instructed joint moving ``+1`` it is ``upper + overshoot``, for ``−1``
-    ``lower − overshoot``; every other joint (and every joint with no instruction) aims
-    at the posture it had when the instruction was given, inside their range (a patient
-holds a joint at the end of their range, not past it). The drive is bounded, so past
+        ``G_p`` is the gravity torque of the patient's own segments (a person holds their
+        arm up without thinking; the plant passes it in). The aim ``q*``: for the
+        instructed joint moving ``+1`` it is ``upper + overshoot``, for ``−1``
+        ``lower − overshoot``; every other joint (and every joint with no instruction) aims
+        at the posture it had when the instruction was given, inside their range (a patient
+    holds a joint at the end of their range, not past it). The drive is bounded, so past
     the true range the tissue wins: the arm comes to rest at most ``end_feel`` (1.5°)
-    past the end, against a robot that yields to it. ``relaxed`` (the default) switches the drive and ``G_p`` off (the
-    patient lets the robot carry their arm); the tissue resistance always acts.
+    past the end, against a robot that yields to it. ``relaxed`` (the default) switches
+    the drive and ``G_p`` off (the patient lets the robot carry their arm); the tissue
+    resistance always acts.
     """
 
     def __init__(self, params: VoluntaryParams) -> None:

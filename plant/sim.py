@@ -14,7 +14,8 @@ Inside each stage: Pinocchio ABA on the robot *plus the patient's arm* (loads on
 3, 5, 7), viscous + smooth-Coulomb friction, and the joint stops. Inputs sampled at
 the control rate — the command, scripted torque events, spasticity, tremor and the
 voluntary ``Jᵀ F`` and the voluntary motion (``plant.human.VoluntaryMotion``, off
-unless ``plant.human.motion`` is set) — are held over the step (zero-order hold), as a 1 kHz DAC does.
+unless ``plant.human.motion`` is set) — are held over the step (zero-order hold), as
+a 1 kHz DAC does.
 
 Joint stops are one-sided spring-dampers outside ``[lower, upper]``: per joint,
 ``k = ω_s² I_i`` and ``c = 2 ω_s I_i``, with ``I_i = 1/(D⁻¹)_ii`` the effective

@@ -121,12 +121,15 @@ __all__ = [
     "CSV_COLUMNS",
     "CUSTOM_PREFIX",
     "DEVICE_ACCELERATION",
+    "FIT_MARGIN_DEG",
     "MAX_CSV_BYTES",
     "MAX_DURATION_S",
     "MAX_PREVIEW_SAMPLES",
     "PREVIEW_RATE_HZ",
     "VALIDATION_DT",
     "Entry",
+    "Fitted",
+    "JointFit",
     "RawWaypoint",
     "builtin_specs",
     "check_custom",
@@ -134,6 +137,8 @@ __all__ = [
     "detail",
     "device_check_limits",
     "find",
+    "fit_for_patient",
+    "fit_waypoints",
     "new_slug",
     "not_found_message",
     "parse_csv",
@@ -676,3 +681,116 @@ def _public(v: LimitViolation, report: ValidationReport) -> ViolationPublic:
         unit=v.unit,
         message=_message(v, report),
     )
+
+
+# ---------------------------------------------------------------- fitting to a patient
+
+FIT_MARGIN_DEG = 1.0
+"""A fitted exercise stays this far inside the patient's range of motion, per side [deg]
+(the validation itself allows no margin: the fitted one has this much to spare)."""
+FIT_SAMPLE_S = 0.1
+"""Waypoint spacing when a built-in exercise is turned into waypoints [s]."""
+
+
+@dataclass(frozen=True)
+class JointFit:
+    """How one joint was fitted: ``q' = centre_to + scale (q − centre_from)`` [deg]."""
+
+    joint: int  # 1-based
+    scale: float  # amplitude factor, in (0, 1]
+    from_deg: tuple[float, float]  # the exercise's range on this joint
+    to_deg: tuple[float, float]  # the fitted range
+
+
+@dataclass(frozen=True)
+class Fitted:
+    """A fitted movement: waypoints ``t`` (m,) [s], ``q`` (m, n) [rad], boundary
+    condition ``bc``; per-joint fits; ``time_scale`` ≥ 1 (how much slower it plays)."""
+
+    t: Vec
+    q: npt.NDArray[np.float64]
+    bc: BoundaryCondition
+    joints: tuple[JointFit, ...]
+    time_scale: float
+
+
+def fit_waypoints(
+    t: Vec,
+    q: npt.NDArray[np.float64],
+    bc: BoundaryCondition,
+    lower: Vec,
+    upper: Vec,
+    velocity: Vec,
+    acceleration: Vec,
+    margin: float = math.radians(FIT_MARGIN_DEG),
+    dt: float = VALIDATION_DT,
+) -> Fitted:
+    """Scale and shift the spline through ``(t, q)`` into ``[lower + margin, upper −
+    margin]`` (n,) [rad], per joint, and slow it down until its peak speed and
+    acceleration are within ``velocity`` [rad/s] and ``acceleration`` [rad/s²] (n,).
+
+    Per joint ``j`` with range ``[a, b]`` on the spline (sampled every ``dt``) and room
+    ``[L, U]``: ``s = min(1, (U − L) / (b − a))``, and the centre moves the least that
+    puts ``[c' − s w/2, c' + s w/2]`` inside ``[L, U]``; a joint already inside is not
+    changed. The waypoints are mapped ``q' = c' + s (q − c)``: a cubic spline is linear
+    in its values and reproduces constants (for both boundary conditions, whose end
+    slopes or curvatures are zero), so the fitted spline *is* that map of the original
+    one — the same shape, exactly inside. Then times stretch by ``k = max(1, peak q̇ /
+    velocity, √(peak q̈ / acceleration))``, which scales q̇ by 1/k and q̈ by 1/k².
+    Raises ``TrajectoryError`` if some joint has no room (``U < L``)."""
+    room_lo, room_hi = lower + margin, upper - margin
+    if np.any(room_hi < room_lo):
+        j = int(np.flatnonzero(room_hi < room_lo)[0])
+        raise TrajectoryError(
+            f"J{j + 1}: the range of motion is narrower than twice the "
+            f"{math.degrees(margin):g}° margin: nothing fits"
+        )
+    spline = CubicSpline(t, q, bc=bc)
+    qs, qds, qdds = spline.evaluate(spline.grid(dt))
+    a, b = qs.min(axis=0), qs.max(axis=0)
+    width = b - a
+    scale = np.ones_like(a)
+    wide = width > room_hi - room_lo
+    scale[wide] = (room_hi - room_lo)[wide] / width[wide]
+    centre = 0.5 * (a + b)
+    half = 0.5 * scale * width
+    new_centre = np.clip(centre, room_lo + half, room_hi - half)
+    inside = (a >= room_lo) & (b <= room_hi)
+    scale[inside], new_centre[inside] = 1.0, centre[inside]
+    q_fit = new_centre + scale * (np.asarray(q, float) - centre)
+    peak_v = scale * np.abs(qds).max(axis=0)
+    peak_a = scale * np.abs(qdds).max(axis=0)
+    k = max(1.0, float(np.max(peak_v / velocity)), math.sqrt(float(np.max(peak_a / acceleration))))
+    fits = tuple(
+        JointFit(
+            j + 1,
+            round(float(scale[j]), 6),
+            (round(math.degrees(a[j]), 3), round(math.degrees(b[j]), 3)),
+            (
+                round(math.degrees(new_centre[j] - half[j]), 3),
+                round(math.degrees(new_centre[j] + half[j]), 3),
+            ),
+        )
+        for j in range(q_fit.shape[1])
+    )
+    return Fitted(np.asarray(t, float) * k, q_fit, bc, fits, k)
+
+
+def fit_for_patient(entry: Entry, patient: Patient) -> Fitted:
+    """``entry`` (one repetition at speed 1) fitted into ``patient``'s range of motion,
+    within the plan's speed headroom and the patient's acceleration cap."""
+    robot = load_robot(DEVICE, patient_profile(patient))
+    if entry.row is not None:
+        d = entry.row.definition
+        t = np.asarray(d["t"], float)
+        q = np.asarray(d["q"], float)
+        q = np.radians(q) if d["units"] == "deg" else q
+        bc: BoundaryCondition = d["bc"]
+    else:
+        cycle = trajectory(entry, robot)
+        m = max(2, math.ceil(cycle.duration / FIT_SAMPLE_S) + 1)
+        t = np.linspace(0.0, cycle.duration, m)
+        q = cycle.evaluate(t)[0]
+        bc = "clamped"  # the library's exercises start and end at rest
+    limits = patient_limits(robot, patient)
+    return fit_waypoints(t, q, bc, limits.lower, limits.upper, limits.velocity, limits.acceleration)

@@ -16,7 +16,7 @@ from app.server.models import AuditAppendOnly, AuditEntry, Base, User
 
 from .conftest import PG_URL
 
-TABLES = {"users", "patients", "exercises", "sessions", "session_events", "audit"}
+TABLES = {"users", "patients", "exercises", "sessions", "session_events", "audit", "assessments"}
 
 
 def _tables(url: str) -> set[str]:
@@ -44,7 +44,7 @@ def test_migrations_go_up_down_and_up_again(database_url):
     assert _tables(database_url) == TABLES
     engine = make_engine(database_url)
     with engine.connect() as conn:
-        assert migrate.current(conn) == migrate.head() == "0004"
+        assert migrate.current(conn) == migrate.head() == "0006"
     engine.dispose()
 
 

@@ -257,9 +257,7 @@ def accept_assessment(
     rt = _runtime_or_none(request)
     _refresh(db, a, patient, rt)
     if a.proposed_lower_deg is None or a.proposed_upper_deg is None:
-        raise HTTPException(
-            409, "this assessment has no results to accept (it has not completed)"
-        )
+        raise HTTPException(409, "this assessment has no results to accept (it has not completed)")
     lower = list(body.rom_lower_deg if body.rom_lower_deg is not None else a.proposed_lower_deg)
     upper = list(body.rom_upper_deg if body.rom_upper_deg is not None else a.proposed_upper_deg)
     merged = {

@@ -12,16 +12,24 @@
 - ``POST /{id}/validate?patient_id=&speed=&repetitions=``: the exercise against the
   patient's range of motion and the torque predicted with the patient's arm: 200
   with ``ok`` and the violations either way.
+- ``POST /{id}/fit?patient_id=``: a new custom exercise, the original scaled into the
+  patient's range of motion (amplitude and offset per joint, slowed down if it must be
+  to stay within the speed limits: ``app.server.exercises.fit_waypoints``), stored as
+  any custom exercise (checked against the device), with its validation for the
+  patient; 201. The original is untouched.
 
 Someone else's custom exercise or patient is 404, exactly as if it did not exist.
-Audited: ``exercise.create`` and ``exercise.delete``.
+Audited: ``exercise.create`` (with ``fitted_from`` for a fitted one) and ``exercise.delete``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Annotated, Any
 
+import numpy as np
 from fastapi import APIRouter, Depends, File, Form, HTTPException, Query, Response, UploadFile
+from pydantic import BaseModel, Field
 from sqlalchemy import false, func, select
 from sqlalchemy.orm import Session
 
@@ -106,6 +114,7 @@ def _store(
     units: Units,
     bc: BoundaryCondition,
     source: Any,
+    extra: dict[str, Any] | None = None,
 ) -> ExerciseDetail:
     where = ("waypoints",) if source == "json" else ("file",)
     spline, report = service.check_custom(raw, units, bc, where)
@@ -132,6 +141,7 @@ def _store(
             "bc": bc,
             "waypoints": len(raw),
             "duration_s": row.definition["figures"]["duration_s"],
+            **(extra or {}),
         },
     )
     session.commit()
@@ -235,6 +245,14 @@ def delete_exercise(entry: VisibleExercise, user: CurrentUser, session: SessionD
     return Response(status_code=204)
 
 
+def _patient(session: Session, user: User, patient_id: int) -> Patient:
+    """The patient, if ``user`` may see it; 404 otherwise."""
+    patient = session.get(Patient, patient_id)
+    if patient is None or (user.role != "admin" and patient.therapist_id != user.id):
+        raise HTTPException(404, f"patient {patient_id} not found")
+    return patient
+
+
 @router.post(
     "/{exercise_id}/validate",
     responses={
@@ -251,12 +269,70 @@ def validate_exercise(
     repetitions: RepetitionsQuery = 1,
 ) -> ExerciseValidation:
     """Check the exercise against the patient's range of motion and predicted torque."""
-    patient = session.get(Patient, patient_id)
-    if patient is None or (user.role != "admin" and patient.therapist_id != user.id):
-        raise HTTPException(404, f"patient {patient_id} not found")
+    patient = _patient(session, user, patient_id)
     try:
         return service.validate_for_patient(entry, patient, speed, repetitions)
     except (TrajectoryError, IKError) as e:
         raise HTTPException(
             422, f"exercise {entry.id!r} cannot be played for patient {patient_id}: {e}"
         ) from None
+
+
+class FitResult(BaseModel):
+    """A fitted exercise: the new custom exercise, how each joint was fitted, and its
+    validation for the patient."""
+
+    exercise: ExerciseDetail
+    time_scale: float = Field(description="how many times slower than the original (>= 1)")
+    joints: list[dict[str, Any]] = Field(
+        description="per joint: scale (amplitude factor), from_deg and to_deg ranges"
+    )
+    validation: ExerciseValidation
+
+
+@router.post(
+    "/{exercise_id}/fit",
+    status_code=201,
+    responses={
+        404: {"description": "the exercise or the patient is not found, or not yours"},
+        422: {"description": "the patient's range of motion leaves no room"},
+    },
+)
+def fit_exercise(
+    entry: VisibleExercise,
+    patient_id: Annotated[int, Query(ge=1, le=MAX_ID, description="the patient's id")],
+    user: CurrentUser,
+    session: SessionDep,
+) -> FitResult:
+    """A custom copy of the exercise scaled into the patient's range of motion."""
+    patient = _patient(session, user, patient_id)
+    try:
+        fitted = service.fit_for_patient(entry, patient)
+    except (TrajectoryError, IKError) as e:
+        raise HTTPException(
+            422, f"exercise {entry.id!r} cannot be fitted to patient {patient_id}: {e}"
+        ) from None
+    raw = [
+        service.RawWaypoint(("waypoints", i), f"waypoints[{i}]", float(t), np.degrees(q).tolist())
+        for i, (t, q) in enumerate(zip(fitted.t, fitted.q, strict=True))
+    ]
+    name = service.summary(entry).name
+    detail = _store(
+        session,
+        user,
+        raw,
+        name=f"{name} (fitted to {patient.code})"[:128],
+        description=f"{name}, scaled into the range of motion of patient {patient.code}",
+        units="deg",
+        bc=fitted.bc,
+        source="json",
+        extra={"fitted_from": entry.id, "patient_id": patient.id},
+    )
+    new = service.find(session, user, detail.id)
+    assert new is not None
+    return FitResult(
+        exercise=detail,
+        time_scale=round(fitted.time_scale, 6),
+        joints=[dataclasses.asdict(f) for f in fitted.joints],
+        validation=service.validate_for_patient(new, patient),
+    )
