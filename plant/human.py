@@ -206,8 +206,8 @@ class VoluntaryParams:
     their range the patient aims ("as far as you can"); ``end_feel`` [rad]: how far
     past the true range the full drive reaches, which sets the passive resistance past
     the range (ligaments, capsule, antagonists: there whether or not the patient
-    moves), ``tissue_k = max_torque / end_feel`` per joint [N·m/rad] (a strong joint's end is as firm, for its strength,
-    as a weak one's); ``tissue_c`` [N·m·s/rad]: its damping.
+    moves), ``tissue_k = max_torque / end_feel`` per joint [N·m/rad] (a strong joint's
+    end is as firm, for its strength, as a weak one's); ``tissue_c`` [N·m·s/rad]: its damping.
     """
 
     lower: Vec

@@ -461,7 +461,8 @@ class Worker:
 
     def assessment_status(self) -> dict[str, Any] | None:
         """The assessment's instruction in force and its results so far (mode
-        ``assessment`` only): ``{"kind", "phase": {joint, direction} | None, "results"}``."""
+        ``assessment`` only): ``{"kind", "phase": {joint, direction} | None, "done",
+        "results"}``."""
         mode = self.ref.mode
         if self.spec.mode != "assessment" or not isinstance(mode, TransparentMode):
             return None
@@ -469,6 +470,7 @@ class Worker:
         return {
             "kind": (self.spec.assessment or {}).get("kind"),
             "phase": None if ph is None else {"joint": ph.joint, "direction": ph.direction},
+            "done": mode.done,  # the protocol played to its end: the results are final
             "results": mode.results(),
         }
 

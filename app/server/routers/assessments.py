@@ -131,8 +131,10 @@ def _refresh(db: Any, a: Assessment, patient: Patient, rt: Any) -> AssessmentPub
     if out.state not in ENDED:
         out.instruction = _instruction(live.get("phase"))
     if a.results is None and out.state == "completed":
-        found = (row.metrics or {}).get("assessment") or live
-        if found.get("results") is not None:
+        # the runtime's last status if it has one, else the row's copy (which may be a
+        # status from before the end: only a protocol played to its end counts)
+        found = live if live.get("done") else (row.metrics or {}).get("assessment") or {}
+        if found.get("done") and found.get("results") is not None:
             a.results = found["results"]
             a.proposed_lower_deg, a.proposed_upper_deg = proposal(
                 a.results, patient.rom_lower_deg, patient.rom_upper_deg
@@ -273,7 +275,15 @@ def accept_assessment(
     }
     merged.update(rom_lower_deg=lower, rom_upper_deg=upper)
     validate_patient(merged)
-    live = _tighten_live(rt, db, patient.id, lower, upper)
+    # the patient's other live sessions take a narrowed range at once; the assessment's
+    # own run has completed (its process may still be ending: not asked)
+    others = db.scalars(
+        select(TherapySession.id).where(
+            TherapySession.patient_id == patient.id, TherapySession.id != a.session_id
+        )
+    ).all()
+    busy = rt is not None and any(rt.live(sid) is not None for sid in others)
+    live = _tighten_live(rt, db, patient.id, lower, upper) if busy else []
     audit.record(
         db,
         user,

@@ -1,0 +1,111 @@
+"""Assessments with the robot through the API: a fast-clock active-ROM run on the
+simulated arm (a real runtime and control process), its results, the proposal, the
+therapist's acceptance (audited) and the list. Waits are bounded; nothing is timed."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from app.server import Settings
+from plant.human import TRUE_ROM_DEG
+
+from .conftest import patient_body, tolerant_settings
+
+URL = "/api/v1/patients/{pid}/assessments"
+
+
+@pytest.fixture
+def settings(tmp_path, database_url: str) -> Settings:
+    return tolerant_settings(tmp_path, database_url)
+
+
+def _wait_done(client, headers, pid, aid, timeout=240.0) -> dict:
+    deadline = time.monotonic() + timeout
+    while True:
+        a = client.get(f"{URL.format(pid=pid)}/{aid}", headers=headers).json()
+        # a completed run's final results follow its state by a moment
+        if a["state"] in ("stopped", "faulted", "aborted") or a["results"] is not None:
+            return a
+        assert time.monotonic() < deadline, f"assessment never ended: {a}"
+        time.sleep(0.2)
+
+
+def test_active_rom_assessment_measures_proposes_and_is_accepted(client, team) -> None:
+    alice = team.alice
+    r = client.post("/api/v1/patients", json=patient_body("P-ROM"), headers=alice.headers)
+    pid = r.json()["id"]
+    before = r.json()
+    body = {"kind": "rom-active", "joints": [4, 7], "clock": "fast"}
+    r = client.post(URL.format(pid=pid), json=body, headers=alice.headers)
+    assert r.status_code == 201, r.text
+    aid = r.json()["id"]
+    assert r.json()["session_id"] and r.json()["estop_url"]
+    r = client.post(f"{URL.format(pid=pid)}/{aid}/accept", json={}, headers=alice.headers)
+    assert r.status_code in (200, 409)  # may have completed already on a fast host
+    a = _wait_done(client, alice.headers, pid, aid)
+    assert a["state"] == "completed", a
+    res = a["results"]
+    for j in (3, 6):  # 0-based: elbow, wrist flexion
+        assert abs(res["lower_deg"][j] - TRUE_ROM_DEG[j][0]) < 5.0
+        assert abs(res["upper_deg"][j] - TRUE_ROM_DEG[j][1]) < 5.0
+    for j in (0, 1, 2, 4, 5):
+        assert res["lower_deg"][j] is None
+        # joints not assessed keep the patient's values in the proposal
+        assert a["proposed_lower_deg"][j] == before["rom_lower_deg"][j]
+        assert a["proposed_upper_deg"][j] == before["rom_upper_deg"][j]
+    assert a["proposed_upper_deg"][3] == pytest.approx(res["upper_deg"][3], abs=1.0)
+    assert a["proposed_upper_deg"][3] <= res["upper_deg"][3]  # rounded inward
+    # the therapist edits the elbow's upper limit down, then accepts
+    lower, upper = list(a["proposed_lower_deg"]), list(a["proposed_upper_deg"])
+    upper[3] = 100.0
+    r = client.post(
+        f"{URL.format(pid=pid)}/{aid}/accept",
+        json={"rom_lower_deg": lower, "rom_upper_deg": upper},
+        headers=alice.headers,
+    )
+    assert r.status_code == 200, r.text
+    assert r.json()["accepted_upper_deg"] == upper
+    p = client.get(f"/api/v1/patients/{pid}", headers=alice.headers).json()
+    assert p["rom_upper_deg"] == upper and p["rom_lower_deg"] == lower
+    audit = client.get("/api/v1/audit?limit=200", headers=team.admin.headers).json()
+    items = audit["items"] if isinstance(audit, dict) else audit
+    actions = {e["action"] for e in items}
+    assert {"assessment.start", "assessment.accept", "patient.limits"} <= actions
+    acc = next(e for e in items if e["action"] == "assessment.accept")
+    assert acc["detail"]["edited"] is True
+    # the list
+    rows = client.get(URL.format(pid=pid), headers=alice.headers).json()
+    assert [x["id"] for x in rows] == [aid] and rows[0]["accepted_at"]
+
+
+def test_bad_requests_are_refused_in_words(client, team) -> None:
+    alice = team.alice
+    pid = client.post("/api/v1/patients", json=patient_body("P-BAD"), headers=alice.headers)
+    pid = pid.json()["id"]
+    url = URL.format(pid=pid)
+    r = client.post(url, json={"kind": "rom-active", "joints": [8]}, headers=alice.headers)
+    assert r.status_code == 422
+    r = client.post(url, json={"kind": "rom-active", "joints": [4, 4]}, headers=alice.headers)
+    assert r.status_code == 422 and "once" in r.text
+    r = client.post(url, json={"kind": "strength", "joints": [4]}, headers=alice.headers)
+    assert r.status_code == 422 and "not available yet" in r.text
+    r = client.post(url, json={"kind": "rom-active", "joints": [4]}, headers=team.bob.headers)
+    assert r.status_code == 404  # another therapist's patient
+    assert client.get(url, headers=alice.headers).json() == []
+
+
+def test_migration_0006_goes_up_and_down(database_url) -> None:
+    from sqlalchemy import inspect
+
+    from app.server import migrate
+    from app.server.db import make_engine
+
+    migrate.upgrade(database_url)
+    engine = make_engine(database_url)
+    assert "assessments" in inspect(engine).get_table_names()
+    migrate.downgrade(database_url, "0004")
+    assert "assessments" not in inspect(engine).get_table_names()
+    migrate.upgrade(database_url)
+    assert "assessments" in inspect(engine).get_table_names()
+    engine.dispose()
