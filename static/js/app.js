@@ -2,6 +2,7 @@
 //
 //   #/login                    sign in (every route shows it while signed out)
 //   #/patients                 list          #/patients/new, #/patients/{id}   form
+//   #/patients/{id}/assess     assessment with the robot (active range of motion)
 //   #/exercises                library       #/exercises/{id}                  detail
 //   #/sessions/new             set up a session
 //   #/sessions/{id}            the live view (STOP, Start/Pause/Resume/Stop, plots)
@@ -22,6 +23,7 @@ const ROUTES = [
   [/^\/patients$/, "patients", () => import("./pages/patients.js"), []],
   [/^\/patients\/new$/, "patients", () => import("./pages/patient_form.js"), []],
   [/^\/patients\/(\d+)$/, "patients", () => import("./pages/patient_form.js"), ["id"]],
+  [/^\/patients\/(\d+)\/assess$/, "patients", () => import("./pages/assessment.js"), ["id"]],
   [/^\/exercises$/, "exercises", () => import("./pages/exercises.js"), []],
   [/^\/exercises\/([a-z0-9][a-z0-9-]*)$/, "exercises", () => import("./pages/exercise.js"), ["id"]],
   [/^\/sessions\/new$/, "sessions", () => import("./pages/session_new.js"), []],

@@ -202,6 +202,9 @@ export async function render(main, params) {
       patient
         ? h("a", { href: `#/sessions/new?patient=${patient.id}`, class: "button secondary" }, "Plan a session")
         : null,
+      patient
+        ? h("a", { href: `#/patients/${patient.id}/assess`, class: "button secondary" }, "Assess with the robot")
+        : null,
     ),
   );
 
