@@ -7,6 +7,7 @@ from __future__ import annotations
 import time
 
 import pytest
+
 from app.server import Settings
 from plant.human import TRUE_ROM_DEG
 

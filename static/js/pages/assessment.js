@@ -21,7 +21,12 @@ export async function render(main, params) {
   let timer = null;
 
   const joints = JOINTS.map((name, j) =>
-    h("label", { class: "check" }, h("input", { type: "checkbox", value: String(j + 1), checked: j === 3 }), ` ${name}`),
+    h(
+      "label",
+      { class: "check", style: { display: "inline-flex", alignItems: "center", gap: "0.4em", margin: "0.2em 1.5em 0.2em 0" } },
+      h("input", { type: "checkbox", value: String(j + 1), checked: j === 3, style: { width: "auto", margin: "0" } }),
+      name,
+    ),
   );
   const clock = h(
     "select",
@@ -46,7 +51,7 @@ export async function render(main, params) {
       "Active range of motion: the robot follows the arm, one joint at a time; ask the patient to move ",
       "as far as they can each way when the instruction says so.",
     ),
-    h("fieldset", {}, h("legend", {}, "Joints to assess"), ...joints),
+    h("fieldset", {}, h("legend", {}, "Joints to assess"), h("div", { style: { display: "flex", flexWrap: "wrap" } }, ...joints)),
     h("label", {}, "Clock ", clock),
     h("div", { class: "actions" }, startBtn, h("a", { href: `#/patients/${pid}`, class: "button secondary" }, "Back to the patient")),
     alert,
