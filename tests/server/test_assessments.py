@@ -25,8 +25,11 @@ def _wait_done(client, headers, pid, aid, timeout=240.0) -> dict:
     deadline = time.monotonic() + timeout
     while True:
         a = client.get(f"{URL.format(pid=pid)}/{aid}", headers=headers).json()
-        # a completed run's final results follow its state by a moment
-        if a["state"] in ("stopped", "faulted", "aborted") or a["results"] is not None:
+        # the run ends in a terminal state; a completed one's results may arrive a
+        # moment before or after its state says so (the protocol's end, then the hold)
+        if a["state"] in ("stopped", "faulted", "aborted"):
+            return a
+        if a["state"] == "completed" and a["results"] is not None:
             return a
         assert time.monotonic() < deadline, f"assessment never ended: {a}"
         time.sleep(0.2)
