@@ -49,6 +49,7 @@ from sqlalchemy.orm import (
 from sqlalchemy.types import TypeDecorator
 
 __all__ = [
+    "AFFECTED_SIDES",
     "ARM_SIDES",
     "CLOCKS",
     "EVENT_KINDS",
@@ -72,6 +73,8 @@ __all__ = [
 
 ROLES = ("admin", "therapist")
 ARM_SIDES = ("right", "left")
+AFFECTED_SIDES = ("left", "right", "both")
+"""The side the condition affects (``Patient.affected_side``), not the arm in the robot."""
 EXERCISE_KINDS = ("joint", "cartesian")
 """Joint-space waypoints, or handle positions reached by inverse kinematics."""
 MODES = ("passive", "active", "assistive")
@@ -189,6 +192,7 @@ class Patient(Base):
     __tablename__ = "patients"
     __table_args__ = (
         one_of("arm_side", ARM_SIDES),
+        one_of("affected_side", AFFECTED_SIDES),  # NULL passes: not recorded
         CheckConstraint("mas_level BETWEEN 0 AND 4", name="mas_level"),
         UniqueConstraint("therapist_id", "code", name="uq_patients_therapist_id_code"),
     )
@@ -204,6 +208,8 @@ class Patient(Base):
     rom_upper_deg: Mapped[list[Any]] = mapped_column()  # (7,) [deg]
     mas_level: Mapped[int] = mapped_column(Integer)  # Modified Ashworth Scale 0..4
     notes: Mapped[str] = mapped_column(Text, default="", server_default="")
+    diagnosis: Mapped[str] = mapped_column(String(200), default="", server_default="")
+    affected_side: Mapped[str | None] = mapped_column(String(8))
     therapist_id: Mapped[int] = mapped_column(ForeignKey("users.id"), index=True)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
@@ -240,7 +246,12 @@ class TherapySession(Base):
       (0..1 of the whole plan); ``loop_health``: the runtime's last snapshot
       (lateness, deadline misses), kept for after a crash;
     - results: ``metrics`` (control metrics, when ended) and ``telemetry_path``, a file
-      relative to the data directory (telemetry is never stored row per sample).
+      relative to the data directory (telemetry is never stored row per sample);
+    - the clinician's record (migration 0005): ``notes``, pain on a visual analogue
+      scale before and after (``pain_before``/``pain_after``, 0..10), fatigue on Borg's
+      CR10 (``fatigue``, 0..10 in half steps) and the therapist's sign-off
+      (``signed_off_by``: the username then, ``signed_off_by_id``, ``signed_off_at``),
+      after which the record is final.
     """
 
     __tablename__ = "sessions"
@@ -248,6 +259,9 @@ class TherapySession(Base):
         one_of("mode", MODES),
         one_of("clock", CLOCKS),
         one_of("state", SESSION_STATES),
+        CheckConstraint("pain_before BETWEEN 0 AND 10", name="pain_before"),
+        CheckConstraint("pain_after BETWEEN 0 AND 10", name="pain_after"),
+        CheckConstraint("fatigue BETWEEN 0 AND 10", name="fatigue"),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
@@ -270,6 +284,13 @@ class TherapySession(Base):
     ended_at: Mapped[datetime | None] = mapped_column()
     metrics: Mapped[dict[str, Any] | None] = mapped_column()
     telemetry_path: Mapped[str | None] = mapped_column(String(512))
+    notes: Mapped[str] = mapped_column(Text, default="", server_default="")
+    pain_before: Mapped[float | None] = mapped_column(Float)  # VAS 0..10
+    pain_after: Mapped[float | None] = mapped_column(Float)  # VAS 0..10
+    fatigue: Mapped[float | None] = mapped_column(Float)  # Borg CR10 0..10
+    signed_off_by_id: Mapped[int | None] = mapped_column(ForeignKey("users.id"))
+    signed_off_by: Mapped[str | None] = mapped_column(String(64))  # the username then
+    signed_off_at: Mapped[datetime | None] = mapped_column()
 
 
 class SessionEvent(Base):

@@ -22,7 +22,7 @@ Imports nothing from the project.
 from __future__ import annotations
 
 import re
-from datetime import datetime
+from datetime import date, datetime
 from typing import Annotated, Any, Generic, Literal, TypeVar
 
 from fastapi import Path, Query
@@ -42,6 +42,8 @@ __all__ = [
     "DECIMAL",
     "INTEGER",
     "MAX_ID",
+    "POST_SESSION",
+    "SESSION_SCORES",
     "AuditPublic",
     "Code",
     "IdPath",
@@ -50,9 +52,15 @@ __all__ = [
     "Page",
     "PatientCreate",
     "PatientPublic",
+    "PatientSort",
     "PatientUpdate",
+    "Progress",
+    "ProgressExercise",
+    "ProgressSession",
     "Readiness",
     "Role",
+    "SearchQuery",
+    "SessionUpdate",
     "StrictBody",
     "Token",
     "UserCreate",
@@ -115,6 +123,9 @@ IdPath = Annotated[int, Path(ge=1, le=MAX_ID, description="the record's id"), _A
 LimitQuery = Annotated[int, Query(ge=1, le=MAX_PAGE, description="page size"), _ASCII_INT]
 OffsetQuery = Annotated[int, Query(ge=0, le=10**9, description="rows to skip"), _ASCII_INT]
 Notes = Annotated[str, Field(max_length=4000), AfterValidator(clean_text)]
+Diagnosis = Annotated[str, Field(max_length=200), AfterValidator(clean_text)]
+AffectedSide = Literal["left", "right", "both"]
+"""The side the condition affects (``arm_side`` is the arm in the robot)."""
 Degrees = list[FiniteFloat]
 
 T = TypeVar("T")
@@ -164,8 +175,9 @@ class UserPublic(BaseModel):
 
 # -- patients ------------------------------------------------------------------------
 
-PATIENT_OPTIONAL = {"upper_arm_m", "forearm_m"}
-"""Fields a PATCH may set to ``null`` (the segment length is then derived from height)."""
+PATIENT_OPTIONAL = {"upper_arm_m", "forearm_m", "affected_side"}
+"""Fields a PATCH may set to ``null`` (a segment length is then derived from height; an
+affected side is then not recorded)."""
 
 
 class PatientCreate(StrictBody):
@@ -186,6 +198,8 @@ class PatientCreate(StrictBody):
     rom_upper_deg: Degrees | None = None
     mas_level: StrictInt = Field(description="Modified Ashworth Scale, 0..4 (1+ rounds up)")
     notes: Notes = ""
+    diagnosis: Diagnosis = Field("", description="Free text, searched with the code (q=)")
+    affected_side: AffectedSide | None = Field(None, description="null: not recorded")
     therapist_id: Id | None = None
 
 
@@ -202,6 +216,8 @@ class PatientUpdate(StrictBody):
     rom_upper_deg: Degrees | None = None
     mas_level: StrictInt | None = None
     notes: Notes | None = None
+    diagnosis: Diagnosis | None = None
+    affected_side: AffectedSide | None = None
     therapist_id: Id | None = None
 
     @model_validator(mode="after")
@@ -224,9 +240,114 @@ class PatientPublic(BaseModel):
     rom_upper_deg: list[float]
     mas_level: int
     notes: str
+    diagnosis: str
+    affected_side: str | None
     therapist_id: int
     created_at: datetime
     updated_at: datetime
+    last_session_at: datetime | None = None  # when the most recent session started (UTC)
+
+
+# -- a course of therapy: a session's clinical record, a patient's progress ---------
+
+PatientSort = Literal["code", "-code", "last_session", "-last_session", "created", "-created"]
+"""``GET /patients?sort=``: by code, by the last session's start, or by creation; a
+leading ``-`` is descending. Patients without a session come last either way."""
+SearchQuery = Annotated[
+    str,
+    Query(max_length=100, description="part of the code or of the diagnosis, any case"),
+    AfterValidator(clean_text),
+]
+
+
+def _borg_cr10(value: float | None) -> float | None:
+    if value is not None and value * 2 != round(value * 2):
+        raise ValueError(
+            f"{value:g} is not on Borg's CR10 scale: give 0 to 10 in steps of 0.5 "
+            "(e.g. 0.5, 3 or 7.5)"
+        )
+    return value
+
+
+Vas = Annotated[
+    FiniteFloat,
+    Field(ge=0.0, le=10.0, description="visual analogue scale: 0 no pain .. 10 worst pain"),
+]
+BorgCR10 = Annotated[
+    FiniteFloat,
+    Field(ge=0.0, le=10.0, description="Borg CR10: 0 nothing at all .. 10 extremely strong"),
+]
+SESSION_SCORES = ("pain_before", "pain_after", "fatigue")
+POST_SESSION = ("pain_after", "fatigue")
+"""Scores that describe the session once it is over: only after it has ended."""
+
+
+class SessionUpdate(StrictBody):
+    """The clinician's record of a session (``PATCH /sessions/{id}``): only the fields
+    sent change; a score may be ``null`` (cleared) until the sign-off.
+
+    - ``notes`` and ``pain_before`` at any time; ``pain_after``, ``fatigue`` and the
+      sign-off once the session has ended (409 before).
+    - ``signed_off: true`` signs the record off as the signed-in user, now (the server
+      sets who and when); after it nothing here changes any more (409).
+    """
+
+    notes: Notes | None = None
+    pain_before: Vas | None = None
+    pain_after: Vas | None = None
+    fatigue: Annotated[BorgCR10 | None, AfterValidator(_borg_cr10)] = None
+    signed_off: Literal[True] | None = Field(
+        None, description="true: sign the record off (final); it cannot be undone"
+    )
+
+    @model_validator(mode="after")
+    def _no_nulls(self) -> SessionUpdate:
+        _refuse_nulls(self, self.model_fields_set & {"notes", "signed_off"})
+        return self
+
+
+class ProgressExercise(BaseModel):
+    exercise_id: str
+    name: str  # the exercise's name, or its id when it no longer exists
+    repetitions: int
+    speed: float
+
+
+class ProgressSession(BaseModel):
+    """One session of the course: when, what, how far each joint went, how well it
+    tracked, and the clinician's scores. Per-joint lists are ``(7,)``, degrees."""
+
+    session_id: int
+    date: str  # the day it started, in the clinic's time zone (YYYY-MM-DD)
+    started_at: datetime
+    ended_at: datetime | None
+    state: str
+    mode: str
+    assistance: float | None  # 0..1, the assistive mode's level when the session was set up
+    controller: str
+    exercises: list[ProgressExercise]
+    duration_s: float | None
+    repetitions_done: int
+    rom_min_deg: list[float] | None
+    rom_max_deg: list[float] | None
+    rom_range_deg: list[float] | None  # max − min per joint
+    tracking_error_rms_deg: list[float] | None
+    tracking_error_max_deg: list[float] | None
+    participation: float | None  # 0..1 when the runtime measured it
+    pain_before: float | None
+    pain_after: float | None
+    fatigue: float | None
+    signed_off_by: str | None
+    signed_off_at: datetime | None
+
+
+class Progress(BaseModel):
+    patient_id: int
+    code: str
+    time_zone: str  # the clinic's (EXOREHAB_CLINIC_TZ): ``date`` and from/to are its days
+    date_from: date | None
+    date_to: date | None
+    sessions: list[ProgressSession]
 
 
 # -- audit and health ----------------------------------------------------------------

@@ -24,6 +24,7 @@ import stat
 from pathlib import Path
 from typing import Annotated, Any, Literal
 from urllib.parse import urlsplit
+from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
@@ -261,6 +262,13 @@ class Settings(BaseSettings):
         description="Worker processes for heavy checks (exercise validation, scene paths), "
         "off the web process's event loop and GIL; 0 runs them in the web process.",
     )
+    clinic_tz: str = Field(
+        default="UTC",
+        max_length=64,
+        description="The clinic's time zone, an IANA name such as Europe/Paris: the dashboard "
+        "shows every date and time in it, and the progress report's from/to dates are days "
+        "of its calendar. The API itself always speaks ISO-8601 UTC.",
+    )
     hardware_networks: Annotated[list[str], NoDecode] = Field(
         default_factory=lambda: list(_default_hardware_networks()),
         description="Networks a hardware session's host may be in, comma-separated "
@@ -281,6 +289,26 @@ class Settings(BaseSettings):
         except ValueError as e:
             raise ValueError(f"EXOREHAB_HARDWARE_NETWORKS: {e}") from None
         return value
+
+    @field_validator("clinic_tz")
+    @classmethod
+    def _check_clinic_tz(cls, value: str) -> str:
+        value = value.strip()
+        try:
+            if not value or value.startswith(("/", ".")) or ".." in value:
+                raise ValueError(value)
+            ZoneInfo(value)
+        except (ValueError, ZoneInfoNotFoundError):
+            raise ValueError(
+                f"EXOREHAB_CLINIC_TZ={value!r} is not a time zone: give an IANA name such as "
+                "Europe/Paris, America/Montreal or UTC"
+            ) from None
+        return value
+
+    @property
+    def clinic_zone(self) -> ZoneInfo:
+        """The clinic's time zone (``clinic_tz``), for dates of its calendar."""
+        return ZoneInfo(self.clinic_tz)
 
     @field_validator("cors_origins", "trusted_proxies", mode="before")
     @classmethod

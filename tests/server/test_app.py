@@ -19,7 +19,7 @@ def test_healthz_and_readyz(client):
     assert r.json() == {
         "ready": True,
         "database": "ok",
-        "migrations": "0004 (head 0004)",
+        "migrations": "0005 (head 0005)",
         "runtime": "ready",  # the default app carries the control runtime
     }
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from . import audit, auth, events, exercises, patients, sessions, users
+from . import audit, auth, clinic, events, exercises, patients, sessions, users
 
 __all__ = ["api_router"]
 
@@ -17,3 +17,4 @@ api_router.include_router(exercises.router)
 api_router.include_router(events.router)
 api_router.include_router(sessions.router)
 api_router.include_router(audit.router)
+api_router.include_router(clinic.router)

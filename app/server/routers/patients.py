@@ -19,14 +19,17 @@
 
 from __future__ import annotations
 
+import math
+from datetime import UTC, date, datetime, time, timedelta
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, HTTPException, Request, Response
-from sqlalchemy import func, select
+from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
+from sqlalchemy import ColumnElement, Select, func, or_, select
 from sqlalchemy.orm import Session
 
 from ...runtime.manager import RuntimeManager, RuntimeUnavailable
 from .. import audit
+from .. import exercises as ex
 from ..models import Patient, TherapySession, User
 from ..schemas import (
     IdPath,
@@ -35,9 +38,14 @@ from ..schemas import (
     Page,
     PatientCreate,
     PatientPublic,
+    PatientSort,
     PatientUpdate,
+    Progress,
+    ProgressExercise,
+    ProgressSession,
+    SearchQuery,
 )
-from ..security import CurrentUser, SessionDep
+from ..security import CurrentUser, SessionDep, SettingsDep
 from ..validation import InputInvalid, device_limits, validate_patient
 
 router = APIRouter(prefix="/patients", tags=["patients"])
@@ -55,6 +63,8 @@ EDITABLE = (
     "rom_upper_deg",
     "mas_level",
     "notes",
+    "diagnosis",
+    "affected_side",
 )
 
 
@@ -93,21 +103,80 @@ def _code_free(
         raise HTTPException(409, f"{whose} a patient with code {code!r}")
 
 
+def _last_session() -> Any:
+    """Per patient, when its most recent session started (sessions never started: none)."""
+    return (
+        select(
+            TherapySession.patient_id.label("patient_id"),
+            func.max(TherapySession.started_at).label("at"),
+        )
+        .group_by(TherapySession.patient_id)
+        .subquery()
+    )
+
+
+def _with_last(session: Session, query: Select[Patient, datetime | None]) -> list[PatientPublic]:
+    out = []
+    for patient, last in session.execute(query):
+        item = PatientPublic.model_validate(patient)
+        item.last_session_at = last  # max() keeps the column's type: aware UTC
+        out.append(item)
+    return out
+
+
+def public(session: Session, patient: Patient) -> PatientPublic:
+    """The patient as the API shows it, with the start of its last session."""
+    last = _last_session()
+    query = (
+        select(Patient, last.c.at)
+        .outerjoin(last, last.c.patient_id == Patient.id)
+        .where(Patient.id == patient.id)
+    )
+    return _with_last(session, query)[0]
+
+
+def _like(text: str) -> str:
+    """``text`` as a LIKE pattern matching it anywhere, its own ``%``/``_`` taken literally."""
+    escaped = text.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_")
+    return f"%{escaped}%"
+
+
 @router.get("")
 def list_patients(
-    user: CurrentUser, session: SessionDep, limit: LimitQuery = 100, offset: OffsetQuery = 0
+    user: CurrentUser,
+    session: SessionDep,
+    limit: LimitQuery = 100,
+    offset: OffsetQuery = 0,
+    q: SearchQuery = "",
+    sort: Annotated[PatientSort, Query(description="a leading - sorts descending")] = "created",
 ) -> Page[PatientPublic]:
-    query = select(Patient)
+    """The caller's patients (an admin's: all). ``q`` keeps those whose code or diagnosis
+    contains it (any case); ``sort``: ``code``, ``last_session`` (the most recent
+    session's start; never-seen patients last) or ``created``, ``-`` for descending."""
+    last = _last_session()
+    query = select(Patient, last.c.at).outerjoin(last, last.c.patient_id == Patient.id)
     if user.role != "admin":
         query = query.where(Patient.therapist_id == user.id)
+    if q.strip():
+        pattern = _like(q.strip())
+        query = query.where(
+            or_(
+                Patient.code.ilike(pattern, escape="\\"),
+                Patient.diagnosis.ilike(pattern, escape="\\"),
+            )
+        )
     total = session.scalar(select(func.count()).select_from(query.subquery())) or 0
-    rows = session.scalars(query.order_by(Patient.id).limit(limit).offset(offset)).all()
-    return Page(
-        items=[PatientPublic.model_validate(p) for p in rows],
-        total=total,
-        limit=limit,
-        offset=offset,
-    )
+    key = sort.removeprefix("-")
+    column: ColumnElement[Any] = {
+        "code": func.lower(Patient.code),
+        "last_session": last.c.at,
+        "created": Patient.created_at,
+    }[key]
+    ordered = column.desc() if sort.startswith("-") else column.asc()
+    order = [last.c.at.is_(None), ordered] if key == "last_session" else [ordered]
+    tie = Patient.id.desc() if sort.startswith("-") else Patient.id.asc()
+    rows = _with_last(session, query.order_by(*order, tie).limit(limit).offset(offset))
+    return Page(items=rows, total=total, limit=limit, offset=offset)
 
 
 @router.post("", status_code=201, responses={409: {"description": "code taken"}})
@@ -137,12 +206,12 @@ def create_patient(body: PatientCreate, user: CurrentUser, session: SessionDep) 
         },
     )
     session.commit()
-    return PatientPublic.model_validate(patient)
+    return public(session, patient)
 
 
 @router.get("/{patient_id}", responses=NOT_FOUND)
-def read_patient(patient: OwnedPatient) -> PatientPublic:
-    return PatientPublic.model_validate(patient)
+def read_patient(patient: OwnedPatient, session: SessionDep) -> PatientPublic:
+    return public(session, patient)
 
 
 def _tighten_live(
@@ -248,7 +317,7 @@ def update_patient(
     for name in changed:
         setattr(patient, name, merged[name])
     session.commit()
-    return PatientPublic.model_validate(patient)
+    return public(session, patient)
 
 
 @router.delete(
@@ -270,3 +339,123 @@ def delete_patient(patient: OwnedPatient, user: CurrentUser, session: SessionDep
     session.delete(patient)
     session.commit()
     return Response(status_code=204)
+
+
+FIRST_DAY, LAST_DAY = date(1900, 1, 1), date(9998, 12, 31)
+"""The days ``from``/``to`` may name (beyond them, a day's UTC bounds would overflow)."""
+
+
+def _degrees(values: Any) -> list[float] | None:
+    if not isinstance(values, list) or not values:
+        return None
+    return [round(math.degrees(float(v)), 4) for v in values]
+
+
+def _rms_error_deg(metrics: dict[str, Any]) -> list[float] | None:
+    """The RMS tracking error per joint [deg]: √(ISE / T), ISE in rad²·s (control.metrics)."""
+    ise, duration = metrics.get("ise"), metrics.get("duration")
+    if not isinstance(ise, list) or not ise or not duration or duration <= 0:
+        return None
+    return [round(math.degrees(math.sqrt(max(float(v), 0.0) / duration)), 4) for v in ise]
+
+
+def _progress_item(row: TherapySession, names: dict[str, str], zone: Any) -> ProgressSession:
+    m = row.metrics or {}
+    lo, hi = m.get("rom_min_deg"), m.get("rom_max_deg")
+    rom: tuple[list[float], list[float]] | None = None
+    if isinstance(lo, list) and isinstance(hi, list) and len(lo) == len(hi) and lo:
+        rom = [float(v) for v in lo], [float(v) for v in hi]
+    duration = None
+    if row.started_at is not None and row.ended_at is not None:
+        duration = (row.ended_at - row.started_at).total_seconds()
+    assistance = (row.loop_health or {}).get("assistance")
+    participation = m.get("participation")
+    assert row.started_at is not None
+    return ProgressSession(
+        session_id=row.id,
+        date=row.started_at.astimezone(zone).date().isoformat(),
+        started_at=row.started_at,
+        ended_at=row.ended_at,
+        state=row.state,
+        mode=row.mode,
+        assistance=float(assistance) if isinstance(assistance, int | float) else None,
+        controller=row.controller,
+        exercises=[
+            ProgressExercise(
+                exercise_id=item["exercise_id"],
+                name=names.get(item["exercise_id"], item["exercise_id"]),
+                repetitions=int(item["repetitions"]),
+                speed=float(item["speed"]),
+            )
+            for item in row.exercises
+        ],
+        duration_s=duration,
+        repetitions_done=row.repetition + 1 if row.state == "completed" else row.repetition,
+        rom_min_deg=rom[0] if rom else None,
+        rom_max_deg=rom[1] if rom else None,
+        rom_range_deg=[round(b - a, 2) for a, b in zip(*rom, strict=True)] if rom else None,
+        tracking_error_rms_deg=_rms_error_deg(m),
+        tracking_error_max_deg=_degrees(m.get("max_abs_error")),
+        participation=float(participation) if isinstance(participation, int | float) else None,
+        pain_before=row.pain_before,
+        pain_after=row.pain_after,
+        fatigue=row.fatigue,
+        signed_off_by=row.signed_off_by,
+        signed_off_at=row.signed_off_at,
+    )
+
+
+def _exercise_names(session: Session, user: User, rows: list[TherapySession]) -> dict[str, str]:
+    names: dict[str, str] = {}
+    for xid in {item["exercise_id"] for row in rows for item in row.exercises}:
+        entry = ex.find(session, user, xid)
+        if entry is not None and entry.spec is not None:
+            names[xid] = entry.spec.name
+        elif entry is not None and entry.row is not None:
+            names[xid] = entry.row.name
+    return names
+
+
+@router.get("/{patient_id}/progress", responses={**NOT_FOUND, 422: {"description": "bad dates"}})
+def patient_progress(
+    patient: OwnedPatient,
+    user: CurrentUser,
+    session: SessionDep,
+    settings: SettingsDep,
+    date_from: Annotated[
+        date | None, Query(alias="from", description="first day (YYYY-MM-DD, the clinic's)")
+    ] = None,
+    date_to: Annotated[
+        date | None, Query(alias="to", description="last day, included (YYYY-MM-DD)")
+    ] = None,
+) -> Progress:
+    """The patient's course of therapy: every session that started, oldest first, with
+    what it did and the clinician's scores. ``from``/``to`` are days of the clinic's
+    calendar (``EXOREHAB_CLINIC_TZ``), both included; each session's ``date`` too."""
+    for name, day in (("from", date_from), ("to", date_to)):
+        if day is not None and not FIRST_DAY <= day <= LAST_DAY:
+            raise InputInvalid.one(name, f"{day} is not a day of a course of therapy")
+    if date_from is not None and date_to is not None and date_from > date_to:
+        raise InputInvalid.one(
+            "to", f"the last day ({date_to}) is before the first day ({date_from})"
+        )
+    zone = settings.clinic_zone
+    query = select(TherapySession).where(
+        TherapySession.patient_id == patient.id, TherapySession.started_at.is_not(None)
+    )
+    if date_from is not None:
+        start = datetime.combine(date_from, time(), zone).astimezone(UTC)
+        query = query.where(TherapySession.started_at >= start)
+    if date_to is not None:
+        end = datetime.combine(date_to + timedelta(days=1), time(), zone).astimezone(UTC)
+        query = query.where(TherapySession.started_at < end)
+    rows = list(session.scalars(query.order_by(TherapySession.started_at, TherapySession.id)))
+    names = _exercise_names(session, user, rows)
+    return Progress(
+        patient_id=patient.id,
+        code=patient.code,
+        time_zone=settings.clinic_tz,
+        date_from=date_from,
+        date_to=date_to,
+        sessions=[_progress_item(r, names, zone) for r in rows],
+    )

@@ -7,6 +7,8 @@
   ``idle → armed → running ⇄ paused → completed | stopped | faulted | aborted``. An
   action not allowed in the current state answers 409 saying why. ``estop`` is
   accepted in every state. ``rearm`` never restarts motion: ``start`` must follow.
+- ``PATCH /{id}``: the clinician's record: notes, pain (VAS) before and after, fatigue
+  (Borg CR10), the therapist's sign-off (:func:`update_session`).
 - ``GET /{id}``: state, fault (plain words), progress and loop health;
   ``GET /{id}/metrics``; ``GET /{id}/telemetry?format=csv|parquet`` (100 Hz);
   ``WS /{id}/stream?token=…``: live frames at ~30 Hz.
@@ -64,8 +66,17 @@ from ...runtime.telemetry import GROUPS, read_telemetry
 from .. import audit
 from .. import exercises as ex
 from ..broadcast import Broadcasts, Read, Row, pump
-from ..models import Patient, TherapySession, User
-from ..schemas import MAX_ID, Id, IdPath, Page, StrictBody
+from ..models import Patient, TherapySession, User, utcnow
+from ..schemas import (
+    MAX_ID,
+    POST_SESSION,
+    SESSION_SCORES,
+    Id,
+    IdPath,
+    Page,
+    SessionUpdate,
+    StrictBody,
+)
 from ..security import CurrentUser, SessionDep, SettingsDep, guard_socket, token_user
 from ..settings import Settings
 
@@ -145,6 +156,14 @@ class SessionPublic(BaseModel):
     # where STOP goes: the control runtime's own listener (app.runtime.estop), not this
     # server; POST {"token": …} as text/plain, or with an Authorization header
     estop_url: str | None = None
+    # the clinician's record (PATCH /sessions/{id}): VAS 0..10, Borg CR10 0..10
+    notes: str = ""
+    pain_before: float | None = None
+    pain_after: float | None = None
+    fatigue: float | None = None
+    signed_off_by: str | None = None  # the username, set by the server at the sign-off
+    signed_off_by_id: int | None = None
+    signed_off_at: datetime | None = None
 
 
 def _runtime(request: Request) -> RuntimeManager:
@@ -321,6 +340,80 @@ def list_sessions(
 def get_session(row: OwnedSession, request: Request) -> SessionPublic:
     rt = request.app.state.runtime
     return _public(row, rt if isinstance(rt, RuntimeManager) else None)
+
+
+ENDED = ("completed", "stopped", "faulted", "aborted")
+"""States after which a session's post-session scores and sign-off may be recorded."""
+SCORE_WORDS = {
+    "pain_after": "pain after the session",
+    "fatigue": "fatigue",
+    "signed_off": "the sign-off",
+}
+
+
+@router.patch(
+    "/{session_id}",
+    response_model=SessionPublic,
+    responses={
+        404: {"description": "not found, or not yours"},
+        409: {"description": "the session has not ended yet, or its record is signed off"},
+    },
+)
+def update_session(
+    body: SessionUpdate, row: OwnedSession, user: CurrentUser, db: SessionDep, request: Request
+) -> SessionPublic:
+    """Record notes, pain on a visual analogue scale (0..10) before and after, fatigue
+    (Borg CR10, 0..10 in half steps) and sign the record off.
+
+    ``notes`` and ``pain_before`` may be written at any time, even before the start;
+    ``pain_after``, ``fatigue`` and ``signed_off: true`` once the session has ended
+    (completed, stopped, faulted or aborted), 409 before. The sign-off is the signed-in
+    user, now; after it, the record is final (409). Audited: ``session.record`` (the
+    fields changed; the scores' old and new values, never the notes' text) and
+    ``session.sign_off``."""
+    rt = request.app.state.runtime
+    rtm = rt if isinstance(rt, RuntimeManager) else None
+    sent = body.model_dump(exclude_unset=True)
+    if row.signed_off_at is not None and sent:
+        raise HTTPException(
+            409,
+            f"session {row.id} was signed off by {row.signed_off_by} at "
+            f"{row.signed_off_at.isoformat(timespec='minutes')} (UTC): its record is final "
+            "and cannot be changed",
+        )
+    after = [name for name in (*POST_SESSION, "signed_off") if name in sent]
+    if after:
+        state = _public(row, rtm).state
+        if state not in ENDED:
+            what = " and ".join(SCORE_WORDS[n] for n in after)
+            raise HTTPException(
+                409,
+                f"{what} can be recorded once the session has ended; session {row.id} is "
+                f"{state} (pain before the session and notes can be recorded now)",
+            )
+    changed = [n for n in ("notes", *SESSION_SCORES) if n in sent and sent[n] != getattr(row, n)]
+    if changed:
+        scores = {
+            n: {"from": getattr(row, n), "to": sent[n]} for n in changed if n in SESSION_SCORES
+        }
+        audit.record(
+            db, user, "session.record", f"session:{row.id}", {"fields": changed, "scores": scores}
+        )
+        for name in changed:
+            setattr(row, name, sent[name])
+    if sent.get("signed_off"):
+        row.signed_off_by_id = user.id
+        row.signed_off_by = user.username
+        row.signed_off_at = utcnow()
+        audit.record(
+            db,
+            user,
+            "session.sign_off",
+            f"session:{row.id}",
+            {"scores": {n: getattr(row, n) for n in SESSION_SCORES}},
+        )
+    db.commit()
+    return _public(row, rtm)
 
 
 def _spec(
