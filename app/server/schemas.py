@@ -337,6 +337,7 @@ class ProgressSession(BaseModel):
     pain_before: float | None
     pain_after: float | None
     fatigue: float | None
+    notes: str
     signed_off_by: str | None
     signed_off_at: datetime | None
 

@@ -2,6 +2,8 @@
 //
 //   #/login                    sign in (every route shows it while signed out)
 //   #/patients                 list          #/patients/new, #/patients/{id}   form
+//   #/patients/{id}/progress   trends and two sessions side by side
+//   #/patients/{id}/report     the printable course report (?from=&to=)
 //   #/exercises                library       #/exercises/{id}                  detail
 //   #/sessions/new             set up a session
 //   #/sessions/{id}            the live view (STOP, Start/Pause/Resume/Stop, plots)
@@ -22,6 +24,8 @@ const ROUTES = [
   [/^\/patients$/, "patients", () => import("./pages/patients.js"), []],
   [/^\/patients\/new$/, "patients", () => import("./pages/patient_form.js"), []],
   [/^\/patients\/(\d+)$/, "patients", () => import("./pages/patient_form.js"), ["id"]],
+  [/^\/patients\/(\d+)\/progress$/, "patients", () => import("./pages/progress.js"), ["id"]],
+  [/^\/patients\/(\d+)\/report$/, "report", () => import("./pages/report.js"), ["patient"]],
   [/^\/exercises$/, "exercises", () => import("./pages/exercises.js"), []],
   [/^\/exercises\/([a-z0-9][a-z0-9-]*)$/, "exercises", () => import("./pages/exercise.js"), ["id"]],
   [/^\/sessions\/new$/, "sessions", () => import("./pages/session_new.js"), []],

@@ -410,7 +410,7 @@ def test_progress_lists_each_started_session_on_the_clinics_day(paris, database_
     _ran(client, s3, t3, metrics=_metrics(lo, [v + 5 for v in hi], ise, emax, 50.0))
     _session(client, dora, pid)  # planned, never started: not in the course
     scores = {"pain_before": 6, "pain_after": 4, "fatigue": 2.5}
-    _patch(client, dora, s1, {**scores, "signed_off": True})
+    _patch(client, dora, s1, {**scores, "notes": "Went well.", "signed_off": True})
 
     r = client.get(f"{API}/patients/{pid}/progress", headers=dora.headers)
     assert r.status_code == 200, r.text
@@ -434,6 +434,7 @@ def test_progress_lists_each_started_session_on_the_clinics_day(paris, database_
     emax_deg = [math.degrees(v) for v in emax]
     assert first["tracking_error_max_deg"] == pytest.approx(emax_deg, abs=1e-4)
     assert (first["pain_before"], first["pain_after"], first["fatigue"]) == (6, 4, 2.5)
+    assert (first["notes"], got["sessions"][1]["notes"]) == ("Went well.", "")
     assert first["signed_off_by"] == "dora" and first["signed_off_at"]
     second = got["sessions"][1]
     assert second["rom_max_deg"] is None and second["tracking_error_rms_deg"] is None

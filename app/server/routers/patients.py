@@ -400,6 +400,7 @@ def _progress_item(row: TherapySession, names: dict[str, str], zone: Any) -> Pro
         pain_before=row.pain_before,
         pain_after=row.pain_after,
         fatigue=row.fatigue,
+        notes=row.notes,
         signed_off_by=row.signed_off_by,
         signed_off_at=row.signed_off_at,
     )

@@ -1,6 +1,8 @@
-// #/history: every session (newest first), with its patient, plan and outcome.
+// #/history: every session (newest first), with when it ran (the clinic's time zone),
+// its patient, plan, outcome and whether its record is signed off.
 
 import { getAll } from "../api.js";
+import { dateTime, loadClinicZone } from "../dates.js";
 import { clear, failure, field, h, options, pageTitle } from "../dom.js";
 
 const LIVE = new Set(["armed", "running", "paused"]);
@@ -11,7 +13,7 @@ export async function render(main, _params, query) {
   let sessions;
   let patients;
   try {
-    [sessions, patients] = await Promise.all([getAll("/sessions"), getAll("/patients")]);
+    [sessions, patients] = await Promise.all([getAll("/sessions"), getAll("/patients"), loadClinicZone()]);
   } catch (e) {
     failure(main, e);
     return;
@@ -40,12 +42,14 @@ export async function render(main, _params, query) {
             { scope: "row" },
             h("a", { href: live ? `#/sessions/${s.id}` : `#/history/${s.id}` }, `Session ${s.id}`),
           ),
+          h("td", { class: "when" }, when(s)),
           h("td", {}, codes.get(s.patient_id) || `#${s.patient_id}`),
           h("td", {}, s.mode),
           h("td", {}, s.controller),
           h("td", {}, s.exercises.map((x) => `${x.exercise_id} × ${x.repetitions}`).join(", ")),
           h("td", {}, h("span", { class: `badge state-${s.state}` }, s.state)),
           h("td", { class: "fault-cell" }, s.fault || ""),
+          h("td", {}, s.signed_off_at ? `Signed off (${s.signed_off_by})` : ""),
           h(
             "td",
             { class: "row-actions" },
@@ -80,7 +84,7 @@ export async function render(main, _params, query) {
               h(
                 "tr",
                 {},
-                ["Session", "Patient", "Mode", "Controller", "Plan", "State", "Fault"].map((t) =>
+                ["Session", "Date", "Patient", "Mode", "Controller", "Plan", "State", "Fault", "Record"].map((t) =>
                   h("th", { scope: "col" }, t),
                 ),
                 h("th", { scope: "col" }, h("span", { class: "visually-hidden" }, "Actions")),
@@ -91,4 +95,11 @@ export async function render(main, _params, query) {
         )
       : null,
   );
+}
+
+// When it ran (or, never started, when it was planned).
+function when(s) {
+  const at = s.started_at || s.created_at;
+  const el = h("time", { datetime: at }, dateTime(at));
+  return s.started_at ? el : h("span", {}, "planned ", el);
 }

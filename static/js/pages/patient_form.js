@@ -1,8 +1,10 @@
-// #/patients/new and #/patients/{id}: a patient's body data, spasticity and range of
-// motion per joint. The server checks everything against the device (errors come
+// #/patients/new and #/patients/{id}: a patient's body data, diagnosis, affected side,
+// spasticity and range of motion per joint; for a patient seen before, the date of the
+// last session and the way to the progress page. The server checks everything against the device (errors come
 // back next to their field); nothing typed is lost on an error.
 
 import { ApiError, get, patch, post } from "../api.js";
+import { dateTime, loadClinicZone } from "../dates.js";
 import {
   clear,
   clearErrors,
@@ -25,6 +27,8 @@ const LABELS = {
   forearm_m: "Forearm length",
   mas_level: "Spasticity (MAS)",
   notes: "Notes",
+  diagnosis: "Diagnosis",
+  affected_side: "Affected side",
   rom_lower_deg: "Lower limits",
   rom_upper_deg: "Upper limits",
   profile: "Body data",
@@ -47,6 +51,7 @@ export async function render(main, params) {
       return;
     }
     pageTitle(`Patient ${patient.code}`);
+    await loadClinicZone();
   }
 
   const code = h("input", {
@@ -72,6 +77,13 @@ export async function render(main, params) {
     ["4", "4: rigid"],
   ]);
   const notes = h("textarea", { name: "notes", rows: "3", maxlength: "4000" });
+  const diagnosis = h("input", { name: "diagnosis", autocomplete: "off", maxlength: "200" });
+  const affected = options(h("select", { name: "affected_side" }), [
+    ["", "Not recorded"],
+    ["left", "Left"],
+    ["right", "Right"],
+    ["both", "Both"],
+  ]);
   const lower = JOINT_SHORT.map((j, i) => numberInput(`rom_lower_${i}`, { class: "deg" }));
   const upper = JOINT_SHORT.map((j, i) => numberInput(`rom_upper_${i}`, { class: "deg" }));
 
@@ -112,6 +124,8 @@ export async function render(main, params) {
     forearm.value = patient.forearm_m ?? "";
     mas.value = String(patient.mas_level);
     notes.value = patient.notes || "";
+    diagnosis.value = patient.diagnosis || "";
+    affected.value = patient.affected_side || "";
     patient.rom_lower_deg.forEach((v, i) => (lower[i].value = String(v)));
     patient.rom_upper_deg.forEach((v, i) => (upper[i].value = String(v)));
   }
@@ -147,6 +161,14 @@ export async function render(main, params) {
         field("Spasticity (MAS)", mas, {
           field: "mas_level",
           hint: "Modified Ashworth Scale; 1+ counts as 1.",
+        }).wrap,
+        field("Diagnosis", diagnosis, {
+          field: "diagnosis",
+          hint: "Searchable in the patient list. No names.",
+        }).wrap,
+        field("Affected side", affected, {
+          field: "affected_side",
+          hint: "The side the condition affects (the treated arm is the one in the robot).",
         }).wrap,
       ),
       field("Notes", notes, { field: "notes", hint: "No names or other identifying details." }).wrap,
@@ -202,8 +224,25 @@ export async function render(main, params) {
       patient
         ? h("a", { href: `#/sessions/new?patient=${patient.id}`, class: "button secondary" }, "Plan a session")
         : null,
+      patient ? h("a", { href: `#/patients/${patient.id}/progress`, class: "button secondary" }, "Progress") : null,
     ),
   );
+  const seen = patient
+    ? h(
+        "p",
+        { class: "facts", id: "last-session" },
+        "Last session: ",
+        patient.last_session_at
+          ? h("time", { datetime: patient.last_session_at }, dateTime(patient.last_session_at))
+          : "none yet",
+        " · ",
+        h("a", { href: `#/history?patient=${patient.id}` }, "Sessions"),
+        " · ",
+        h("a", { href: `#/patients/${patient.id}/progress` }, "Progress"),
+        " · ",
+        h("a", { href: `#/patients/${patient.id}/report` }, "Course report"),
+      )
+    : null;
 
   function collect() {
     const fields = {};
@@ -212,6 +251,8 @@ export async function render(main, params) {
       arm_side: side.value,
       mas_level: Number(mas.value),
       notes: notes.value,
+      diagnosis: diagnosis.value.trim(),
+      affected_side: affected.value || null,
     };
     const need = (name, input, label, optional = false) => {
       const text = input.value.trim().replace(",", ".");
@@ -245,6 +286,7 @@ export async function render(main, params) {
       body[name] = values;
     }
     if (!editing) {
+      if (body.affected_side === null) delete body.affected_side;
       if (body.upper_arm_m === null) delete body.upper_arm_m;
       if (body.forearm_m === null) delete body.forearm_m;
     }
@@ -287,6 +329,7 @@ export async function render(main, params) {
       { class: "page-head" },
       h("h1", {}, patient ? `Patient ${patient.code}` : "New patient"),
     ),
+    seen,
     form,
   );
   (patient ? height : code).focus();

@@ -1,12 +1,36 @@
-// #/patients: the therapist's patients (pseudonymous codes), with links to edit and
-// to plan a session.
+// #/patients?q=…&sort=…: the therapist's patients (pseudonymous codes), searched by code
+// or diagnosis and sorted on the server (GET /patients?q=&sort=), with the date of
+// each one's last session and links to edit, to plan a session and to the progress.
 
 import { getAll } from "../api.js";
-import { clear, failure, h, JOINT_SHORT, num, pageTitle, takeFlash } from "../dom.js";
+import { date, loadClinicZone } from "../dates.js";
+import { clear, failure, field, h, JOINT_SHORT, options, pageTitle, takeFlash } from "../dom.js";
 
-export async function render(main) {
+const SORTS = [
+  ["created", "Oldest first"],
+  ["-created", "Newest first"],
+  ["code", "Code A–Z"],
+  ["-code", "Code Z–A"],
+  ["-last_session", "Last session, most recent first"],
+  ["last_session", "Last session, longest ago first"],
+];
+const SIDES = { left: "Left", right: "Right", both: "Both" };
+const SEARCH_DELAY_MS = 250;
+
+export async function render(main, _params, query) {
   pageTitle("Patients");
   const flash = takeFlash();
+  const search = h("input", {
+    type: "search",
+    name: "q",
+    autocomplete: "off",
+    maxlength: "100",
+    value: query.get("q") || "",
+  });
+  const chosen = SORTS.some(([v]) => v === query.get("sort")) ? query.get("sort") : "created";
+  const sort = options(h("select", { name: "sort" }), SORTS, chosen);
+  const count = h("p", { class: "hint", role: "status" });
+  const list = h("div", { class: "patients-list" }, h("p", { class: "loading" }, "Loading the patients…"));
   clear(
     main,
     h(
@@ -16,36 +40,74 @@ export async function render(main) {
       h("a", { class: "button", href: "#/patients/new" }, "New patient"),
     ),
     h("p", { class: "saved", role: "status" }, flash || ""),
-    h("p", { class: "loading" }, "Loading the patients…"),
+    h(
+      "div",
+      { class: "toolbar" },
+      field("Search patients", search, { hint: "Part of the code or of the diagnosis." }).wrap,
+      field("Sort by", sort).wrap,
+      count,
+    ),
+    list,
   );
-  let patients;
-  try {
-    patients = await getAll("/patients");
-  } catch (e) {
-    failure(main, e);
-    return;
+  await loadClinicZone();
+
+  let asked = 0;
+  async function fill() {
+    const mine = ++asked;
+    const q = search.value.trim();
+    const params = new URLSearchParams();
+    if (q) params.set("q", q);
+    if (sort.value !== "created") params.set("sort", sort.value);
+    const qs = params.toString();
+    // kept in the address (back/forward, reload) without re-rendering the page
+    history.replaceState(null, "", `#/patients${qs ? `?${qs}` : ""}`);
+    let patients;
+    try {
+      patients = await getAll(`/patients?${new URLSearchParams({ q, sort: sort.value })}`);
+    } catch (e) {
+      if (mine === asked) failure(list, e);
+      return;
+    }
+    if (mine !== asked) return; // a newer search is on its way
+    count.textContent = q
+      ? `${patients.length} patient${patients.length === 1 ? "" : "s"} match “${q}”`
+      : `${patients.length} patient${patients.length === 1 ? "" : "s"}`;
+    if (!patients.length) {
+      clear(
+        list,
+        q
+          ? h("p", { class: "empty" }, `No patient's code or diagnosis contains “${q}”.`)
+          : h("p", { class: "empty" }, "No patients yet. ", h("a", { href: "#/patients/new" }, "Add the first patient"), "."),
+      );
+      return;
+    }
+    clear(list, table(patients));
   }
-  main.querySelector(".loading").remove();
-  if (!patients.length) {
-    main.append(
-      h(
-        "p",
-        { class: "empty" },
-        "No patients yet. ",
-        h("a", { href: "#/patients/new" }, "Add the first patient"),
-        ".",
-      ),
-    );
-    return;
-  }
+
+  let timer = null;
+  search.addEventListener("input", () => {
+    clearTimeout(timer);
+    timer = setTimeout(fill, SEARCH_DELAY_MS);
+  });
+  sort.addEventListener("change", fill);
+  await fill();
+  return () => clearTimeout(timer);
+}
+
+function table(patients) {
   const rows = patients.map((p) =>
     h(
       "tr",
-      {},
+      { dataset: { patient: String(p.id) } },
       h("th", { scope: "row", id: `patient-${p.id}` }, h("a", { href: `#/patients/${p.id}` }, p.code)),
+      h("td", { class: "diagnosis" }, p.diagnosis || "—"),
+      h("td", {}, SIDES[p.affected_side] || "—"),
       h("td", {}, p.arm_side),
-      h("td", { class: "num" }, num(p.height_m, 2)),
-      h("td", { class: "num" }, num(p.mass_kg, 1)),
+      h(
+        "td",
+        { class: "last-session" },
+        p.last_session_at ? h("time", { datetime: p.last_session_at }, date(p.last_session_at)) : "none yet",
+      ),
       h("td", { class: "num" }, String(p.mas_level)),
       h("td", { class: "rom" }, romSummary(p)),
       h(
@@ -56,34 +118,39 @@ export async function render(main) {
           { href: `#/sessions/new?patient=${p.id}`, "aria-describedby": `patient-${p.id}` },
           "Plan a session",
         ),
+        " ",
+        h(
+          "a",
+          { href: `#/patients/${p.id}/progress`, "aria-describedby": `patient-${p.id}` },
+          "Progress",
+        ),
       ),
     ),
   );
-  main.append(
+  return h(
+    "div",
+    { class: "table-wrap" },
     h(
-      "div",
-      { class: "table-wrap" },
+      "table",
+      { class: "list" },
+      h("caption", { class: "visually-hidden" }, "Patients"),
       h(
-        "table",
-        { class: "list" },
-        h("caption", { class: "visually-hidden" }, "Patients"),
+        "thead",
+        {},
         h(
-          "thead",
+          "tr",
           {},
-          h(
-            "tr",
-            {},
-            h("th", { scope: "col" }, "Code"),
-            h("th", { scope: "col" }, "Arm"),
-            h("th", { scope: "col", class: "num" }, "Height (m)"),
-            h("th", { scope: "col", class: "num" }, "Mass (kg)"),
-            h("th", { scope: "col", class: "num" }, "MAS"),
-            h("th", { scope: "col" }, "Range of motion (°)"),
-            h("th", { scope: "col" }, h("span", { class: "visually-hidden" }, "Actions")),
-          ),
+          h("th", { scope: "col" }, "Code"),
+          h("th", { scope: "col" }, "Diagnosis"),
+          h("th", { scope: "col" }, "Affected side"),
+          h("th", { scope: "col" }, "Treated arm"),
+          h("th", { scope: "col" }, "Last session"),
+          h("th", { scope: "col", class: "num" }, "MAS"),
+          h("th", { scope: "col" }, "Range of motion (°)"),
+          h("th", { scope: "col" }, h("span", { class: "visually-hidden" }, "Actions")),
         ),
-        h("tbody", {}, rows),
       ),
+      h("tbody", {}, rows),
     ),
   );
 }

@@ -1,0 +1,343 @@
+// #/patients/{id}/progress?from=…&to=…: a patient's course of therapy
+// (GET /patients/{id}/progress): trend plots over the sessions (range reached per
+// joint, tracking error, pain and fatigue), the sessions in a table, and two sessions
+// side by side. Dates are the clinic's (dates.js); from/to are days of its calendar.
+// The printable course report (pages/report.js) reuses the plots and the table.
+
+import { get } from "../api.js";
+import { fatigueWords, painWords } from "../clinical.js";
+import { date, dateTime, day, loadClinicZone, setClinicZone } from "../dates.js";
+import { clear, failure, field, h, JOINT_COLOURS, JOINT_SHORT, JOINTS, num, options, pageTitle } from "../dom.js";
+import { linesOptions, makePlot } from "../plots.js";
+
+const MOVED_DEG = 1.0; // a joint that moved less than this in every session is left out
+const PAIN_COLOURS = ["#b91c1c", "#1f5fbf", "#15803d"];
+
+// The course of patient `id` between two days ("" for open ends), and the patient.
+export async function loadCourse(id, from, to) {
+  const params = new URLSearchParams();
+  if (from) params.set("from", from);
+  if (to) params.set("to", to);
+  const qs = params.toString();
+  const [course, patient] = await Promise.all([
+    get(`/patients/${id}/progress${qs ? `?${qs}` : ""}`),
+    get(`/patients/${id}`),
+    loadClinicZone(),
+  ]);
+  setClinicZone(course.time_zone);
+  return { course, patient };
+}
+
+// Joints that moved (range reached ≥ MOVED_DEG) in at least one session, by index.
+export function movedJoints(sessions) {
+  const moved = [];
+  for (let j = 0; j < JOINTS.length; j++) {
+    if (sessions.some((s) => s.rom_range_deg && s.rom_range_deg[j] >= MOVED_DEG)) moved.push(j);
+  }
+  return moved;
+}
+
+function exercisesText(s) {
+  return s.exercises.map((x) => `${x.name} × ${x.repetitions}`).join(", ");
+}
+
+function modeText(s) {
+  return s.mode === "assistive" && s.assistance !== null ? `assistive, ${Math.round(s.assistance * 100)} % assistance` : s.mode;
+}
+
+// x: the sessions in order (0, 1, …), labelled with their dates; a stride keeps the
+// labels apart on a narrow plot.
+function sessionAxis(opts, labels) {
+  const [x, y] = opts.axes;
+  const splits = (u) => {
+    const fit = Math.max(1, Math.floor(u.bbox.width / (window.devicePixelRatio || 1) / 90));
+    const stride = Math.max(1, Math.ceil(labels.length / fit));
+    const out = [];
+    for (let i = 0; i < labels.length; i += stride) out.push(i);
+    return out;
+  };
+  return {
+    ...opts,
+    scales: { ...opts.scales, x: { time: false, range: () => [-0.5, Math.max(labels.length - 0.5, 0.5)] } },
+    axes: [
+      { ...x, size: 34, splits, values: (u, ticks) => ticks.map((t) => labels[t] ?? "") },
+      y,
+    ],
+    series: opts.series.map((s, i) => (i ? { ...s, spanGaps: true, points: { show: true, size: 7 } } : s)),
+  };
+}
+
+function trendPlot(grid, { title, unit, labels, colours, columns, dates, height }) {
+  const box = h("div", { class: "plot-box plot-trend", dataset: { dates: dates.join(",") } });
+  grid.append(h("figure", { class: "trend" }, h("figcaption", {}, title), box));
+  const opts = sessionAxis(linesOptions({ title: "", labels, colours, unit, height }), dates);
+  return makePlot(box, opts, [dates.map((_, i) => i), ...columns]);
+}
+
+// The trend plots of `sessions` into `box`; returns a function that destroys them.
+export function trendPlots(box, sessions, { height = 200 } = {}) {
+  if (!sessions.length) return () => {};
+  const dates = sessions.map((s) => day(s.date));
+  const moved = movedJoints(sessions);
+  const charts = [];
+  const grid = h("div", { class: "trend-plots" });
+  box.append(grid);
+  if (moved.length) {
+    const labels = moved.map((j) => JOINT_SHORT[j]);
+    const colours = moved.map((j) => JOINT_COLOURS[j]);
+    charts.push(
+      trendPlot(grid, {
+        title: "Range reached per joint (°)",
+        unit: "°",
+        labels,
+        colours,
+        dates,
+        height,
+        columns: moved.map((j) => sessions.map((s) => (s.rom_range_deg ? s.rom_range_deg[j] : null))),
+      }),
+      trendPlot(grid, {
+        title: "Tracking error, RMS (°)",
+        unit: "°",
+        labels,
+        colours,
+        dates,
+        height,
+        columns: moved.map((j) => sessions.map((s) => (s.tracking_error_rms_deg ? s.tracking_error_rms_deg[j] : null))),
+      }),
+    );
+  } else {
+    grid.append(h("p", { class: "empty" }, "No joint moved in these sessions: no range or tracking error to plot."));
+  }
+  charts.push(
+    trendPlot(grid, {
+      title: "Pain (VAS) and fatigue (Borg CR10), 0–10",
+      unit: "",
+      labels: ["Pain before", "Pain after", "Fatigue"],
+      colours: PAIN_COLOURS,
+      dates,
+      height,
+      columns: ["pain_before", "pain_after", "fatigue"].map((k) => sessions.map((s) => s[k])),
+    }),
+  );
+  window.exorehab.plotUpdates += 1;
+  return () => charts.forEach((c) => c.destroy());
+}
+
+function romText(s, j) {
+  return s.rom_min_deg && s.rom_max_deg ? `${num(s.rom_min_deg[j], 1)} … ${num(s.rom_max_deg[j], 1)}` : "—";
+}
+
+// The sessions of the course, one row each (`notes`: with the session notes).
+export function sessionsTable(sessions, { notes = false } = {}) {
+  const moved = movedJoints(sessions);
+  const head = [
+    "Date",
+    "Session",
+    "Exercises",
+    "Mode",
+    ...moved.map((j) => `${JOINT_SHORT[j]} range (°)`),
+    ...moved.map((j) => `${JOINT_SHORT[j]} tracking error (°)`),
+    "Pain before",
+    "Pain after",
+    "Fatigue",
+    "Signed off",
+    ...(notes ? ["Notes"] : []),
+  ];
+  return h(
+    "div",
+    { class: "table-wrap" },
+    h(
+      "table",
+      { class: "list course-sessions" },
+      h("caption", {}, `${sessions.length} session${sessions.length === 1 ? "" : "s"}`),
+      h("thead", {}, h("tr", {}, head.map((t) => h("th", { scope: "col" }, t)))),
+      h(
+        "tbody",
+        {},
+        sessions.map((s) =>
+          h(
+            "tr",
+            { dataset: { session: String(s.session_id) } },
+            h("th", { scope: "row" }, h("time", { datetime: s.started_at }, dateTime(s.started_at))),
+            h("td", {}, h("a", { href: `#/history/${s.session_id}` }, `Session ${s.session_id}`)),
+            h("td", {}, exercisesText(s)),
+            h("td", {}, modeText(s)),
+            moved.map((j) => h("td", { class: "num" }, romText(s, j))),
+            moved.map((j) => h("td", { class: "num" }, s.tracking_error_rms_deg ? num(s.tracking_error_rms_deg[j], 2) : "—")),
+            h("td", { class: "num" }, painWords(s.pain_before)),
+            h("td", { class: "num" }, painWords(s.pain_after)),
+            h("td", {}, fatigueWords(s.fatigue)),
+            h("td", {}, s.signed_off_at ? `${s.signed_off_by}, ${date(s.signed_off_at)}` : "no"),
+            notes ? h("td", { class: "notes" }, s.notes || "") : null,
+          ),
+        ),
+      ),
+    ),
+  );
+}
+
+function change(a, b, digits = 1, unit = "°") {
+  if (a === null || a === undefined || b === null || b === undefined) return "—";
+  const d = b - a;
+  const text = num(d, digits);
+  return `${d > 0 ? "+" : ""}${text === `-${num(0, digits)}` ? num(0, digits) : text}${unit}`;
+}
+
+// Two sessions side by side: what they did, the scores, and per joint the range
+// reached and the tracking error, with the change from the first to the second.
+export function comparison(a, b, sessions) {
+  const moved = movedJoints(sessions);
+  const pick = (s, f) => (s ? f(s) : "—");
+  const rows = [
+    ["Date", (s) => dateTime(s.started_at), null],
+    ["Exercises", exercisesText, null],
+    ["Mode", modeText, null],
+    ["Duration", (s) => (s.duration_s === null ? "—" : `${num(s.duration_s / 60, 1)} min`), null],
+    ["Repetitions done", (s) => String(s.repetitions_done), null],
+    ["Pain before (VAS)", (s) => painWords(s.pain_before), () => change(a.pain_before, b.pain_before, 1, "")],
+    ["Pain after (VAS)", (s) => painWords(s.pain_after), () => change(a.pain_after, b.pain_after, 1, "")],
+    ["Fatigue (Borg CR10)", (s) => fatigueWords(s.fatigue), () => change(a.fatigue, b.fatigue, 1, "")],
+  ];
+  for (const j of moved) {
+    const range = (s) => (s.rom_range_deg ? s.rom_range_deg[j] : null);
+    const err = (s) => (s.tracking_error_rms_deg ? s.tracking_error_rms_deg[j] : null);
+    rows.push(
+      [`${JOINTS[j]}: range reached (°)`, (s) => romText(s, j), () => change(range(a), range(b))],
+      [`${JOINTS[j]}: tracking error, RMS (°)`, (s) => (err(s) === null ? "—" : num(err(s), 2)), () => change(err(a), err(b), 2)],
+    );
+  }
+  return h(
+    "div",
+    { class: "table-wrap" },
+    h(
+      "table",
+      { class: "figures compare-table" },
+      h("caption", {}, `Session ${a.session_id} beside session ${b.session_id}`),
+      h(
+        "thead",
+        {},
+        h(
+          "tr",
+          {},
+          h("th", { scope: "col" }, ""),
+          h("th", { scope: "col" }, `Session ${a.session_id} (${day(a.date)})`),
+          h("th", { scope: "col" }, `Session ${b.session_id} (${day(b.date)})`),
+          h("th", { scope: "col" }, "Change"),
+        ),
+      ),
+      h(
+        "tbody",
+        {},
+        rows.map(([label, f, diff]) =>
+          h(
+            "tr",
+            {},
+            h("th", { scope: "row" }, label),
+            h("td", {}, pick(a, f)),
+            h("td", {}, pick(b, f)),
+            h("td", { class: "num change" }, diff ? diff() : ""),
+          ),
+        ),
+      ),
+    ),
+  );
+}
+
+// The from/to form of a course page: changing it reloads the page with ?from=&to=.
+export function rangeForm(base, from, to, submitText = "Show") {
+  const fromInput = h("input", { type: "date", name: "from", value: from || "" });
+  const toInput = h("input", { type: "date", name: "to", value: to || "" });
+  const form = h(
+    "form",
+    { class: "toolbar range-form no-print" },
+    field("From", fromInput).wrap,
+    field("To", toInput).wrap,
+    h("button", { type: "submit", class: "secondary" }, submitText),
+  );
+  form.addEventListener("submit", (event) => {
+    event.preventDefault();
+    const params = new URLSearchParams();
+    if (fromInput.value) params.set("from", fromInput.value);
+    if (toInput.value) params.set("to", toInput.value);
+    const qs = params.toString();
+    location.hash = `${base}${qs ? `?${qs}` : ""}`;
+  });
+  return form;
+}
+
+export function rangeWords(from, to) {
+  if (from && to) return `From ${day(from)} to ${day(to)}`;
+  if (from) return `From ${day(from)}`;
+  if (to) return `Up to ${day(to)}`;
+  return "All sessions";
+}
+
+export async function render(main, params, query) {
+  const id = Number(params.id);
+  const from = query.get("from") || "";
+  const to = query.get("to") || "";
+  pageTitle("Progress");
+  clear(main, h("p", { class: "loading" }, "Loading the progress…"));
+  let course;
+  let patient;
+  try {
+    ({ course, patient } = await loadCourse(id, from, to));
+  } catch (e) {
+    failure(main, e);
+    return;
+  }
+  pageTitle(`Progress · ${patient.code}`);
+  const sessions = course.sessions;
+  const qs = new URLSearchParams({ ...(from && { from }), ...(to && { to }) }).toString();
+  const plots = h("section", { class: "progress-plots", id: "progress-plots", "aria-label": "Trend plots" });
+  const compareBox = h("div", { id: "compare-table" });
+  const labelOf = (s) => `${dateTime(s.started_at)} · session ${s.session_id}`;
+  const choices = sessions.map((s) => [String(s.session_id), labelOf(s)]);
+  const first = options(h("select", { name: "first" }), choices, sessions.length ? sessions[0].session_id : "");
+  const second = options(
+    h("select", { name: "second" }),
+    choices,
+    sessions.length ? sessions[sessions.length - 1].session_id : "",
+  );
+  const byId = new Map(sessions.map((s) => [String(s.session_id), s]));
+  const showCompare = () => clear(compareBox, comparison(byId.get(first.value), byId.get(second.value), sessions));
+  first.addEventListener("change", showCompare);
+  second.addEventListener("change", showCompare);
+  clear(
+    main,
+    h(
+      "div",
+      { class: "page-head" },
+      h("h1", {}, `Progress · patient ${patient.code}`),
+      h(
+        "div",
+        { class: "actions" },
+        h("a", { class: "button secondary", href: `#/patients/${id}/report${qs ? `?${qs}` : ""}` }, "Course report"),
+        h("a", { class: "button secondary", href: `#/patients/${id}` }, "Back to the patient"),
+      ),
+    ),
+    h(
+      "p",
+      { class: "facts" },
+      [patient.diagnosis, patient.affected_side ? `affected side: ${patient.affected_side}` : null, `treated arm: ${patient.arm_side}`]
+        .filter(Boolean)
+        .join(" · "),
+    ),
+    rangeForm(`#/patients/${id}/progress`, from, to),
+    h("p", { class: "hint", role: "status", id: "progress-range" }, `${rangeWords(from, to)}: ${sessions.length} session${sessions.length === 1 ? "" : "s"}. Dates in ${course.time_zone}.`),
+    sessions.length
+      ? [
+          h("h2", {}, "Trends"),
+          plots,
+          h("h2", {}, "Sessions"),
+          sessionsTable(sessions),
+          h("h2", { id: "compare-h" }, "Two sessions side by side"),
+          h("div", { class: "toolbar" }, field("First session", first).wrap, field("Second session", second).wrap),
+          compareBox,
+        ]
+      : h("p", { class: "empty" }, "No session of this patient started in this period."),
+  );
+  if (!sessions.length) return;
+  showCompare();
+  return trendPlots(plots, sessions);
+}
