@@ -47,7 +47,7 @@ function modeText(s) {
 
 // x: the sessions in order (0, 1, …), labelled with their dates; a stride keeps the
 // labels apart on a narrow plot.
-function sessionAxis(opts, labels) {
+function sessionAxis(opts, labels, { unit = "", top = null } = {}) {
   const [x, y] = opts.axes;
   const splits = (u) => {
     const fit = Math.max(1, Math.floor(u.bbox.width / (window.devicePixelRatio || 1) / 90));
@@ -58,19 +58,35 @@ function sessionAxis(opts, labels) {
   };
   return {
     ...opts,
-    scales: { ...opts.scales, x: { time: false, range: () => [-0.5, Math.max(labels.length - 0.5, 0.5)] } },
+    scales: {
+      ...opts.scales,
+      x: { time: false, range: () => [-0.5, Math.max(labels.length - 0.5, 0.5)] },
+      // from 0: a range, an error and a score are all read against their zero
+      y: { range: (u, min, max) => [0, top ?? (Math.max(max ?? 0, 1e-3) * 1.15)] },
+    },
     axes: [
       { ...x, size: 34, splits, values: (u, ticks) => ticks.map((t) => labels[t] ?? "") },
-      y,
+      { ...y, values: (u, ticks) => tickLabels(ticks, unit) },
     ],
     series: opts.series.map((s, i) => (i ? { ...s, spanGaps: true, points: { show: true, size: 7 } } : s)),
   };
 }
 
-function trendPlot(grid, { title, unit, labels, colours, columns, dates, height }) {
+// Tick labels with as many decimals as their spacing needs (0.035°, 0.040°, …), never "-0".
+function tickLabels(ticks, unit) {
+  const step = ticks.length > 1 ? Math.abs(ticks[1] - ticks[0]) : 1;
+  const digits = Math.min(4, Math.max(0, -Math.floor(Math.log10(step || 1))));
+  return ticks.map((t) => `${noMinusZero(t.toFixed(digits))}${unit}`);
+}
+
+function noMinusZero(text) {
+  return /^-0(\.0+)?$/.test(text) ? text.slice(1) : text;
+}
+
+function trendPlot(grid, { title, unit, labels, colours, columns, dates, height, top = null }) {
   const box = h("div", { class: "plot-box plot-trend", dataset: { dates: dates.join(",") } });
   grid.append(h("figure", { class: "trend" }, h("figcaption", {}, title), box));
-  const opts = sessionAxis(linesOptions({ title: "", labels, colours, unit, height }), dates);
+  const opts = sessionAxis(linesOptions({ title: "", labels, colours, unit, height }), dates, { unit, top });
   return makePlot(box, opts, [dates.map((_, i) => i), ...columns]);
 }
 
@@ -116,6 +132,7 @@ export function trendPlots(box, sessions, { height = 200 } = {}) {
       colours: PAIN_COLOURS,
       dates,
       height,
+      top: 10,
       columns: ["pain_before", "pain_after", "fatigue"].map((k) => sessions.map((s) => s[k])),
     }),
   );
@@ -124,7 +141,9 @@ export function trendPlots(box, sessions, { height = 200 } = {}) {
 }
 
 function romText(s, j) {
-  return s.rom_min_deg && s.rom_max_deg ? `${num(s.rom_min_deg[j], 1)} … ${num(s.rom_max_deg[j], 1)}` : "—";
+  return s.rom_min_deg && s.rom_max_deg
+    ? `${noMinusZero(num(s.rom_min_deg[j], 1))} … ${noMinusZero(num(s.rom_max_deg[j], 1))}`
+    : "—";
 }
 
 // The sessions of the course, one row each (`notes`: with the session notes).
@@ -179,8 +198,8 @@ export function sessionsTable(sessions, { notes = false } = {}) {
 function change(a, b, digits = 1, unit = "°") {
   if (a === null || a === undefined || b === null || b === undefined) return "—";
   const d = b - a;
-  const text = num(d, digits);
-  return `${d > 0 ? "+" : ""}${text === `-${num(0, digits)}` ? num(0, digits) : text}${unit}`;
+  const text = noMinusZero(num(d, digits));
+  return `${d > 0 && text !== num(0, digits) ? "+" : ""}${text}${unit}`;
 }
 
 // Two sessions side by side: what they did, the scores, and per joint the range
