@@ -75,6 +75,7 @@ def test_a_course_of_therapy_notes_sign_off_progress_and_report(ui: Tab, api: Ap
     expect(row.locator("td.diagnosis")).to_have_text(diagnosis)
     expect(row.locator("td.last-session")).to_have_text(_day(second["started_at"]))
     assert "q=" in page.url  # the search is kept in the address
+    ui.screenshot("patients-1280x800")  # artifacts only: for a look
     row.get_by_role("link", name=code, exact=True).click()
     expect(page.locator("#last-session")).to_contain_text(
         f"Last session: {_day_time(second['started_at'])}"
@@ -100,6 +101,8 @@ def test_a_course_of_therapy_notes_sign_off_progress_and_report(ui: Tab, api: Ap
     signed = api.ok("GET", f"/sessions/{first['id']}")
     assert signed["signed_off_by"] == USERNAME and signed["signed_off_at"], signed
     expect(page.locator("#sign-off")).to_contain_text(_day_time(signed["signed_off_at"]))
+    page.locator("#record-h").scroll_into_view_if_needed()
+    ui.screenshot("record-1280x800")
     # the history list shows when each session ran, and the sign-off
     ui.goto("#/history")
     link = page.get_by_role("link", name=f"Session {first['id']}", exact=True)
@@ -156,5 +159,6 @@ def test_a_course_of_therapy_notes_sign_off_progress_and_report(ui: Tab, api: Ap
     )
     expect(page.locator(".course-report .uplot")).to_have_count(3)
     expect(page.locator("table.course-sessions")).to_contain_text("Good range today")
+    page.screenshot(path=str(ui.screenshot("report").with_suffix(".full.png")), full_page=True)
     assert not ui.page_errors, ui.page_errors
     assert not ui.outside_urls(), ui.outside_urls()

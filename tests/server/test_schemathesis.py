@@ -395,7 +395,11 @@ STATEFUL_CHECKS = [
 _ME = r"|users/me$"
 FAMILIES: dict[str, tuple[str, int, list[str]]] = {
     "patients-sessions": (
-        rf"^/api/v1/(patients|sessions{_ME})",
+        # without a patient's progress (its own family below): its answers list the
+        # patient's sessions, and with it in this machine the steered tour no longer
+        # reached resume, stop and rearm on its own session (measured on the course-of-
+        # therapy branch: 3 goals missed in 24 steered scenarios; without it, none)
+        rf"^/api/v1/(?!patients/{{patient_id}}/progress)(patients|sessions{_ME})",
         80,
         # reached in every run measured (2 to 22 times each); creating a session, its
         # actions and its reads are drawn too, but only 0 to 3 times a run within this
@@ -407,6 +411,11 @@ FAMILIES: dict[str, tuple[str, int, list[str]]] = {
             "GET /api/v1/sessions/{session_id}",
             "GET /api/v1/sessions/{session_id}/metrics",
         ],
+    ),
+    "progress": (
+        rf"^/api/v1/(patients$|patients/{{patient_id}}($|/progress)|sessions${_ME})",
+        20,
+        ["POST /api/v1/patients", "GET /api/v1/patients/{patient_id}/progress"],
     ),
     "users-audit": (
         r"^/api/v1/(users|audit|auth)",
