@@ -195,6 +195,11 @@ export function sessionsTable(sessions, { notes = false } = {}) {
   );
 }
 
+function durationText(seconds) {
+  if (seconds === null || seconds === undefined) return "—";
+  return seconds < 90 ? `${num(seconds, 0)} s` : `${num(seconds / 60, 1)} min`;
+}
+
 function change(a, b, digits = 1, unit = "°") {
   if (a === null || a === undefined || b === null || b === undefined) return "—";
   const d = b - a;
@@ -211,7 +216,7 @@ export function comparison(a, b, sessions) {
     ["Date", (s) => dateTime(s.started_at), null],
     ["Exercises", exercisesText, null],
     ["Mode", modeText, null],
-    ["Duration", (s) => (s.duration_s === null ? "—" : `${num(s.duration_s / 60, 1)} min`), null],
+    ["Duration", (s) => durationText(s.duration_s), null],
     ["Repetitions done", (s) => String(s.repetitions_done), null],
     ["Pain before (VAS)", (s) => painWords(s.pain_before), () => change(a.pain_before, b.pain_before, 1, "")],
     ["Pain after (VAS)", (s) => painWords(s.pain_after), () => change(a.pain_after, b.pain_after, 1, "")],
@@ -310,7 +315,7 @@ export async function render(main, params, query) {
   const qs = new URLSearchParams({ ...(from && { from }), ...(to && { to }) }).toString();
   const plots = h("section", { class: "progress-plots", id: "progress-plots", "aria-label": "Trend plots" });
   const compareBox = h("div", { id: "compare-table" });
-  const labelOf = (s) => `${dateTime(s.started_at)} · session ${s.session_id}`;
+  const labelOf = (s) => `Session ${s.session_id} · ${dateTime(s.started_at)}`;
   const choices = sessions.map((s) => [String(s.session_id), labelOf(s)]);
   const first = options(h("select", { name: "first" }), choices, sessions.length ? sessions[0].session_id : "");
   const second = options(
@@ -351,7 +356,7 @@ export async function render(main, params, query) {
           h("h2", {}, "Sessions"),
           sessionsTable(sessions),
           h("h2", { id: "compare-h" }, "Two sessions side by side"),
-          h("div", { class: "toolbar" }, field("First session", first).wrap, field("Second session", second).wrap),
+          h("div", { class: "toolbar compare-pick" }, field("First session", first).wrap, field("Second session", second).wrap),
           compareBox,
         ]
       : h("p", { class: "empty" }, "No session of this patient started in this period."),
