@@ -56,7 +56,7 @@ export function datesList(session) {
   ];
   return h(
     "dl",
-    { class: "summary session-dates" },
+    { class: "facts-grid session-dates" },
     items.map(([k, v]) =>
       h("div", {}, h("dt", {}, k), h("dd", {}, v ? h("time", { datetime: v }, dateTime(v)) : "—")),
     ),
@@ -73,7 +73,7 @@ export function scoresList(session) {
   ];
   return h(
     "dl",
-    { class: "summary session-scores" },
+    { class: "facts-grid session-scores" },
     items.map(([k, v]) => h("div", {}, h("dt", {}, k), h("dd", {}, v))),
   );
 }
