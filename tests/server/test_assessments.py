@@ -108,7 +108,7 @@ def test_migration_0006_goes_up_and_down(database_url) -> None:
     migrate.upgrade(database_url)
     engine = make_engine(database_url)
     assert "assessments" in inspect(engine).get_table_names()
-    migrate.downgrade(database_url, "0004")
+    migrate.downgrade(database_url, "0005")
     assert "assessments" not in inspect(engine).get_table_names()
     migrate.upgrade(database_url)
     assert "assessments" in inspect(engine).get_table_names()

@@ -1,7 +1,7 @@
 """Assessments with the robot: results, the proposed and the accepted range of motion.
 
 Revision ID: 0006
-Revises: 0004
+Revises: 0005
 Create Date: 2026-02-01
 
 A new table only (nothing existing is copied or changed), so the revision stays
@@ -18,7 +18,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision: str = "0006"
-down_revision: str | None = "0004"
+down_revision: str | None = "0005"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
