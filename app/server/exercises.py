@@ -115,7 +115,16 @@ from .schemas_exercises import (
     ViolationPublic,
     Waypoint,
 )
-from .validation import DEVICE, FieldError, InputInvalid, device_limits, speed_message
+from .validation import (
+    DEVICE,
+    FieldError,
+    InputInvalid,
+    device_limits,
+    joint_word,
+    limit_message,
+    plain_degrees,
+    speed_message,
+)
 
 __all__ = [
     "CSV_COLUMNS",
@@ -399,9 +408,9 @@ class _Errors:
     def __init__(self) -> None:
         self.items: list[FieldError] = []
 
-    def add(self, loc: Loc, msg: str) -> None:
+    def add(self, loc: Loc, msg: str, ctx: dict[str, Any] | None = None) -> None:
         if len(self.items) < MAX_ERRORS:
-            self.items.append(FieldError(loc, msg))
+            self.items.append(FieldError(loc, msg, ctx=ctx))
 
     def raise_any(self) -> None:
         if self.items:
@@ -503,18 +512,19 @@ def check_custom(
     u = _UNIT_TEXT[units]
     for w in raw:
         for j, v in enumerate(w.q):
-            if v > upper[j] + 1e-9:
-                errors.add(
-                    w.loc,
-                    f"{w.label} (t = {w.t:g} s): J{j + 1} position {v:g}{u} exceeds the "
-                    f"device's upper position limit {upper[j]:.6g}{u}",
-                )
-            elif v < lower[j] - 1e-9:
-                errors.add(
-                    w.loc,
-                    f"{w.label} (t = {w.t:g} s): J{j + 1} position {v:g}{u} is below the "
-                    f"device's lower position limit {lower[j]:.6g}{u}",
-                )
+            bound = upper[j] if v > upper[j] + 1e-9 else lower[j] if v < lower[j] - 1e-9 else None
+            if bound is None:
+                continue
+            said, edge = f"{v:g}{u}", f"{bound:.6g}{u}"
+            if units == "rad":  # and in degrees, as a person reads an angle
+                said += f" ({plain_degrees(math.degrees(v))})"
+                edge += f" ({plain_degrees(math.degrees(bound))})"
+            errors.add(
+                w.loc,
+                f"{w.label} (t = {w.t:g} s): {joint_word(j + 1)}: {said} is past the "
+                f"device's limit of {edge}",
+                ctx={"joint": j + 1, "value": v, "limit": float(bound), "unit": units},
+            )
     errors.raise_any()
     t = np.array([w.t for w in raw])
     q = np.array([list(w.q) for w in raw], dtype=float)
@@ -525,8 +535,12 @@ def check_custom(
         raise InputInvalid([FieldError(where, str(e))]) from None
     report = workers.run(_device_report, t, q, bc)  # the heavy part: off the web process
     for violation in report.violations:
-        said = _message(violation, report)
-        errors.add(where, f"the spline through the waypoints breaks a device limit: {said}")
+        said = _message(violation, report, "device's")
+        errors.add(
+            where,
+            f"the spline through the waypoints breaks a device limit: {said}",
+            ctx={"joint": violation.joint, "limit": violation.limit, "t": violation.t},
+        )
     errors.raise_any()
     return spline, report
 
@@ -648,22 +662,14 @@ def _patient_report(
     return float(whole.duration), cycle.n, report
 
 
-def _message(v: LimitViolation, report: ValidationReport) -> str:
-    """The library's message, with degrees for the angular limits; a speed over the
-    plan's headroom is said with the joint's name and its peak (``report``)."""
-    text = str(v)
-    if not (math.isfinite(v.value) and math.isfinite(v.bound)):
-        return text
-    if v.limit == "velocity":
+def _message(v: LimitViolation, report: ValidationReport, whose: str) -> str:
+    """The violation in plain words (``validation.limit_message``: the joint's name,
+    degrees); a speed over the plan's headroom is said with the joint's peak
+    (``report``). ``whose``: "patient's" or "device's"."""
+    if v.limit == "velocity" and math.isfinite(v.value) and math.isfinite(v.bound):
         peak = float(report.peak_speed[v.joint - 1])
         return speed_message(v.joint, peak, v.bound, v.bound / REFERENCE_SPEED_FRACTION, v.t)
-    unit = {"lower position": "°", "upper position": "°", "velocity": "°/s"}.get(v.limit)
-    if v.limit == "acceleration":
-        unit = "°/s²"
-    if unit is None:
-        return text
-    sign = "<" if v.limit == "lower position" else ">"
-    return f"{text} ({math.degrees(v.value):.1f}{unit} {sign} {math.degrees(v.bound):.1f}{unit})"
+    return limit_message(v.joint, v.limit, v.value, v.bound, v.t, whose)
 
 
 def _public(v: LimitViolation, report: ValidationReport) -> ViolationPublic:
@@ -674,5 +680,5 @@ def _public(v: LimitViolation, report: ValidationReport) -> ViolationPublic:
         value=v.value if math.isfinite(v.value) else None,
         bound=v.bound,
         unit=v.unit,
-        message=_message(v, report),
+        message=_message(v, report, "patient's"),
     )

@@ -25,10 +25,15 @@ from plant import InvalidParameter, PatientProfile, load_robot
 __all__ = [
     "DEVICE",
     "JOINT_NAMES",
+    "JOINT_WORDS",
     "DeviceLimits",
     "FieldError",
     "InputInvalid",
+    "apart",
     "device_limits",
+    "joint_word",
+    "limit_message",
+    "plain_degrees",
     "speed_message",
     "validate_patient",
 ]
@@ -43,18 +48,35 @@ JOINT_NAMES = (  # the device's joints as clinicians name them (as static/js/dom
     "J6 wrist radial/ulnar deviation",
     "J7 wrist flexion/extension",
 )
+JOINT_WORDS = (  # the same joints in the plain words of messages (as static/js/words.js)
+    "Shoulder abduction",
+    "Shoulder flexion",
+    "Shoulder rotation",
+    "Elbow",
+    "Forearm rotation",
+    "Wrist deviation",
+    "Wrist flexion",
+)
 _PROFILE_FIELDS = ("height_m", "mass_kg", "arm_side", "mas_level")
 _SEGMENT_FIELDS = ("upper_arm_m", "forearm_m")
 
 
 @dataclass(frozen=True)
 class FieldError:
+    """One problem: ``msg`` in plain words for a person; ``loc`` (the field's path) and
+    ``ctx`` (e.g. ``{"joint": 4, "value_deg": 150.0, "limit_deg": 120.0}``: the joint
+    1-based, numbers in degrees) for scripts."""
+
     loc: tuple[str | int, ...]
     msg: str
     type: str = "value_error"
+    ctx: Mapping[str, Any] | None = None
 
     def as_dict(self) -> dict[str, Any]:
-        return {"loc": ["body", *self.loc], "msg": self.msg, "type": self.type}
+        out: dict[str, Any] = {"loc": ["body", *self.loc], "msg": self.msg, "type": self.type}
+        if self.ctx is not None:
+            out["ctx"] = dict(self.ctx)
+        return out
 
 
 class InputInvalid(ValueError):
@@ -132,9 +154,14 @@ def _rom_errors(lower: Sequence[float], upper: Sequence[float]) -> list[FieldErr
     lim = device_limits()
     errors = [
         FieldError(
-            (name,), f"{name} needs {lim.n} values (one per joint J1..J{lim.n}), got {len(v)}"
+            (name,),
+            f"the range of motion ({what}) needs {lim.n} values, one per joint "
+            f"J1 to J{lim.n}; got {len(v)}",
         )
-        for name, v in (("rom_lower_deg", lower), ("rom_upper_deg", upper))
+        for name, what, v in (
+            ("rom_lower_deg", "lowest angles", lower),
+            ("rom_upper_deg", "highest angles", upper),
+        )
         if len(v) != lim.n
     ]
     if errors:
@@ -142,32 +169,75 @@ def _rom_errors(lower: Sequence[float], upper: Sequence[float]) -> list[FieldErr
     for i, (lo, hi, dlo, dhi) in enumerate(
         zip(lower, upper, lim.lower_deg, lim.upper_deg, strict=True)
     ):
-        joint = f"J{i + 1}"
-        if not dlo <= lo <= dhi:
-            errors.append(
-                FieldError(
-                    ("rom_lower_deg", i),
-                    f"rom_lower_deg[{i}] ({joint}) = {lo}° is outside the device limits "
-                    f"[{dlo}, {dhi}]°",
+        for name, value in (("rom_lower_deg", lo), ("rom_upper_deg", hi)):
+            if not dlo <= value <= dhi:
+                bound = dhi if value > dhi else dlo
+                errors.append(
+                    FieldError(
+                        (name, i),
+                        f"{joint_word(i + 1)}: {plain_degrees(value)} is past the device's "
+                        f"limit of {plain_degrees(bound)}",
+                        ctx={"joint": i + 1, "value_deg": value, "limit_deg": bound},
+                    )
                 )
-            )
-        if not dlo <= hi <= dhi:
-            errors.append(
-                FieldError(
-                    ("rom_upper_deg", i),
-                    f"rom_upper_deg[{i}] ({joint}) = {hi}° is outside the device limits "
-                    f"[{dlo}, {dhi}]°",
-                )
-            )
         if lo >= hi:
             errors.append(
                 FieldError(
                     ("rom_lower_deg", i),
-                    f"rom_lower_deg[{i}] ({joint}) = {lo}° must be below "
-                    f"rom_upper_deg[{i}] = {hi}°",
+                    f"{joint_word(i + 1)}: the range must start below where it ends "
+                    f"({plain_degrees(lo)} is not below {plain_degrees(hi)})",
+                    ctx={"joint": i + 1, "lower_deg": lo, "upper_deg": hi},
                 )
             )
     return errors
+
+
+def joint_word(joint: int) -> str:
+    """Joint ``joint`` (1-based) in plain words ("Elbow"); ``J9`` for one the device lacks."""
+    return JOINT_WORDS[joint - 1] if 1 <= joint <= len(JOINT_WORDS) else f"J{joint}"
+
+
+def plain_degrees(value: float, unit: str = "°", digits: int = 1) -> str:
+    """A number as a person writes it: ``150°``, ``95.5°``, ``-10°`` (to ``digits``
+    decimals, trailing zeros dropped, never ``-0``); ``unit`` follows it."""
+    text = f"{value:.{digits}f}".rstrip("0").rstrip(".")
+    return ("0" if text in ("-0", "") else text) + unit
+
+
+_LIMIT_WORDS = {  # how a LimitViolation's limit reads in a message: (verb, unit, its name)
+    "velocity": ("moves at up to", "°/s", "speed limit"),  # (the plan's: speed_message)
+    "acceleration": ("accelerates at up to", "°/s²", "acceleration limit"),
+    "torque": ("needs up to", " N·m", "torque limit"),
+}
+
+
+def limit_message(joint: int, limit: str, value: float, bound: float, t: float, whose: str) -> str:
+    """A reference that breaks a limit, in plain words: ``"Elbow: the exercise reaches
+    125°, past the patient's limit of 110° (at 2.00 s)"``. ``joint`` is 1-based;
+    ``limit`` is ``control.references.LimitViolation.limit``; angles ``value``/``bound``
+    in rad (rad/s, rad/s²), torques in N·m; ``t`` [s]; ``whose`` the limit's owner
+    ("patient's" or "device's")."""
+    name, at = joint_word(joint), f"(at {t:.2f} s)"
+    if limit == "finite" or not (math.isfinite(value) and math.isfinite(bound)):
+        return f"{name}: the exercise's reference is not a finite number {at}"
+    if limit in ("lower position", "upper position"):
+        reached, edge = apart(math.degrees(value), math.degrees(bound), "°")
+        return f"{name}: the exercise reaches {reached}, past the {whose} limit of {edge} {at}"
+    verb, unit, what = _LIMIT_WORDS.get(limit, ("reaches", "", "limit"))
+    if limit != "torque":
+        value, bound = math.degrees(value), math.degrees(bound)
+    shown, cap = apart(value, bound, unit)
+    return f"{name}: the exercise {verb} {shown}, over the {whose} {what} of {cap} {at}"
+
+
+def apart(value: float, bound: float, unit: str) -> tuple[str, str]:
+    """``value`` and ``bound`` written with as few decimals (0.1 at least, 0.0001 at
+    most) as tell them apart: never "1.66 rad exceeds 1.66 rad"."""
+    for digits in range(1, 5):
+        a, b = f"{value:.{digits}f}", f"{bound:.{digits}f}"
+        if a != b:
+            break
+    return plain_degrees(float(a), unit, digits), plain_degrees(float(b), unit, digits)
 
 
 def speed_message(joint: int, peak: float, allowed: float, limit: float, t: float) -> str:
@@ -175,10 +245,9 @@ def speed_message(joint: int, peak: float, allowed: float, limit: float, t: floa
     (``app.runtime.plan.REFERENCE_SPEED_FRACTION``). ``joint`` is 1-based; ``peak`` (the
     joint's fastest), ``allowed`` (the headroom's maximum) and ``limit`` (the safety
     layer's) in rad/s; ``t`` [s] on the plan's clock, when it first goes over."""
-    name = JOINT_NAMES[joint - 1] if 1 <= joint <= len(JOINT_NAMES) else f"J{joint}"
     return (
-        f"{name} would move at up to {math.degrees(peak):.1f}°/s (from t = {t:.2f} s); at most "
-        f"{math.degrees(allowed):.1f}°/s is allowed ({allowed / limit:.0%} of the "
-        f"{math.degrees(limit):.0f}°/s safety limit: the arm overshoots its reference), "
-        "so play it slower"
+        f"{joint_word(joint)}: the exercise would move at up to {math.degrees(peak):.1f}°/s "
+        f"(from {t:.2f} s); at most {math.degrees(allowed):.1f}°/s is allowed "
+        f"({allowed / limit:.0%} of the {math.degrees(limit):.0f}°/s safety limit: the arm "
+        "overshoots its reference), so play it slower"
     )

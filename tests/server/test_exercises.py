@@ -261,23 +261,23 @@ BAD_JSON = [
     (_waypoints((0, _pose()), (700, _pose(J4=60))), ["at most 600 s"]),
     (
         _waypoints((0, _pose()), (3, _pose(J4=130)), (6, _pose())),
-        ["waypoints[1]", "J4", "upper position limit", "120"],
+        ["waypoints[1] (t = 3 s): Elbow: 130° is past the device's limit of 120°"],
     ),
     (
         _waypoints((0, _pose()), (3, _pose(J2=-40)), (6, _pose())),
-        ["waypoints[1]", "J2", "lower position limit", "-30"],
+        ["waypoints[1] (t = 3 s): Shoulder flexion: -40° is past the device's limit of -30°"],
     ),
     (  # J1 60° out and back in 1 s: far beyond 90°/s (and the 72°/s a plan may reach)
         _waypoints((0, _pose()), (0.5, _pose(J1=60)), (1, _pose())),
-        ["J1 shoulder horizontal", "would move at up to", "at most 72.0°/s", "t = "],
+        ["Shoulder abduction: the exercise would move at up to", "at most 72.0°/s", "from "],
     ),
     (  # J4 ±20° in 0.5 s: 60°/s is fine, 480°/s² is over the 360°/s² cap
         _waypoints((0, _pose()), (0.5, _pose(J4=110)), (1, _pose())),
-        ["J4 acceleration", "exceeds 6.28 rad/s²", "480.0°/s²", "at t = "],
+        ["Elbow: the exercise accelerates at up to 480°/s²", "acceleration limit of 360°/s²"],
     ),
     (  # waypoints inside, but the spline overshoots J4's 120° stop between them
         _waypoints((0, _pose(J4=30)), (4, _pose(J4=118)), (5, _pose(J4=119)), (9, _pose(J4=30))),
-        ["J4 position", "exceeds the upper limit", "at t = "],
+        ["Elbow: the exercise reaches 120.", "past the device's limit of 120° (at "],
     ),
 ]
 
@@ -335,7 +335,10 @@ def test_the_device_torque_of_the_robot_alone_is_checked(client, team, app, monk
     monkeypatch.setattr(service.workers, "run", lambda fn, *a: fn(*a))  # inline: patched here
     raise_arm = _waypoints((0, _pose(J4=10)), (5, _pose(J2=90, J4=10)), (10, _pose(J4=10)))
     r = client.post(EXERCISES_URL, json=_reach(waypoints=raise_arm), headers=team.alice.headers)
-    assert any("J2 torque" in m and "exceeds 10 N·m" in m for m in _messages(r))
+    assert any(
+        "Shoulder flexion: the exercise needs up to" in m and "torque limit of 10 N·m" in m
+        for m in _messages(r)
+    )
     assert _stored(app) == 0
     monkeypatch.setattr(service, "device_check_limits", real)
     _create(client, team.alice, _reach(waypoints=raise_arm))  # the real limits pass it
@@ -361,7 +364,7 @@ GOOD_ROWS = [[w["t"], *w["q"]] for w in _reach()["waypoints"]]
             "# a comment\n\n" + CSV_HEADER + "\n0,0,0,0,90,0,0,0\n\n# pause\n3,30;40,0,60,0,0,0\n",
             ["line 7"],
         ),
-        (_csv([GOOD_ROWS[0], [3, *_pose(J4=125)], GOOD_ROWS[2]]), ["line 3", "J4", "upper"]),
+        (_csv([GOOD_ROWS[0], [3, *_pose(J4=125)], GOOD_ROWS[2]]), ["line 3 (t = 3 s): Elbow: 125° is past the device's limit of 120°"]),
         (_csv([GOOD_ROWS[0], GOOD_ROWS[1], [3, *REST]]), ["line 4", "increase strictly"]),
         (_csv([GOOD_ROWS[0]]), ["at least 2 waypoints"]),
         (_csv([[0.5, *REST], [3, *REST]]), ["line 2", "t = 0"]),
@@ -483,7 +486,8 @@ def test_validate_against_a_patient_whose_range_of_motion_excludes_it(client, te
     assert v["ok"] is False and (v["exercise_id"], v["patient_id"]) == ("elbow-flexion", stiff)
     assert [(x["joint"], x["limit"]) for x in v["violations"]] == [(4, "upper position")]
     x = v["violations"][0]
-    assert "J4" in x["message"] and "upper limit" in x["message"] and "60.0°" in x["message"]
+    assert x["message"].startswith("Elbow: the exercise reaches 60.")
+    assert "past the patient's limit of 60° (at " in x["message"]
     assert x["bound"] == pytest.approx(math.radians(60)) and x["value"] > x["bound"]
     assert x["unit"] == "rad"
     assert _elbow_crossing(60) <= x["t"] <= _elbow_crossing(60) + service.VALIDATION_DT + 1e-9
@@ -531,7 +535,7 @@ def test_a_heavy_patients_arm_breaks_the_shoulder_torque(client, team):
     assert v["ok"] is False
     assert [(x["joint"], x["limit"]) for x in v["violations"]] == [(2, "torque")]
     x = v["violations"][0]
-    assert x["bound"] == 40.0 and x["value"] > 40.0 and "J2 torque" in x["message"]
+    assert x["bound"] == 40.0 and x["value"] > 40.0 and "Shoulder flexion: the exercise needs up to 40." in x["message"]
     # the arm is what makes the difference: the robot alone stays far below
     alone = next(
         e

@@ -101,12 +101,24 @@ def test_only_admins_give_a_patient_to_someone_else(client, team):
 
 BAD = [
     # (changes, {field: words that the message must contain})
-    ({"rom_upper_deg": [100, 150, 60, 110, 70, 15, 50]}, {"rom_upper_deg[1]": "device limits"}),
-    ({"rom_lower_deg": [-30, -20, -60, -5, -70, -20, -40]}, {"rom_lower_deg[3]": "device limits"}),
-    ({"rom_lower_deg": [-30, -20, -60, 5, -70, -20, 55]}, {"rom_lower_deg[6]": "must be below"}),
-    ({"rom_lower_deg": [-30, -20, 60, 5, -70, -20, -40]}, {"rom_lower_deg[2]": "must be below"}),
-    ({"rom_upper_deg": [100, 120, 60]}, {"rom_upper_deg": "needs 7 values"}),
-    ({"rom_lower_deg": []}, {"rom_lower_deg": "needs 7 values"}),
+    (
+        {"rom_upper_deg": [100, 150, 60, 110, 70, 15, 50]},
+        {"rom_upper_deg[1]": "Shoulder flexion: 150° is past the device's limit of 140°"},
+    ),
+    (
+        {"rom_lower_deg": [-30, -20, -60, -5, -70, -20, -40]},
+        {"rom_lower_deg[3]": "Elbow: -5° is past the device's limit of 0°"},
+    ),
+    (
+        {"rom_lower_deg": [-30, -20, -60, 5, -70, -20, 55]},
+        {"rom_lower_deg[6]": "Wrist flexion: the range must start below where it ends"},
+    ),
+    (
+        {"rom_lower_deg": [-30, -20, 60, 5, -70, -20, -40]},
+        {"rom_lower_deg[2]": "Shoulder rotation: the range must start below"},
+    ),
+    ({"rom_upper_deg": [100, 120, 60]}, {"rom_upper_deg": "highest angles) needs 7 values"}),
+    ({"rom_lower_deg": []}, {"rom_lower_deg": "lowest angles) needs 7 values"}),
     ({"mas_level": 7}, {"mas_level": "0..4"}),
     ({"mas_level": -1}, {"mas_level": "0..4"}),
     ({"height_m": 0.3}, {"height_m": "outside"}),
@@ -125,7 +137,9 @@ def test_invalid_patients_are_422_naming_the_field(client, team, changes, expect
     errors = _errors(r)
     assert set(errors) == set(expected)
     for field, words in expected.items():
-        assert words in errors[field] and field.split("[")[0] in errors[field]
+        assert words in errors[field]
+        if not field.startswith("rom_"):  # ROM messages name the joint in words instead
+            assert field.split("[")[0] in errors[field]
     assert client.get(PATIENTS, headers=team.alice.headers).json()["total"] == 0
 
 
@@ -165,7 +179,8 @@ def test_a_patch_is_validated_against_the_whole_record(client, team):
     lower = list(p["rom_lower_deg"])
     lower[3] = 115
     errors = _errors(client.patch(url, json={"rom_lower_deg": lower}, headers=team.alice.headers))
-    assert list(errors) == ["rom_lower_deg[3]"] and "must be below" in errors["rom_lower_deg[3]"]
+    assert list(errors) == ["rom_lower_deg[3]"]
+    assert errors["rom_lower_deg[3]"].startswith("Elbow: the range must start below where it ends")
     r = client.patch(url, json={"height_m": None}, headers=team.alice.headers)
     assert r.status_code == 422 and "height_m cannot be null" in r.text
     assert client.get(url, headers=team.alice.headers).json() == p  # nothing changed

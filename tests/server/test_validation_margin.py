@@ -15,7 +15,7 @@ import pytest
 
 from app.runtime.plan import REFERENCE_SPEED_FRACTION, reference_speed_limit
 from app.server import exercises as service
-from app.server.validation import JOINT_NAMES
+from app.server.validation import JOINT_WORDS
 from plant import load_robot
 
 from .conftest import patient_body
@@ -64,8 +64,8 @@ def test_just_above_the_headroom_is_refused_naming_joint_speed_and_maximum(
     r = _plan(client, team.alice, exercise_id, speed)
     assert r.status_code == 422, r.text
     detail = r.json()["detail"]
-    assert f"{exercise_id}: {JOINT_NAMES[j]} would move at up to " in detail, detail
-    said = re.search(r"would move at up to ([0-9.]+)°/s \(from t = ", detail)
+    assert f"{exercise_id}: {JOINT_WORDS[j]}: the exercise would move at up to " in detail, detail
+    said = re.search(r"would move at up to ([0-9.]+)°/s \(from ", detail)
     assert said is not None and float(said[1]) == pytest.approx(speed * peak, abs=0.15)
     assert f"at most {ALLOWED_DEG_S:.1f}°/s is allowed" in detail
     assert f"of the {LIMIT_DEG_S:.0f}°/s safety limit" in detail
