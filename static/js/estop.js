@@ -159,11 +159,24 @@ export function setLatched(latched, kind = "estop") {
   bar().classList.toggle("latched", Boolean(latched));
 }
 
+// The re-arm dialog (session_live.js: a modal <dialog class="rearm-dialog">, offered
+// while the session is stopped). Escape there closes the dialog, as Escape closes any
+// dialog: the torque is off, there is nothing to stop. Should the session be live
+// again all the same (armed, running or paused: <body data-session-state>, e.g.
+// started from another screen before the page's next poll), Escape presses STOP as
+// everywhere else, and the dialog is closed after the stop has left, so that nothing
+// stays over the page. Escape anywhere else on the live page presses STOP.
+function openRearmDialog() {
+  return document.querySelector("dialog.rearm-dialog[open]");
+}
+
 function onKey(event) {
-  if (event.key === "Escape" && !event.repeat && onLivePage && target !== null) {
-    event.preventDefault();
-    press();
-  }
+  if (event.key !== "Escape" || event.repeat || !onLivePage || target === null) return;
+  const dialog = openRearmDialog();
+  if (dialog && !LIVE_STATES.has(document.body.dataset.sessionState)) return; // the dialog's own Escape
+  event.preventDefault();
+  press();
+  if (dialog) dialog.close();
 }
 
 // Press: the stop leaves first (the prepared request), then the page says so. Returns

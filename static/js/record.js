@@ -3,9 +3,10 @@
 // (timeline.js) and the plots themselves, with the events marked on them.
 
 import { get, request } from "./api.js";
-import { clear, DEG, failure, h, JOINT_COLOURS, JOINT_SHORT, JOINT_TITLES, JOINTS, num, pageTitle } from "./dom.js";
+import { clear, DEG, failure, h, JOINT_COLOURS, JOINT_SHORT, num, pageTitle } from "./dom.js";
 import { bandOptions, linesOptions, makePlot } from "./plots.js";
 import { eventMarks, loadEvents, safetySummary } from "./timeline.js";
+import { controllerDetail, controllerWords, details, jointTitle, JOINT_WORDS, METRICS, modeWords, planItem, WORDS } from "./words.js";
 
 const MAX_POINTS = 20000;
 
@@ -45,12 +46,15 @@ export async function loadRecord(id) {
   return { session, patient, metrics, names, events, telemetry, telemetryError };
 }
 
-// The API's CSV (t, state, q1..7, q_ref1..7, e1..7, phi1..7, tau1..7, s1..7) as
-// columns; "nan" → null. Long records are thinned to MAX_POINTS rows for plotting.
+// The API's CSV (t_s, state, q_J1_rad.., q_ref_J1_rad.., e_J1_rad.., phi_J1_rad..,
+// tau_J1_Nm.., s_J1_au..) as columns, named as the live stream names them (t, q1, q_ref1,
+// e1, phi1, tau1, s1) and in SI units (a _deg column is turned back into rad); "nan" →
+// null. Long records are thinned to MAX_POINTS rows for plotting.
 export function parseCsv(text) {
   const lines = text.split("\n").filter((l) => l.length);
   if (lines.length < 2) return null;
-  const header = lines[0].split(",");
+  const named = lines[0].split(",").map(columnName);
+  const header = named.map((c) => c.name);
   const step = Math.max(1, Math.ceil((lines.length - 1) / MAX_POINTS));
   const cols = header.map(() => []);
   const stateCol = header.indexOf("state");
@@ -62,62 +66,64 @@ export function parseCsv(text) {
         continue;
       }
       const v = Number(parts[c]);
-      cols[c].push(Number.isFinite(v) ? v : null);
+      cols[c].push(Number.isFinite(v) ? v * named[c].scale : null);
     }
   }
   const col = (name) => cols[header.indexOf(name)] || [];
   return { header, rows: lines.length - 1, step, col };
 }
 
+// "q_ref_J4_deg" → {name: "q_ref4", scale: π/180}; "t_s" → {name: "t", scale: 1}.
+function columnName(raw) {
+  const m = /^([a-z_]+?)_J(\d+)_([A-Za-z]+)$/.exec(raw);
+  if (m) return { name: `${m[1]}${m[2]}`, scale: m[3] === "deg" ? 1 / DEG : 1 };
+  if (raw === "t_s") return { name: "t", scale: 1 };
+  return { name: raw, scale: 1 };
+}
+
 export function describePlan(session, names) {
   return session.exercises
-    .map((x) => `${names.get(x.exercise_id) || x.exercise_id} × ${x.repetitions} at speed ${x.speed}`)
+    .map((x) => planItem(names.get(x.exercise_id) || x.exercise_id, x.repetitions, x.speed))
     .join(", then ");
 }
 
+// The metrics per joint, headed in plain words; the engineering names in a fold below.
 export function metricsTable(metrics) {
   const m = metrics && metrics.control;
   if (!m) return h("p", { class: "empty" }, "No control metrics: the session never ran.");
-  const deg = (arr, i, d = 3) => (arr ? num(arr[i] * DEG, d) : "—");
-  const raw = (arr, i, d = 3) => (arr ? num(arr[i], d) : "—");
+  const shown = (key, kind, digits, i) => {
+    const arr = m[key];
+    if (!arr) return "—";
+    return num(kind === "deg" ? arr[i] * DEG : arr[i], digits);
+  };
   const rom = (i) =>
     m.rom_min_deg && m.rom_max_deg ? `${num(m.rom_min_deg[i], 1)} … ${num(m.rom_max_deg[i], 1)}` : "—";
-  const head = [
-    "Joint",
-    "IAE (°·s)",
-    "Max |e| (°)",
-    "Outside band (s)",
-    "τ rms (N·m)",
-    "τ max (N·m)",
-    "Chattering (N·m/s)",
-    "Range reached (°)",
-  ];
+  const head = ["Joint", ...METRICS.map(([, plain]) => plain), "Range reached (°)"];
   return h(
     "div",
     { class: "table-wrap" },
     h(
       "table",
       { class: "figures metrics" },
-      h("caption", {}, `Control metrics over ${num(m.duration, 1)} s (${m.samples} samples)`),
+      h("caption", {}, `How well the arm followed the exercise, over ${num(m.duration, 1)} s`),
       h("thead", {}, h("tr", {}, head.map((t, i) => h("th", { scope: "col", class: i ? "num" : "" }, t)))),
       h(
         "tbody",
         {},
-        JOINTS.map((name, i) =>
+        JOINT_WORDS.map((name, i) =>
           h(
             "tr",
             {},
-            h("th", { scope: "row" }, name),
-            h("td", { class: "num" }, deg(m.iae, i, 4)),
-            h("td", { class: "num" }, deg(m.max_abs_error, i, 4)),
-            h("td", { class: "num" }, raw(m.time_outside_band, i, 2)),
-            h("td", { class: "num" }, raw(m.tau_rms, i, 2)),
-            h("td", { class: "num" }, raw(m.tau_max, i, 2)),
-            h("td", { class: "num" }, raw(m.chattering, i, 1)),
+            h("th", { scope: "row" }, `${name} (J${i + 1})`),
+            METRICS.map(([key, , , kind, digits]) => h("td", { class: "num" }, shown(key, kind, digits, i))),
             h("td", { class: "num" }, rom(i)),
           ),
         ),
       ),
+    ),
+    details(
+      METRICS.map(([, plain, eng]) => `${plain.replace(/ \(.*\)$/, "")}: ${eng}. `),
+      `${m.samples} samples.`,
     ),
   );
 }
@@ -126,8 +132,8 @@ export function summary(record) {
   const { session, metrics, events } = record;
   const items = [
     ["State", session.state],
-    ["Mode", session.mode],
-    ["Controller", session.controller],
+    ["Mode", modeWords(session.mode)],
+    ["Controller", [controllerWords(session.controller), details(controllerDetail(session.controller))]],
     ["Clock", session.clock],
     ["Plant", session.plant.kind === "hardware" ? `robot ${session.plant.host}:${session.plant.port}` : "simulated arm"],
     ["Duration", metrics && metrics.duration_s != null ? `${num(metrics.duration_s, 1)} s` : "—"],
@@ -154,9 +160,11 @@ export function recordPlots(box, telemetry, { width = null, height = 150, events
   const grid = h("div", { class: "error-plots record-plots" });
   const torque = h("div", { class: "plot-box plot-torque" });
   box.append(
-    h("h3", {}, "Tracking error e = q − q_ref (degrees), inside ±φ(t)"),
+    h("h3", {}, `${WORDS.trackingError} (degrees)`),
+    details(WORDS.trackingErrorDetail),
     grid,
-    h("h3", {}, "Torques (N·m)"),
+    h("h3", {}, WORDS.torques),
+    details(WORDS.torquesDetail),
     torque,
   );
   const fixed = width ? { style: { width: `${width}px` } } : {};
@@ -166,7 +174,7 @@ export function recordPlots(box, telemetry, { width = null, height = 150, events
     const e = telemetry.col(`e${j + 1}`).map((v) => (v === null ? null : v * DEG));
     const p = telemetry.col(`phi${j + 1}`).map((v) => (v === null ? null : v * DEG));
     charts.push(
-      makePlot(b, bandOptions({ title: JOINT_TITLES[j], colour: JOINT_COLOURS[j], height, marks }), [
+      makePlot(b, bandOptions({ title: jointTitle(j), colour: JOINT_COLOURS[j], height, marks }), [
         t,
         e,
         p,

@@ -11,7 +11,6 @@ import {
   h,
   JOINT_COLOURS,
   JOINT_SHORT,
-  JOINT_TITLES,
   JOINTS,
   num,
   pageTitle,
@@ -21,12 +20,14 @@ import { noteSession, noteState, setLatched, watchFrame } from "../estop.js";
 import { bandOptions, linesOptions, makePlot, Ring } from "../plots.js";
 import { liveTimeline } from "../timeline.js";
 import { mount3d } from "../view3d.js";
+import { controllerDetail, controllerWords, details, jointTitle, modeWords, planItem, WORDS } from "../words.js";
 
 const WINDOW_S = 10;
 const CAPACITY = 1500; // frames kept: 15 s at the stream's 100 Hz
 const PLOT_HZ = 15; // [1/s] redraw cycles of the live plots (at most)
 const PLOTS_PER_FRAME = 2; // plots redrawn in one animation frame (of 8)
 const N = 7;
+const ERROR_PLOT_H = 96; // [px] each joint's error plot (less its title): seven fit at 1280×800
 const ACTIONS = {
   start: ["idle", "armed"],
   pause: ["running"],
@@ -91,7 +92,7 @@ export async function render(main, params) {
   const rearm = h("button", { type: "button", class: "rearm", hidden: true }, "Re-arm");
   const dialog = h(
     "dialog",
-    { class: "confirm", "aria-labelledby": "rearm-title", "aria-describedby": "rearm-text" },
+    { class: "confirm rearm-dialog", "aria-labelledby": "rearm-title", "aria-describedby": "rearm-text" },
     h("h2", { id: "rearm-title" }, `Re-arm session ${id}?`),
     h(
       "p",
@@ -119,7 +120,7 @@ export async function render(main, params) {
   const viewerBox = h("div", { id: "viewer-box", class: "viewer-box" });
   const eventList = h("ol", { id: "session-events", class: "timeline", "aria-label": "Session events" });
   const plan = session.exercises
-    .map((x) => `${names.get(x.exercise_id) || x.exercise_id} × ${x.repetitions} at ${x.speed}`)
+    .map((x) => planItem(names.get(x.exercise_id) || x.exercise_id, x.repetitions, x.speed))
     .join(", then ");
 
   clear(
@@ -131,53 +132,58 @@ export async function render(main, params) {
       h(
         "p",
         { class: "facts" },
-        `Patient ${patientCode} · ${session.mode} · ${session.controller} · clock ${session.clock} · ${
-          session.plant.kind === "hardware" ? `robot ${session.plant.host}:${session.plant.port}` : "simulated arm"
-        }`,
+        `Patient ${patientCode} · ${modeWords(session.mode)} · controller: ${controllerWords(session.controller)} · clock ${
+          session.clock
+        } · ${session.plant.kind === "hardware" ? `robot ${session.plant.host}:${session.plant.port}` : "simulated arm"}`,
       ),
+      details(controllerDetail(session.controller)),
     ),
     h("p", { class: "facts plan-text" }, `Plan: ${plan}`),
-    h(
-      "section",
-      { class: "live-status", "aria-label": "Session status" },
-      h("div", { class: "status-cell" }, h("span", { class: "label" }, "State"), h("span", { role: "status" }, el.state), el.stateWords),
-      h(
-        "div",
-        { class: "status-cell" },
-        h("span", { class: "label" }, "Progress"),
-        el.progress,
-        el.percent,
-        el.progressText,
-      ),
-      h("div", { class: "status-cell wide" }, h("span", { class: "label" }, "Fault"), el.fault),
-      h("div", { class: "status-cell wide" }, el.health, el.link),
-    ),
-    h(
-      "div",
-      { class: "controls", role: "group", "aria-label": "Session actions" },
-      buttons.start,
-      buttons.pause,
-      buttons.resume,
-      buttons.stop,
-      rearm,
-      el.done,
-    ),
-    el.actionError,
     h(
       "div",
       { class: "live-grid" },
       h(
         "section",
         { "aria-labelledby": "err-h", class: "errors" },
-        h("h2", { id: "err-h" }, "Tracking error e = q − q_ref (degrees), inside ±φ(t)"),
+        h("div", { class: "section-head" }, h("h2", { id: "err-h" }, `${WORDS.trackingError} (degrees)`), details(WORDS.trackingErrorDetail)),
         errorPlots,
+      ),
+      h(
+        "div",
+        { class: "live-panel" },
+        h(
+          "section",
+          { class: "live-status", "aria-label": "Session status" },
+          h("div", { class: "status-cell" }, h("span", { class: "label" }, "State"), h("span", { role: "status" }, el.state), el.stateWords),
+          h(
+            "div",
+            { class: "status-cell" },
+            h("span", { class: "label" }, "Progress"),
+            el.progress,
+            el.percent,
+            el.progressText,
+          ),
+          h("div", { class: "status-cell wide" }, h("span", { class: "label" }, "Fault"), el.fault),
+          h("div", { class: "status-cell wide" }, el.health, el.link),
+        ),
+        h(
+          "div",
+          { class: "controls", role: "group", "aria-label": "Session actions" },
+          buttons.start,
+          buttons.pause,
+          buttons.resume,
+          buttons.stop,
+          rearm,
+        ),
+        el.done,
+        el.actionError,
       ),
       h(
         "section",
         { "aria-labelledby": "v-h", class: "side" },
         h("h2", { id: "v-h" }, "3D view"),
         viewerBox,
-        h("h2", {}, "Torques (N·m)"),
+        h("h2", {}, WORDS.torques),
         torqueBox,
         h(
           "ul",
@@ -196,7 +202,7 @@ export async function render(main, params) {
   const marks = timeline.marks;
   const empty = () => [[], [], [], []];
   const errCharts = errorBoxes.map((box, j) =>
-    makePlot(box, bandOptions({ title: JOINT_TITLES[j], colour: JOINT_COLOURS[j], live: WINDOW_S, height: 150, marks }), empty()),
+    makePlot(box, bandOptions({ title: jointTitle(j), colour: JOINT_COLOURS[j], live: WINDOW_S, height: ERROR_PLOT_H, marks }), empty()),
   );
   const torqueChart = makePlot(
     torqueBox,
@@ -327,7 +333,9 @@ export async function render(main, params) {
 
   function show() {
     const st = view.state;
-    if (el.state.textContent !== st) {
+    // by its data-state (which styles the badge), not its text: a page opened on a
+    // running session starts with the text already "running" and must style it too
+    if (el.state.dataset.state !== st) {
       el.state.textContent = st;
       el.state.dataset.state = st;
       document.body.dataset.sessionState = st;
@@ -340,6 +348,7 @@ export async function render(main, params) {
     const latched = Boolean(view.latched) || st === "faulted" || st === "aborted";
     setLatched(latched, st === "faulted" ? "fault" : st === "aborted" ? "aborted" : "estop");
     rearm.hidden = !(latched || st === "stopped"); // a stopped session restarts only after a re-arm
+    if (rearm.hidden && dialog.open) dialog.close(); // live again (another screen): no re-arm to confirm
     for (const [action, allowed] of Object.entries(ACTIONS)) {
       buttons[action].disabled = busy || !allowed.includes(st) || (action === "start" && latched);
     }
@@ -355,9 +364,15 @@ export async function render(main, params) {
       item ? item.repetitions : 1
     }`);
     showHealth();
+    // on its own line under the actions; while Re-arm is offered the session has not
+    // ended (it may run again), so the note does not say so
     el.done.hidden = !DONE.has(st);
-    if (DONE.has(st) && !el.done.firstChild) {
-      clear(el.done, "The session has ended: ", h("a", { href: `#/history/${id}` }, "see its record and report"), ".");
+    const kind = rearm.hidden ? "ended" : "rearm";
+    if (DONE.has(st) && el.done.dataset.kind !== kind) {
+      el.done.dataset.kind = kind;
+      const record = h("a", { href: `#/history/${id}` }, "see its record and report");
+      if (kind === "ended") clear(el.done, "The session has ended: ", record, ".");
+      else clear(el.done, "Stopped: re-arm to run it again, or ", record, ".");
     }
   }
 
