@@ -333,7 +333,7 @@ def _telemetry_rows(text: str) -> list[tuple[float, str, list[float]]]:
     reader = csv.DictReader(io.StringIO(text))
     out = []
     for r in reader:
-        out.append((float(r["t"]), r["state"], [float(r[f"tau{j}"]) for j in range(1, 8)]))
+        out.append((float(r["t_s"]), r["state"], [float(r[f"tau_J{j}_Nm"]) for j in range(1, 8)]))
     return out
 
 

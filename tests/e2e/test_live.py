@@ -40,7 +40,7 @@ from .conftest import (
 pytestmark = pytest.mark.e2e
 
 JOINTS = 7
-TAU = [f"tau{j}" for j in range(1, JOINTS + 1)]
+TAU = [f"tau_J{j}_Nm" for j in range(1, JOINTS + 1)]
 
 
 def _select(page: Any, label: str, pattern: str) -> None:
@@ -114,9 +114,9 @@ def assert_torque_off_after_stop(rows: list[dict]) -> None:
     first_stop = next((i for i, x in enumerate(rows) if x["state"] == "stopped"), None)
     assert first_stop is not None, "no telemetry after the stop"
     after = rows[first_stop:]
-    bad = [(x["t"], x["state"], [x[c] for c in TAU]) for x in after if x["state"] != "stopped"]
+    bad = [(x["t_s"], x["state"], [x[c] for c in TAU]) for x in after if x["state"] != "stopped"]
     assert not bad, f"the session moved on after the stop: {bad[:3]}"
-    nonzero = [(x["t"], [x[c] for c in TAU]) for x in after if any(float(x[c]) != 0 for c in TAU)]
+    nonzero = [(x["t_s"], [x[c] for c in TAU]) for x in after if any(float(x[c]) != 0 for c in TAU)]
     assert not nonzero, f"torque after the e-stop: {nonzero[:3]}"
 
 

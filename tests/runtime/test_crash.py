@@ -214,10 +214,10 @@ def test_web_server_killed_mid_session_the_runtime_stops_it_and_says_why(server,
     assert kinds[-2:] == ["start", "fault"] or kinds[-1] == "fault", kinds
     r = httpx.get(f"{api.base}/sessions/{sid}/telemetry", headers=api.h, timeout=30)
     rows = list(csv.DictReader(io.StringIO(r.text)))
-    running = [float(x["t"]) for x in rows if x["state"] == "running"]
+    running = [float(x["t_s"]) for x in rows if x["state"] == "running"]
     assert running and running[-1] > 0.5  # the record up to the stop is kept
     faulted = [x for x in rows if x["state"] == "faulted"]
-    assert faulted and all(float(x[f"tau{j}"]) == 0.0 for x in faulted for j in range(1, 8))
+    assert faulted and all(float(x[f"tau_J{j}_Nm"]) == 0.0 for x in faulted for j in range(1, 8))
     assert api.post(f"/sessions/{sid}/start").status_code == 409  # nothing moves by itself
     armed = api.post(f"/sessions/{sid}/rearm").json()
     assert armed["state"] == "armed" and armed["live"]

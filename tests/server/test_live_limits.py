@@ -36,14 +36,14 @@ def _rows_after(client, actor, sid, t: float, want: int = 5, timeout: float = 60
     """Telemetry rows later than session time ``t`` once there are ``want`` of them."""
     deadline = time.monotonic() + timeout
     while True:
-        rows = [r for r in _telemetry(client, actor, sid) if float(r["t"]) > t]
+        rows = [r for r in _telemetry(client, actor, sid) if float(r["t_s"]) > t]
         if len(rows) >= want or time.monotonic() > deadline:
             return rows
         time.sleep(0.1)
 
 
 def _q4_deg(row: dict) -> float:
-    return math.degrees(float(row["q4"]))  # the telemetry is in SI units (rad)
+    return math.degrees(float(row["q_J4_rad"]))  # the telemetry is in SI units (rad)
 
 
 def _paused(client, actor, sid) -> tuple[float, float]:
@@ -59,7 +59,7 @@ def _paused(client, actor, sid) -> tuple[float, float]:
             break
         time.sleep(0.1)
     assert rows, "no telemetry of the paused session"
-    return float(rows[-1]["t"]), _q4_deg(rows[-1])
+    return float(rows[-1]["t_s"]), _q4_deg(rows[-1])
 
 
 def _paused_session(client, actor) -> tuple[int, int, float, float, list, list]:
@@ -121,7 +121,7 @@ def test_a_narrowed_range_stops_the_arm_at_the_new_limit(client, team) -> None:
     # the arm stopped at the new limit (plus the margin and the hold), far from the
     # old one: before, it went on to 99.7°
     rows = _rows_after(client, alice, sid, t_edit, want=50)
-    q4 = [_q4_deg(r) for r in rows if r["q4"] not in ("", "nan")]
+    q4 = [_q4_deg(r) for r in rows if r["q_J4_rad"] not in ("", "nan")]
     beyond = max(side * (q - bound) for q in q4)
     assert beyond <= MARGIN_DEG + STOP_DEG, (bound, side, beyond)
 
@@ -138,7 +138,7 @@ def test_a_range_narrowed_below_the_arm_holds_it_where_it_is(client, team) -> No
     assert "J4" in s["fault"] and "outside its range of motion" in s["fault"], s["fault"]
     # held where it was (never driven into the new range), then braked
     rows = _rows_after(client, alice, sid, t_edit, want=50)
-    q4 = [_q4_deg(r) for r in rows if r["q4"] not in ("", "nan")]
+    q4 = [_q4_deg(r) for r in rows if r["q_J4_rad"] not in ("", "nan")]
     assert q4 and max(abs(q - x) for q in q4) < STOP_DEG, (x, min(q4), max(q4))
 
 

@@ -58,7 +58,7 @@ def _telemetry_after(client, actor, sid, t: float, timeout: float = 30.0) -> lis
     """Telemetry rows later than ``t`` once the file has some (it is flushed every 0.5 s)."""
     deadline = time.monotonic() + timeout
     while True:
-        rows = [r for r in _telemetry(client, actor, sid) if float(r["t"]) > t]
+        rows = [r for r in _telemetry(client, actor, sid) if float(r["t_s"]) > t]
         if len(rows) >= 5 or time.monotonic() > deadline:
             return rows
         time.sleep(0.1)
@@ -123,7 +123,7 @@ def test_stop_goes_to_the_runtimes_own_listener(client, team) -> None:
     assert len(stop) == 1 and stop[0]["who"] == "bob" and stop[0]["from_state"] == "running"
     t_stop = stop[0]["session_t"]
     after = _telemetry_after(client, alice, sid, t_stop + 0.011)
-    assert after and all(float(r[f"tau{j}"]) == 0.0 for r in after for j in range(1, 8))
+    assert after and all(float(r[f"tau_J{j}_Nm"]) == 0.0 for r in after for j in range(1, 8))
     audit = client.get("/api/v1/audit?action=session.estop", headers=team.admin.headers)
     assert audit.status_code == 200, audit.text
     by_listener = [a for a in audit.json()["items"] if a["detail"].get("via") == "estop-listener"]

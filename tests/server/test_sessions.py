@@ -98,11 +98,11 @@ def test_full_passive_session_over_rest_and_websocket(client, team) -> None:
     assert ctl["band_violations"] is not None
     assert m["range_of_motion_deg"]["max"][3] > 95.0  # the elbow reached ~100°
     rows = _telemetry(client, alice, sid)
-    t = np.array([float(r["t"]) for r in rows if r["state"] == "running"])
+    t = np.array([float(r["t_s"]) for r in rows if r["state"] == "running"])
     assert np.allclose(np.diff(t), 0.01, atol=1e-9)  # 100 Hz
-    assert {"q4", "q_ref4", "e4", "phi4", "tau4", "s4", "state"} <= set(rows[0])
-    e4 = np.array([float(r["e4"]) for r in rows if r["state"] == "running"])
-    phi4 = np.array([float(r["phi4"]) for r in rows if r["state"] == "running"])
+    assert {"q_J4_rad", "q_ref_J4_rad", "e_J4_rad", "phi_J4_rad", "tau_J4_Nm", "s_J4_au", "state"} <= set(rows[0])
+    e4 = np.array([float(r["e_J4_rad"]) for r in rows if r["state"] == "running"])
+    phi4 = np.array([float(r["phi_J4_rad"]) for r in rows if r["state"] == "running"])
     assert np.all(np.abs(e4) < phi4)  # inside the prescribed band all along
     pq = client.get(f"/api/v1/sessions/{sid}/telemetry?format=parquet", headers=alice.headers)
     import pyarrow.parquet as parquet
@@ -122,19 +122,19 @@ def test_estop_cuts_torque_within_a_period_and_latches(client, team) -> None:
     time.sleep(1.2)  # the supervisor flushes the file at least every 0.5 s
     rows = _telemetry(client, alice, sid)
     at = client.app.state.runtime.get(sid).status["estop_at"]
-    before = [r for r in rows if float(r["t"]) < at - 0.02]
-    after = [r for r in rows if float(r["t"]) > at + 1e-3]  # one period later
-    assert before, (at, rows[0]["t"], rows[-1]["t"], len(rows))
-    assert max(abs(float(r["tau2"])) for r in before) > 1.0
-    assert after and all(float(r[f"tau{j}"]) == 0.0 for r in after for j in range(1, 8))
+    before = [r for r in rows if float(r["t_s"]) < at - 0.02]
+    after = [r for r in rows if float(r["t_s"]) > at + 1e-3]  # one period later
+    assert before, (at, rows[0]["t_s"], rows[-1]["t_s"], len(rows))
+    assert max(abs(float(r["tau_J2_Nm"])) for r in before) > 1.0
+    assert after and all(float(r[f"tau_J{j}_Nm"]) == 0.0 for r in after for j in range(1, 8))
     assert all(r["state"] == "stopped" for r in after)
     _act(client, alice, sid, "start", 409)  # latched: start needs a re-arm first
-    q_braked = [float(after[-1][f"q{j}"]) for j in range(1, 8)]
+    q_braked = [float(after[-1][f"q_J{j}_rad"]) for j in range(1, 8)]
     rearmed = _act(client, alice, sid, "rearm")
     assert rearmed["state"] == "armed" and not rearmed["latched"]
     time.sleep(0.3)
     rows = _telemetry(client, alice, sid)
-    q_now = [float(rows[-1][f"q{j}"]) for j in range(1, 8)]
+    q_now = [float(rows[-1][f"q_J{j}_rad"]) for j in range(1, 8)]
     assert np.allclose(q_now, q_braked, atol=1e-9)  # re-arming moved nothing
     assert _act(client, alice, sid, "start")["state"] == "running"
     _act(client, alice, sid, "stop")
@@ -240,7 +240,7 @@ def test_paused_session_holds_the_reference(client, team) -> None:
     _act(client, alice, sid, "stop")
     rows = [r for r in _telemetry(client, alice, sid) if r["state"] == "paused"]
     assert len(rows) > 50
-    q_ref = np.array([[float(r[f"q_ref{j}"]) for j in range(1, 8)] for r in rows])
+    q_ref = np.array([[float(r[f"q_ref_J{j}_rad"]) for j in range(1, 8)] for r in rows])
     assert np.abs(q_ref - q_ref[0]).max() < 1e-12  # the reference stands still
 
 
@@ -307,7 +307,9 @@ def test_a_plan_outside_the_patients_range_of_motion_is_refused(client, team) ->
     pid = _patient(client, alice, rom_upper_deg=upper)
     body = {"patient_id": pid, "exercises": ELBOW, "clock": "fast"}
     r = client.post("/api/v1/sessions", json=body, headers=alice.headers)
-    assert r.status_code == 422 and "J4" in r.json()["detail"]
+    assert r.status_code == 422
+    assert "elbow-flexion: Elbow: the exercise reaches " in r.json()["detail"]
+    assert "past the patient's limit of 60°" in r.json()["detail"]
 
 
 def test_bad_ids(client, team) -> None:

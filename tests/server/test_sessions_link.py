@@ -95,8 +95,8 @@ def test_a_session_runs_over_the_link_and_stops_when_the_robot_vanishes(
     rows = wait_for(lambda: len(r := running()) > 200 and r, "> 200 running rows")
     # the last stale_ms + margin ran on the vanished robot's last state
     rows = rows[: -(STALE_MS // 10 + 5)]
-    e = np.array([[float(r[f"e{j}"]) for j in range(1, 8)] for r in rows])
-    phi = np.array([[float(r[f"phi{j}"]) for j in range(1, 8)] for r in rows])
+    e = np.array([[float(r[f"e_J{j}_rad"]) for j in range(1, 8)] for r in rows])
+    phi = np.array([[float(r[f"phi_J{j}_rad"]) for j in range(1, 8)] for r in rows])
     assert np.all(np.abs(e) < phi)  # tracked inside the band over the link
     m = client.get(f"/api/v1/sessions/{sid}/metrics", headers=alice.headers).json()
     assert len(m["control"]["iae"]) == 7

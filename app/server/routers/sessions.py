@@ -23,6 +23,7 @@ import math
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, WebSocket
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
@@ -463,6 +464,13 @@ def session_metrics(row: OwnedSession, request: Request) -> dict[str, Any]:
     }
 
 
+CSV_UNITS = {"q": "rad", "q_ref": "rad", "e": "rad", "phi": "rad", "tau": "Nm", "s": "au"}
+"""Each CSV column group's unit in its header (``q_J4_rad``); ``au``: the law's own
+units (the sliding variable, eq 10), never converted."""
+ANGLES = ("q", "q_ref", "e", "phi")
+"""The groups ``units=deg`` converts (``q_J4_deg``)."""
+
+
 @router.get(
     "/{session_id}/telemetry",
     response_class=Response,
@@ -478,7 +486,24 @@ def session_telemetry(
     row: OwnedSession,
     request: Request,
     format: Annotated[Literal["csv", "parquet"], Query()] = "csv",
+    units: Annotated[
+        Literal["rad", "deg"],
+        Query(description="CSV only: joint angles (q, q_ref, e, phi) in radians or degrees"),
+    ] = "rad",
 ) -> Response:
+    """The session's 100 Hz telemetry.
+
+    **CSV**: one header line naming every column with its unit, then one row per
+    sample: ``t_s`` (session time [s]), ``state``, then per joint ``k`` = 1..7 (J4 is
+    the elbow): ``q_Jk_rad`` (measured), ``q_ref_Jk_rad`` (reference), ``e_Jk_rad``
+    (``q − q_ref``), ``phi_Jk_rad`` (the band's half-width φ(t)), ``tau_Jk_Nm`` (the
+    commanded torque [N·m]) and ``s_Jk_au`` (the law's sliding variable, in its own
+    units). With ``units=deg`` the four angle groups are in degrees and named so
+    (``q_J4_deg``): the same numbers times 180/π. Not-a-number samples read ``nan``.
+
+    **Parquet** keeps the stream's short names (``t``, ``q1``, ``q_ref1``, ``e1``,
+    ``phi1``, ``tau1``, ``s1``), in SI units.
+    """
     rt = request.app.state.runtime
     if not isinstance(rt, RuntimeManager):
         raise HTTPException(503, "the control runtime is not configured on this server")
@@ -491,14 +516,17 @@ def session_telemetry(
         "t": rows[:, 0],
         "state": [STATES[int(s)] if 0 <= s < len(STATES) else "?" for s in rows[:, 1]],
     }
+    heads = {"t": "t_s", "state": "state"}  # the CSV's names
     for gi, g in enumerate(GROUPS):
         block = rows[:, 2 + gi * n : 2 + (gi + 1) * n]
         for j in range(n):
             table[f"{g}{j + 1}"] = block[:, j]
+            heads[f"{g}{j + 1}"] = f"{g}_J{j + 1}"
         if g == "q_ref":
             q = rows[:, 2 : 2 + n]
             for j in range(n):
                 table[f"e{j + 1}"] = q[:, j] - block[:, j]
+                heads[f"e{j + 1}"] = f"e_J{j + 1}"
     fname = f"session-{row.id}-telemetry"
     if format == "parquet":
         import pyarrow as pa
@@ -512,17 +540,30 @@ def session_telemetry(
             headers={"Content-Disposition": f'attachment; filename="{fname}.parquet"'},
         )
     names = list(table)
+    header = []
+    data = []
+    for k in names:
+        group = heads[k].rsplit("_J", 1)[0] if "_J" in heads[k] else None
+        column = table[k]
+        if group is None:
+            header.append(heads[k])
+        elif units == "deg" and group in ANGLES:
+            header.append(f"{heads[k]}_deg")
+            column = np.degrees(column)
+        else:
+            header.append(f"{heads[k]}_{CSV_UNITS[group]}")
+        data.append(column)
     out = io.StringIO()
-    out.write(",".join(names) + "\n")
-    data = [table[k] for k in names]
+    out.write(",".join(header) + "\n")
     for i in range(rows.shape[0]):
         out.write(
             ",".join(x[i] if isinstance(x[i], str) else repr(float(x[i])) for x in data) + "\n"
         )
+    suffix = "-deg" if units == "deg" else ""
     return Response(
         out.getvalue(),
         media_type="text/csv",
-        headers={"Content-Disposition": f'attachment; filename="{fname}.csv"'},
+        headers={"Content-Disposition": f'attachment; filename="{fname}{suffix}.csv"'},
     )
 
 
