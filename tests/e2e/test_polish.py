@@ -51,9 +51,7 @@ def _inside(b: FloatRect | None, width: int, height: int) -> bool:
     )
 
 
-def test_desktop_live_view_shows_all_seven_error_plots_without_scrolling(
-    ui: Tab, api: Api
-) -> None:
+def test_desktop_live_view_shows_all_seven_error_plots_without_scrolling(ui: Tab, api: Api) -> None:
     page = ui.page
     live_running(ui, api)
     wait_streaming(ui)

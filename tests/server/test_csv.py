@@ -28,7 +28,9 @@ def _expected_header(angles: str) -> list[str]:
 
 def _get(client, actor, sid, **params) -> tuple[list[str], list[dict[str, str]], str]:
     r = client.get(
-        f"/api/v1/sessions/{sid}/telemetry", params={"format": "csv", **params}, headers=actor.headers
+        f"/api/v1/sessions/{sid}/telemetry",
+        params={"format": "csv", **params},
+        headers=actor.headers,
     )
     assert r.status_code == 200, r.text
     assert r.headers["content-type"].startswith("text/csv")

@@ -364,7 +364,10 @@ GOOD_ROWS = [[w["t"], *w["q"]] for w in _reach()["waypoints"]]
             "# a comment\n\n" + CSV_HEADER + "\n0,0,0,0,90,0,0,0\n\n# pause\n3,30;40,0,60,0,0,0\n",
             ["line 7"],
         ),
-        (_csv([GOOD_ROWS[0], [3, *_pose(J4=125)], GOOD_ROWS[2]]), ["line 3 (t = 3 s): Elbow: 125° is past the device's limit of 120°"]),
+        (
+            _csv([GOOD_ROWS[0], [3, *_pose(J4=125)], GOOD_ROWS[2]]),
+            ["line 3 (t = 3 s): Elbow: 125° is past the device's limit of 120°"],
+        ),
         (_csv([GOOD_ROWS[0], GOOD_ROWS[1], [3, *REST]]), ["line 4", "increase strictly"]),
         (_csv([GOOD_ROWS[0]]), ["at least 2 waypoints"]),
         (_csv([[0.5, *REST], [3, *REST]]), ["line 2", "t = 0"]),
@@ -535,7 +538,11 @@ def test_a_heavy_patients_arm_breaks_the_shoulder_torque(client, team):
     assert v["ok"] is False
     assert [(x["joint"], x["limit"]) for x in v["violations"]] == [(2, "torque")]
     x = v["violations"][0]
-    assert x["bound"] == 40.0 and x["value"] > 40.0 and "Shoulder flexion: the exercise needs up to 40." in x["message"]
+    assert (
+        x["bound"] == 40.0
+        and x["value"] > 40.0
+        and "Shoulder flexion: the exercise needs up to 40." in x["message"]
+    )
     # the arm is what makes the difference: the robot alone stays far below
     alone = next(
         e

@@ -100,7 +100,15 @@ def test_full_passive_session_over_rest_and_websocket(client, team) -> None:
     rows = _telemetry(client, alice, sid)
     t = np.array([float(r["t_s"]) for r in rows if r["state"] == "running"])
     assert np.allclose(np.diff(t), 0.01, atol=1e-9)  # 100 Hz
-    assert {"q_J4_rad", "q_ref_J4_rad", "e_J4_rad", "phi_J4_rad", "tau_J4_Nm", "s_J4_au", "state"} <= set(rows[0])
+    assert {
+        "q_J4_rad",
+        "q_ref_J4_rad",
+        "e_J4_rad",
+        "phi_J4_rad",
+        "tau_J4_Nm",
+        "s_J4_au",
+        "state",
+    } <= set(rows[0])
     e4 = np.array([float(r["e_J4_rad"]) for r in rows if r["state"] == "running"])
     phi4 = np.array([float(r["phi_J4_rad"]) for r in rows if r["state"] == "running"])
     assert np.all(np.abs(e4) < phi4)  # inside the prescribed band all along
