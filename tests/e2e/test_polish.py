@@ -24,14 +24,11 @@ from .conftest import (
     box,
     expect,
     live_running,
-    login,
-    open_live,
     state,
     wait_streaming,
 )
 
 if TYPE_CHECKING:
-    from collections.abc import Callable
 
     from playwright.sync_api import FloatRect
 
