@@ -6,6 +6,7 @@
 //   #/sessions/new             set up a session
 //   #/sessions/{id}            the live view (STOP, Start/Pause/Resume/Stop, plots)
 //   #/history                  past sessions #/history/{id}, #/history/{id}/report
+//   #/users                    user management (admins; the nav link shows for them only)
 //
 // Each page module exports render(main, params, query) and may return a cleanup
 // function, called when the user leaves the page (it closes streams and timers).
@@ -29,6 +30,7 @@ const ROUTES = [
   [/^\/history$/, "history", () => import("./pages/history.js"), []],
   [/^\/history\/(\d+)$/, "history", () => import("./pages/history_session.js"), ["id"]],
   [/^\/history\/(\d+)\/report$/, "report", () => import("./pages/report.js"), ["id"]],
+  [/^\/users$/, "users", () => import("./pages/users.js"), []],
 ];
 
 let cleanup = null;
@@ -53,6 +55,7 @@ function frame(on, section) {
   document.getElementById("top").hidden = !on;
   const user = currentUser();
   document.getElementById("who").textContent = user ? `${user.username} (${user.role})` : "";
+  document.getElementById("nav-users").hidden = !(user && user.role === "admin"); // the API refuses others too
   for (const a of document.querySelectorAll("[data-nav]")) {
     if (a.dataset.nav === section) a.setAttribute("aria-current", "page");
     else a.removeAttribute("aria-current");
