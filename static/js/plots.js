@@ -9,24 +9,21 @@ const FONT = "12px system-ui, sans-serif";
 
 function axes(yUnit, ySize) {
   return [
-    { ...AXIS, font: FONT, size: 30, values: (u, ticks) => ticks.map((t) => `${t} s`) },
-    {
-      ...AXIS,
-      font: FONT,
-      size: ySize,
-      space: 18,
-      values: (u, ticks) => ticks.map((t) => `${fmtTick(t)}${yUnit}`),
-    },
+    { ...AXIS, font: FONT, size: 30, values: (u, ticks) => tickLabels(ticks, " s") },
+    { ...AXIS, font: FONT, size: ySize, space: 18, values: (u, ticks) => tickLabels(ticks, yUnit) },
   ];
 }
 
-function fmtTick(t) {
-  const a = Math.abs(t);
-  if (a === 0) return "0";
-  if (a >= 100) return t.toFixed(0);
-  if (a >= 1) return t.toFixed(1);
-  if (a >= 0.01) return t.toFixed(2);
-  return t.toExponential(0);
+// Tick labels with as many decimals as the step between ticks needs (0.25 → 2), the
+// same for all of an axis: never "1e-4°", never "-0.0" (a negative zero reads "0").
+export function tickLabels(ticks, unit = "") {
+  const step = ticks.length > 1 ? Math.abs(ticks[1] - ticks[0]) : 1;
+  let digits = 0;
+  while (digits < 6 && Math.abs(Math.round(step * 10 ** digits) - step * 10 ** digits) > 1e-6 * 10 ** digits) digits++;
+  return ticks.map((t) => {
+    const s = Number(t).toFixed(digits);
+    return `${Number(s) === 0 ? "0" : s}${unit}`; // "0", never "-0.0" or "0.00"
+  });
 }
 
 // A live window: the x range is the last `seconds` of data (or the first `seconds`).
@@ -40,7 +37,8 @@ function windowRange(seconds) {
 
 // Symmetric about 0, covering the band and the error (never a zero-height range).
 function symmetric(u, min, max) {
-  const m = Math.max(Math.abs(min ?? 0), Math.abs(max ?? 0), 1e-4) * 1.15;
+  // at least ±0.01 (0.01°: below it an error is noise), so ticks stay readable
+  const m = Math.max(Math.abs(min ?? 0), Math.abs(max ?? 0), 0.01) * 1.15;
   return [-m, m];
 }
 

@@ -33,13 +33,13 @@ export const CONTROLLERS = [
     "adaptive, hardened",
     "RBF-FTSMC with prescribed performance, hardened against actuator lag and noise",
   ],
-  ["ftsmc-pp", "sliding mode with a performance band", "FTSMC with prescribed performance, no RBF"],
+  ["ftsmc-pp", "sliding mode in a band", "FTSMC with prescribed performance, no RBF"],
   ["ftsmc", "sliding mode", "fixed-time sliding mode (FTSMC)"],
   ["nftsmc", "sliding mode, comparison 1", "non-singular FTSMC (the paper's controller 1)"],
   ["fxtsmc", "sliding mode, comparison 2", "fixed-time SMC (the paper's controller 2)"],
   ["pd-gravity", "simple (PD with gravity)", "PD with gravity compensation"],
   ["computed-torque", "model-based", "computed torque"],
-  ["computed-torque-dob", "model-based with load estimation", "computed torque with a disturbance observer"],
+  ["computed-torque-dob", "model-based, load estimate", "computed torque with a disturbance observer"],
 ];
 const CONTROLLER = new Map(CONTROLLERS.map(([id, plain, detail]) => [id, { plain, detail }]));
 

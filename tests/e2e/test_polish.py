@@ -24,11 +24,13 @@ from .conftest import (
     box,
     expect,
     live_running,
+    login,
     state,
     wait_streaming,
 )
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
 
     from playwright.sync_api import FloatRect
 
@@ -130,3 +132,105 @@ def test_the_live_plan_says_speed(ui: Tab, api: Api) -> None:
     plan = ui.page.locator(".plan-text")
     expect(plan).to_contain_text("× 100 at speed 1")
     assert " at 1," not in (plan.text_content() or "") + ","
+
+
+SELECT_FITS = """(sel) => {
+  // every option's text fits the closed select (its width less padding and arrow)
+  const cs = getComputedStyle(sel);
+  const ctx = document.createElement("canvas").getContext("2d");
+  ctx.font = `${cs.fontWeight} ${cs.fontSize} ${cs.fontFamily}`;
+  const room = sel.clientWidth - parseFloat(cs.paddingLeft) - parseFloat(cs.paddingRight) - 20;
+  return [...sel.options].filter((o) => ctx.measureText(o.text).width > room).map((o) => o.text);
+}"""
+
+
+@pytest.mark.parametrize("viewport", [DESKTOP, TABLET_WIDE], ids=["desktop", "tablet"])
+def test_the_session_form_drop_downs_show_their_whole_text(
+    open_page: Callable[[tuple[int, int]], Tab], api: Api, viewport: tuple[int, int]
+) -> None:
+    tab = open_page(viewport)
+    page = tab.page
+    api.patient()
+    login(tab)
+    tab.goto("#/sessions/new")
+    expect(page.get_by_label("Controller", exact=True)).to_be_visible()
+    selects = page.locator("form.session-form select")
+    assert selects.count() >= 5
+    clipped = {}
+    for i in range(selects.count()):
+        sel = selects.nth(i)
+        if sel.is_visible():
+            cut = sel.evaluate(SELECT_FITS)
+            if cut:
+                clipped[sel.get_attribute("name") or str(i)] = cut
+    assert not clipped, f"options cut off in their drop-down: {clipped}"
+    # plain words first; the engineering name beside the chosen controller
+    controller = page.get_by_label("Controller", exact=True)
+    expect(controller.locator("option:checked")).to_have_text("Adaptive (paper)")
+    expect(page.locator(".field", has=controller).locator(".hint")).to_contain_text("RBF-FTSMC")
+    assert page.evaluate("() => document.documentElement.scrollWidth") <= viewport[0]
+
+
+def test_tablet_patient_codes_and_the_exercise_table_fit(
+    open_page: Callable[[tuple[int, int]], Tab], api: Api
+) -> None:
+    tab = open_page(TABLET_WIDE)
+    page = tab.page
+    width = TABLET_WIDE[0]
+    code = api.patient("P-101")["code"] if not _has_code(api, "P-101") else "P-101"
+    login(tab)
+    tab.goto("#/patients")
+    cell = page.locator("table th[scope=row]", has_text=code).first
+    expect(cell).to_be_visible()
+    # one line: the code's link (an inline box) has one fragment per line it spans
+    lines = cell.locator("a").evaluate("(a) => a.getClientRects().length")
+    assert lines == 1, f"{code} breaks over {lines} lines"
+    tab.goto("#/exercises")
+    table = page.locator("table.exercises")
+    expect(table).to_be_visible()
+    t, wrap = table.bounding_box(), page.locator(".table-wrap").first.bounding_box()
+    assert t is not None and wrap is not None
+    assert t["x"] + t["width"] <= wrap["x"] + wrap["width"] + 0.5, (t, wrap)  # not clipped
+    assert wrap["x"] + wrap["width"] <= width + 0.5
+    assert page.evaluate("() => document.documentElement.scrollWidth") <= width
+
+
+def _has_code(api: Api, code: str) -> bool:
+    items = api.get("/patients", params={"limit": 500}).json()["items"]
+    return any(p["code"] == code for p in items)
+
+
+def test_the_exercise_plot_legend_is_whole_and_ticks_read_plainly(ui: Tab, api: Api) -> None:
+    page = ui.page
+    login(ui)
+    ui.goto("#/exercises/elbow-flexion")
+    legend = page.locator("#preview-plot .u-legend")
+    expect(legend).to_be_visible()
+    plot_box, legend_box = box(ui, "#preview-plot"), legend.bounding_box()
+    assert legend_box is not None
+    assert legend_box["y"] + legend_box["height"] <= plot_box["y"] + plot_box["height"] + 0.5, (
+        "the legend is clipped by its plot box",
+        legend_box,
+        plot_box,
+    )
+    # the ticks the plots draw (plots.js tickLabels) for steps that read "-0.0" or
+    # "1e-4°" before: plain decimals, as many as the step needs
+    got = page.evaluate(
+        """async () => {
+      const { tickLabels } = await import("/js/plots.js");
+      return [
+        tickLabels([-0.0001, 0, 0.0001], "°"),
+        tickLabels([-0.05, -0.0, 0.05], "°"),
+        tickLabels([-0.5, -0.25, 0, 0.25, 0.5], "°"),
+        tickLabels([0, 2.5, 5, 7.5], " s"),
+      ];
+    }"""
+    )
+    assert got == [
+        ["-0.0001°", "0°", "0.0001°"],
+        ["-0.05°", "0°", "0.05°"],
+        ["-0.50°", "-0.25°", "0°", "0.25°", "0.50°"],
+        ["0 s", "2.5 s", "5.0 s", "7.5 s"],
+    ], got
+    flat = [label for labels in got for label in labels]
+    assert not any("e-" in label or label.startswith("-0°") for label in flat), flat

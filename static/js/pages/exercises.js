@@ -19,7 +19,7 @@ export async function render(main) {
       "tr",
       {},
       h("th", { scope: "row" }, h("a", { href: `#/exercises/${x.id}` }, x.name)),
-      h("td", {}, x.description),
+      h("td", { class: "description" }, x.description),
       h("td", {}, x.kind === "builtin" ? "Library" : "Custom"),
       h("td", { class: "num" }, num(x.duration_s, 1)),
       h("td", {}, x.repeatable ? "Yes" : "No"),
@@ -32,7 +32,7 @@ export async function render(main) {
       { class: "table-wrap" },
       h(
         "table",
-        { class: "list" },
+        { class: "list exercises" },
         h("caption", { class: "visually-hidden" }, "Exercise library"),
         h(
           "thead",

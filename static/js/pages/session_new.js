@@ -4,25 +4,9 @@
 
 import { ApiError, getAll, post } from "../api.js";
 import { clear, clearErrors, failure, field, h, num, options, pageTitle, showErrors } from "../dom.js";
+import { CONTROLLERS, controllerDetail, MODE_WORDS, modeWords } from "../words.js";
 
-// The server's controller names (control.controllers.CONTROLLER_NAMES): the API has
-// no list of them, so they are known here; an unknown one is refused with the list.
-const CONTROLLERS = [
-  ["rbf-ftsmc-pp", "RBF-FTSMC with prescribed performance (proposed)"],
-  ["rbf-ftsmc-pp-hardened", "RBF-FTSMC with prescribed performance, hardened (lag, noise)"],
-  ["ftsmc-pp", "FTSMC with prescribed performance, no RBF"],
-  ["ftsmc", "Fixed-time sliding mode (FTSMC)"],
-  ["nftsmc", "Non-singular FTSMC (controller 1)"],
-  ["fxtsmc", "Fixed-time SMC (controller 2)"],
-  ["pd-gravity", "PD with gravity compensation"],
-  ["computed-torque", "Computed torque"],
-  ["computed-torque-dob", "Computed torque with a disturbance observer"],
-];
-const MODES = [
-  ["passive", "Passive: the robot moves the arm along the exercise"],
-  ["active", "Active: the patient moves, the robot follows inside the range"],
-  ["assistive", "Assistive: the robot supplies the missing effort"],
-];
+const MODES = Object.keys(MODE_WORDS).map((id) => [id, id.charAt(0).toUpperCase() + id.slice(1)]);
 
 export async function render(main, _params, query) {
   pageTitle("New session");
@@ -53,12 +37,16 @@ export async function render(main, _params, query) {
     field: "assistance",
     hint: "0: the patient does everything; 1: the robot does everything.",
   });
-  const controller = options(h("select", { name: "controller" }), CONTROLLERS, "rbf-ftsmc-pp");
+  const controller = options(
+    h("select", { name: "controller" }),
+    CONTROLLERS.map(([id, plain]) => [id, plain.charAt(0).toUpperCase() + plain.slice(1)]),
+    "rbf-ftsmc-pp",
+  );
   const clock = options(
     h("select", { name: "clock" }),
     [
       ["realtime", "Real time"],
-      ["fast", "Fast (simulation only: as fast as the computer can)"],
+      ["fast", "Fast (simulation only)"],
     ],
     "realtime",
   );
@@ -66,7 +54,7 @@ export async function render(main, _params, query) {
     h("select", { name: "plant" }),
     [
       ["sim", "Simulated arm"],
-      ["hardware", "Hardware robot (real-time target)"],
+      ["hardware", "Hardware robot"],
     ],
     "sim",
   );
@@ -100,7 +88,7 @@ export async function render(main, _params, query) {
     const parts = {
       select: field("Exercise", select),
       reps: field("Repetitions", reps),
-      speed: field("Speed", speed, { hint: "1 = as designed (max 4)" }),
+      speed: field("Speed", speed, { hint: "1 = as designed, 2 = twice as fast (max 4)" }),
     };
     const li = h("li", { class: "plan-row" }, parts.select.wrap, parts.reps.wrap, parts.speed.wrap, remove);
     li.parts = parts;
@@ -162,6 +150,15 @@ export async function render(main, _params, query) {
     clock.querySelector('option[value="fast"]').disabled = plant.value === "hardware";
   });
 
+  // short names in the lists (they fit the closed drop-down); what they mean under them
+  const modeField = field("Mode", mode, { field: "mode", hint: modeWords(mode.value) });
+  mode.addEventListener("change", () => {
+    modeField.wrap.querySelector(".hint").textContent = modeWords(mode.value);
+  });
+  const controllerField = field("Controller", controller, { field: "controller", hint: controllerDetail(controller.value) });
+  controller.addEventListener("change", () => {
+    controllerField.wrap.querySelector(".hint").textContent = controllerDetail(controller.value);
+  });
   const alert = h("p", { class: "alert", role: "alert", hidden: true });
   const submit = h("button", { type: "submit" }, "Create session");
   const form = h(
@@ -175,7 +172,7 @@ export async function render(main, _params, query) {
         "div",
         { class: "grid" },
         field("Patient", patient, { field: "patient_id" }).wrap,
-        field("Mode", mode, { field: "mode" }).wrap,
+        modeField.wrap,
         assistanceField.wrap,
       ),
     ),
@@ -194,8 +191,8 @@ export async function render(main, _params, query) {
       h(
         "div",
         { class: "grid" },
-        field("Controller", controller, { field: "controller" }).wrap,
-        field("Clock", clock, { field: "clock" }).wrap,
+        controllerField.wrap,
+        field("Clock", clock, { field: "clock", hint: "Fast: the simulation runs as fast as the computer can." }).wrap,
         field("Plant", plant, { field: "plant.kind" }).wrap,
       ),
       hardware,
