@@ -79,7 +79,7 @@ def create_session(tab: Tab, code: str, clock: str = "fast", reps: int = REPETIT
     expect(page).to_have_url(re.compile(r"#/sessions/new$"))
     _select(page, "Patient", re.escape(code))
     _select(page, "Mode", "passive")
-    _select(page, "Controller", "rbf-ftsmc-pp|RBF")
+    _select(page, "Controller", r"^adaptive \(paper\)$")  # words.js: rbf-ftsmc-pp
     _select(page, "Clock", clock)
     _select(page, "Exercise", "elbow")
     page.get_by_label("Repetitions", exact=True).fill(str(reps))
