@@ -23,6 +23,7 @@ from app.server import audit, migrate
 from app.server.backup import BackupError, backup, main, restore
 from app.server.db import make_engine, make_sessionmaker
 from app.server.models import (
+    Assessment,
     AuditEntry,
     Base,
     Exercise,
@@ -94,6 +95,22 @@ def _fill(url: str, data_dir: Path) -> None:
                     )
                 )
             s.flush()
+            s.add(
+                Assessment(
+                    patient_id=p.id,
+                    therapist_id=alice.id,
+                    session_id=1,
+                    kind="rom-active",
+                    joints=[4, 7],
+                    results={"lower_deg": [None, None, None, 9.5, None, None, -40.25],
+                             "upper_deg": [None, None, None, 101.0, None, None, 50.0]},
+                    proposed_lower_deg=[-30.0, -20.5, -60.0, 10.0, -70.0, -20.0, -40.0],
+                    proposed_upper_deg=[100.0, 120.0, 60.0, 101.0, 70.0, 15.0, 50.0],
+                    accepted_by=admin.id,
+                    accepted_at=T0 + timedelta(minutes=13),
+                    created_at=T0,
+                )
+            )  # fmt: skip
             for seq, kind, st in ((7, "start", "running"), (8, "fault", "faulted")):
                 s.add(
                     SessionEvent(
@@ -158,6 +175,7 @@ def test_backup_wipe_restore_gives_identical_rows_and_files(
         "sessions": 2,
         "session_events": 2,
         "audit": 3,
+        "assessments": 1,
     }
     assert summary.files == 3
     assert stat.S_IMODE(out.stat().st_mode) == 0o600  # it holds health data
