@@ -162,3 +162,31 @@ def test_a_course_of_therapy_notes_sign_off_progress_and_report(ui: Tab, api: Ap
     page.screenshot(path=str(ui.screenshot("report").with_suffix(".full.png")), full_page=True)
     assert not ui.page_errors, ui.page_errors
     assert not ui.outside_urls(), ui.outside_urls()
+
+
+def test_the_patients_page_finishing_after_the_user_left_keeps_the_new_address(
+    ui: Tab,
+) -> None:
+    """The patients page keeps its search in the address; if it finishes loading after
+    the user has moved on, it must not take the address back to ``#/patients`` (it did:
+    a live session's page, reloaded under load in CI, came back as the patients list).
+    The page waits for the clinic's time zone before its first search: that answer is
+    held in the browser until the user is elsewhere, then released."""
+    page = ui.page
+    held: list[Any] = []
+    clinic = re.compile(r".*/api/v1/clinic$")
+    page.route(clinic, lambda route: held.append(route))
+    login(ui)  # lands on #/patients, which now waits for the held /clinic answer
+    deadline = time.monotonic() + 30
+    while not held:
+        assert time.monotonic() < deadline, "the patients page never asked for the clinic"
+        page.wait_for_timeout(50)
+    page.get_by_role("link", name="Exercises", exact=True).click()
+    expect(page.get_by_role("heading", name="Exercises", exact=True)).to_be_visible()
+    # the patients page's first search follows the released answer: wait for it
+    with page.expect_request(re.compile(r".*/api/v1/patients\?.*"), timeout=30_000):
+        for route in held:
+            route.continue_()
+    page.unroute(clinic)
+    assert page.evaluate("() => location.hash") == "#/exercises"
+    expect(page.get_by_role("heading", name="Exercises", exact=True)).to_be_visible()

@@ -59,8 +59,12 @@ export async function render(main, _params, query) {
     if (q) params.set("q", q);
     if (sort.value !== "created") params.set("sort", sort.value);
     const qs = params.toString();
-    // kept in the address (back/forward, reload) without re-rendering the page
-    history.replaceState(null, "", `#/patients${qs ? `?${qs}` : ""}`);
+    // kept in the address (back/forward, reload) without re-rendering the page — only
+    // while this page is the one shown: a search answered after the user has moved on
+    // (e.g. to a live session) must not take the address back to the patients
+    if (location.hash.replace(/^#/, "").split("?")[0] === "/patients") {
+      history.replaceState(null, "", `#/patients${qs ? `?${qs}` : ""}`);
+    }
     let patients;
     try {
       patients = await getAll(`/patients?${new URLSearchParams({ q, sort: sort.value })}`);
