@@ -651,7 +651,7 @@ def margins_figure(results: Mapping[str, Any], path: Path) -> Path:
         nom = _norm(ax, ax.nominal)
         for i, c in enumerate(ctrls):
             m = results["controllers"][c]["margins"][ax.name]
-            colour = _COLOURS.get(c, "k")
+            colour = _COLOURS.get(c) or plt.get_cmap("Greys")(0.35 + 0.6 * i / len(ctrls))
             if m is None:
                 ax_plot.plot(i, nom, "x", color=colour, markersize=9, mew=2)
                 continue
@@ -663,7 +663,9 @@ def margins_figure(results: Mapping[str, Any], path: Path) -> Path:
                 ax_plot.plot(i, a, "o", color=colour, markersize=8)
         ax_plot.axhline(nom, color="k", ls="--", lw=0.8)
         ax_plot.set_ylim(-0.05, 1.05)
-        ax_plot.set_xticks(range(len(ctrls)), ctrls, rotation=60, fontsize=7)
+        ax_plot.set_xticks(
+            range(len(ctrls)), ctrls, rotation=60, fontsize=7, ha="right", rotation_mode="anchor"
+        )
         lo_v, hi_v = min(ax.full), max(ax.full)
         ax_plot.set_title(f"{ax.name}\n[{lo_v:g}, {hi_v:g}] {ax.unit}", fontsize=8)
     fig.supylabel("margin / swept range", fontsize=9)
