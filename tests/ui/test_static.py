@@ -252,3 +252,18 @@ def test_the_pages_name_the_joints_as_the_api_does():
     dom = (STATIC / "js" / "dom.js").read_text(encoding="utf-8")
     assert _js_string_array(dom, "JOINTS") == list(JOINT_NAMES)
     assert _js_string_array(dom, "JOINT_SHORT") == [n.split()[0] for n in JOINT_NAMES]
+
+
+def test_every_stylesheet_closes_every_block_it_opens():
+    """A rule left open swallows every rule after it (a merge once dropped one ``}``:
+    the polish rules that followed stopped applying). Comments and strings aside, the
+    braces nest and balance."""
+    for css in sorted((STATIC / "css").rglob("*.css")):
+        text = re.sub(r"/\*.*?\*/", "", css.read_text(encoding="utf-8"), flags=re.S)
+        text = re.sub(r'"(?:\\.|[^"\\])*"|\'(?:\\.|[^\'\\])*\'', '""', text)
+        depth = 0
+        for line_no, line in enumerate(text.splitlines(), 1):
+            for ch in line:
+                depth += {"{": 1, "}": -1}.get(ch, 0)
+                assert depth >= 0, f"{css.name}:{line_no}: a '}}' closes nothing"
+        assert depth == 0, f"{css.name}: {depth} block(s) never closed"

@@ -39,9 +39,11 @@ def test_the_plots_of_a_session_mark_its_events(page):
     text = _text(page)
     assert "timeline.js" in text
     # every plot of the page gets the marks: as many `marks` as band and line plots
-    plots = len(re.findall(r"\b(?:bandOptions|linesOptions)\(\{", text))
-    assert plots >= 2
-    assert len(re.findall(r"\b(?:bandOptions|linesOptions)\(\{[^)]*\bmarks\b", text)) == plots
+    calls = [m.end() for m in re.finditer(r"\b(?:bandOptions|linesOptions)\(\{", text)]
+    assert len(calls) >= 2
+    # each call's options object, to its closing "})" (a title may call a function)
+    bodies = [text[i : text.index("})", i)] for i in calls]
+    assert all(re.search(r"\bmarks\b", b) for b in bodies), bodies
 
 
 def test_the_plot_options_take_the_marker_plugin():
