@@ -213,8 +213,11 @@ def test_the_live_page_moves_its_stream_and_3d_view_to_the_refreshed_token(
     def views() -> int:
         return len([u for u in ui.urls if u.endswith("/view-token")])
 
+    deadline = time.monotonic() + 30  # the 3D view asks for its token on its own time
+    while views() < 1 and time.monotonic() < deadline:
+        page.wait_for_timeout(100)
     before_views = views()
-    assert len(streams()) == 1 and before_views >= 1
+    assert len(streams()) == 1 and before_views >= 1, (streams(), before_views)
     with page.expect_response(lambda r: r.url.endswith("/api/v1/auth/refresh")) as answer:
         page.clock.fast_forward("56:00")
     assert answer.value.status == 200
