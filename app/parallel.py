@@ -188,6 +188,7 @@ def _local_map(
     deadline = None if timeout is None else time.monotonic() + timeout
     # spawn, not fork: the parent may hold threads (tqdm's monitor, a server's pools)
     ex = ProcessPoolExecutor(max_workers=n, mp_context=get_context("spawn"))
+    restore = _terminate_on_sigterm()
     futures: list[Future[R]] = [ex.submit(fn, x) for x in items]
     index = {id(f): i for i, f in enumerate(futures)}
     results: list[Any] = [None] * total
@@ -214,10 +215,35 @@ def _local_map(
     finally:
         procs = list((getattr(ex, "_processes", None) or {}).values())  # CPython's pool
         ex.shutdown(wait=ok, cancel_futures=True)
-        if not ok:  # a failure or the timeout: do not wait for the runs still going
+        if not ok:  # a failure, the timeout or SIGTERM: do not wait for the runs going
             for p in procs:
                 p.terminate()
                 p.join(5.0)
+        restore()
+
+
+def _terminate_on_sigterm() -> Callable[[], None]:
+    """While a local map runs, SIGTERM raises ``SystemExit(143)`` in this process (the
+    main thread's), so the map's ``finally`` terminates its workers: by default SIGTERM
+    ends the parent at once and its spawned workers run on, orphaned, to the end of
+    their current task (measured: a ``compare --tune`` killed so left two tuning
+    workers computing for 20 min). Returns the function that puts the previous handler
+    back; outside the main thread (no signal handlers there) it does nothing."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def _exit(signum: int, _frame: Any) -> None:
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, _exit)
+
+    def restore() -> None:
+        signal.signal(signal.SIGTERM, previous)
+
+    return restore
 
 
 def _dask_map(

@@ -9,6 +9,7 @@ fixture; every wait is bounded.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -232,3 +233,67 @@ def test_the_studies_bench_section_maps_a_fixed_batch_of_real_runs() -> None:
     assert tasks == batch() and len(tasks) == 16
     assert {t.controller for t in tasks} == {"ftsmc-pp", "pd-gravity"}
     assert {t.patient.id for t in tasks} == {f"P{i:03d}" for i in range(1, 9)}
+
+
+def _alive(pid: int) -> bool:
+    """A process that exists and is not a zombie (read from /proc)."""
+    from pathlib import Path
+
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return False
+
+
+def _pool_workers(parent: int) -> list[int]:
+    """``parent``'s children but its multiprocessing resource tracker."""
+    import subprocess
+    from pathlib import Path
+
+    out = subprocess.run(["pgrep", "-P", str(parent)], capture_output=True, text=True).stdout
+    pids = []
+    for pid in (int(x) for x in out.split()):
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+        except FileNotFoundError:
+            continue
+        if b"resource_tracker" not in cmd:
+            pids.append(pid)
+    return pids
+
+
+def test_a_sigterm_to_a_local_map_takes_its_workers_with_it() -> None:
+    """SIGTERM to a process mapping on 2 local workers ends the workers too (they ran
+    on, orphaned, before). Bounded waits only; nothing is timed."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    script = (
+        "import time\nfrom app.parallel import pmap\nprint('go', flush=True)\n"
+        "pmap(time.sleep, [120.0, 120.0], workers=2)\n"
+    )
+    root = Path(__file__).resolve().parents[2]
+    parent = subprocess.Popen([sys.executable, "-c", script], cwd=root, stdout=subprocess.PIPE)
+    got: list[int] = []
+    try:
+        assert parent.stdout is not None and parent.stdout.readline().strip() == b"go"
+        deadline = time.monotonic() + 60
+        while len(got := _pool_workers(parent.pid)) < 2:
+            assert time.monotonic() < deadline, f"the pool never started: {got}"
+            time.sleep(0.1)
+        parent.send_signal(signal.SIGTERM)
+        assert parent.wait(timeout=60) == 128 + signal.SIGTERM
+        deadline = time.monotonic() + 30
+        while alive := [p for p in got if _alive(p)]:
+            assert time.monotonic() < deadline, f"workers {alive} outlived their parent"
+            time.sleep(0.1)
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait()
+        for p in got:  # never leave one behind, whatever failed
+            if _alive(p):
+                os.kill(p, signal.SIGKILL)
