@@ -117,7 +117,7 @@ def test_a_course_of_therapy_notes_sign_off_progress_and_report(ui: Tab, api: Ap
     dates = ",".join(_day(s["started_at"]) for s in (first, second))
     for box in page.locator("#progress-plots .plot-trend").all():
         expect(box).to_have_attribute("data-dates", dates)
-    expect(page.locator("#progress-plots")).to_contain_text("J4")  # the elbow moved
+    expect(page.locator("#progress-plots")).to_contain_text("Elbow")  # the elbow moved, by name
     rows = page.locator("table.course-sessions tbody tr")
     expect(rows).to_have_count(2)
     expect(rows.nth(0).locator("th")).to_have_text(_day_time(first["started_at"]))

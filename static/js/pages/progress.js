@@ -7,8 +7,9 @@
 import { get } from "../api.js";
 import { fatigueWords, painWords } from "../clinical.js";
 import { date, dateTime, day, loadClinicZone, setClinicZone } from "../dates.js";
-import { clear, failure, field, h, JOINT_COLOURS, JOINT_SHORT, JOINTS, num, options, pageTitle } from "../dom.js";
+import { clear, failure, field, h, JOINT_COLOURS, JOINTS, num, options, pageTitle } from "../dom.js";
 import { linesOptions, makePlot } from "../plots.js";
+import { JOINT_WORDS } from "../words.js";
 
 const MOVED_DEG = 1.0; // a joint that moved less than this in every session is left out
 const PAIN_COLOURS = ["#b91c1c", "#1f5fbf", "#15803d"];
@@ -99,7 +100,7 @@ export function trendPlots(box, sessions, { height = 200 } = {}) {
   const grid = h("div", { class: "trend-plots" });
   box.append(grid);
   if (moved.length) {
-    const labels = moved.map((j) => JOINT_SHORT[j]);
+    const labels = moved.map((j) => JOINT_WORDS[j]);
     const colours = moved.map((j) => JOINT_COLOURS[j]);
     charts.push(
       trendPlot(grid, {
@@ -154,8 +155,8 @@ export function sessionsTable(sessions, { notes = false } = {}) {
     "Session",
     "Exercises",
     "Mode",
-    ...moved.map((j) => `${JOINT_SHORT[j]} range (°)`),
-    ...moved.map((j) => `${JOINT_SHORT[j]} tracking error (°)`),
+    ...moved.map((j) => `${JOINT_WORDS[j]}: range (°)`),
+    ...moved.map((j) => `${JOINT_WORDS[j]}: tracking error (°)`),
     "Pain before",
     "Pain after",
     "Fatigue",
