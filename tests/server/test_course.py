@@ -305,6 +305,23 @@ def test_the_sign_off_is_the_signed_in_user_now_and_freezes_the_record(client, t
     assert (s2["signed_off_by"], s2["signed_off_by_id"]) == ("admin", team.admin.id)
 
 
+def test_a_signed_off_session_is_not_re_armed_or_started_again(client, team) -> None:
+    """The sign-off makes the record final: a stopped, signed-off session answers 409 to
+    a re-arm and a start (naming who signed it off); nothing starts."""
+    alice = team.alice
+    sid = _session(client, alice, _patient(client, alice)["id"])
+    _ran(client, sid, datetime.now(UTC) - timedelta(hours=1), state="stopped")
+    _patch(client, alice, sid, {"signed_off": True})
+    for action in ("rearm", "start"):
+        r = client.post(f"{API}/sessions/{sid}/{action}", headers=alice.headers)
+        assert r.status_code == 409, (action, r.text)
+        if action == "rearm":  # a start of a stopped session is refused by its state too
+            assert "was signed off by alice" in r.json()["detail"]
+            assert "plan a new session" in r.json()["detail"]
+    assert client.app.state.runtime.live(sid) is None
+    assert client.get(f"{API}/sessions/{sid}", headers=alice.headers).json()["state"] == "stopped"
+
+
 def test_another_therapists_session_is_not_found(client, team) -> None:
     sid = _session(client, team.alice, _patient(client, team.alice)["id"])
     r = client.patch(f"{API}/sessions/{sid}", json={"notes": "x"}, headers=team.bob.headers)

@@ -498,6 +498,15 @@ def act(
             f"cannot {action} a session that is {state}; {action} is "
             f"allowed when {' or '.join(ACTIONS[action])}",
         )
+    if action in ("start", "rearm") and row.signed_off_at is not None:
+        # the sign-off made the record final (PATCH /sessions/{id}); stopping is
+        # always allowed, running it again is a new session
+        raise HTTPException(
+            409,
+            f"session {row.id} was signed off by {row.signed_off_by} on "
+            f"{row.signed_off_at:%Y-%m-%d %H:%M} UTC: its record is final, so it is not "
+            "run again; plan a new session",
+        )
     spec = None
     if action in ("start", "rearm") and proc is None:
         if not row.exercises:  # an assessment's run (routers.assessments): no plan
