@@ -663,8 +663,10 @@ _TWO_DOF: dict[str, dict[str, Any]] = {
 #   measured (run_one / run_controller, seed-7dof plant), handle error max 95 cm with
 #   3 N·m tremor on shoulder flexion, 116 cm with no friction on elbow flexion, 82 cm
 #   for population patient P018 (2.9 N·m tremor) on the square; with it 1.0 cm, 0.22 cm
-#   and 0.5 cm (the band is still left: those runs still fail the band criterion), and
-#   the nominal, 0.5 mrad noise, 10 ms lag and 5 ms delay runs are unchanged to the bit.
+#   and 0.5 cm (the band is still left: those runs still fail the band criterion). A
+#   run whose errors stay inside φ/2 is unchanged to the bit: 158 of the robustness
+#   study's 180 runs of this law, among them every nominal, 10 ms lag and 5 ms delay
+#   run (the 22 others: tremor, friction, 0.5 mrad noise on shoulder flexion).
 #   δ = 0.3 still collapsed with 3 N·m tremor (55 cm).
 HARDENED: dict[str, Any] = dict(
     beta4=0.03,
