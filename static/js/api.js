@@ -260,6 +260,9 @@ export async function request(
     // a 401 for a token no longer in hand (refreshed, or signed out meanwhile) is not
     // this page's: the next request, with the token in hand, tells
     if (response.status === 401 && auth && token() === tok) onUnauthorized(err);
+    // sent with no token at all: the page was signed out while it worked (the login
+    // already says why); a page must not cover that with "Not authenticated."
+    if (response.status === 401 && auth && !tok) err.signedOut = true;
     throw err;
   }
   return raw ? response : readBody(response);

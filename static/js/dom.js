@@ -178,6 +178,7 @@ export function pageTitle(text) {
 
 // A loading / failure line inside `el`.
 export function failure(el, err) {
+  if (err && err.signedOut) return; // the login page shows why (api.js request)
   clear(el, h("p", { class: "alert", role: "alert" }, err.message || String(err)));
 }
 
