@@ -53,6 +53,7 @@ __all__ = [
     "LiveSession",
     "RuntimeManager",
     "RuntimeUnavailable",
+    "SessionEnded",
     "loop_health",
 ]
 
@@ -88,9 +89,16 @@ class RuntimeUnavailable(Exception):
     """The runtime or the control process could not do it (the API answers 503)."""
 
 
+class SessionEnded(RuntimeUnavailable):
+    """The session has no live control process any more: it ended (its braked linger
+    ran out, say) between the web side's look and the runtime's. Nothing drives the arm;
+    a re-arm is then a new launch (``app.server.routers.sessions.act``)."""
+
+
 _ERRORS: dict[str, type[Exception]] = {
     "illegal": IllegalTransition,
     "conflict": LeaseConflict,
+    "ended": SessionEnded,
 }
 
 

@@ -69,10 +69,13 @@ __all__ = [
 
 VERSION = 1
 MAX_LINE = 1 << 20
-CODES = ("bad_request", "illegal", "conflict", "unavailable", "forbidden")
+CODES = ("bad_request", "illegal", "conflict", "unavailable", "ended", "forbidden")
 """``illegal``: not allowed in the session's state (HTTP 409); ``conflict``: the plant
 target is leased by another session (409); ``unavailable``: the control process could
-not start or answer (503); ``bad_request``: malformed (400); ``forbidden`` (403)."""
+not start or answer (503); ``ended``: the session has no live control process (it
+ended, e.g. its braked linger ran out, while the request travelled: a ``rearm`` is then
+a ``launch``, a ``limits`` has nothing to narrow); ``bad_request``: malformed (400);
+``forbidden`` (403). A client that does not know a code takes it as ``unavailable``."""
 
 
 class ProtocolError(Exception):

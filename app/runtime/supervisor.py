@@ -685,7 +685,7 @@ class Supervisor:
                     # hears a moment later: refused for that state, not "unavailable"
                     # (the stateful API run found a 503 for a stop just after the end)
                     raise _illegal(action, ended.state)
-                raise RuntimeError_("unavailable", "the session has no live control process")
+                raise RuntimeError_("ended", "the session has no live control process")
             state = proc.state
             if state in EXPECT[action] and action != "rearm":
                 return {"state": state, "latched": bool(proc.status.get("latched"))}
@@ -711,13 +711,15 @@ class Supervisor:
         the limits the control process now checks and its state."""
         bounds = [_joint_degrees(lower_deg, "lower_deg"), _joint_degrees(upper_deg, "upper_deg")]
         proc = self.live(session_id)
-        if proc is None:
-            raise RuntimeError_("unavailable", "the session has no live control process")
+        if proc is None:  # nothing drives the arm: the next session reads the new range
+            raise RuntimeError_("ended", "the session has no live control process")
         with self._lock:
             self._limits_seq += 1
             seq = self._limits_seq
         proc.send("limits", lower_deg=bounds[0], upper_deg=bounds[1], seq=seq)
         if not proc.wait_until(lambda: _limits_seq(proc.status) >= seq, timeout):
+            if proc.ended or not proc.alive:  # it ended (braked linger) before taking them
+                raise RuntimeError_("ended", "the session's control process ended")
             raise RuntimeError_("unavailable", "the control process did not confirm the new limits")
         applied = proc.status["limits"]
         return {

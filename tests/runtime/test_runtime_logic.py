@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import socket
+import threading
 from datetime import timedelta
 from pathlib import Path
 from typing import Any
@@ -537,3 +538,24 @@ def test_the_cpu_time_of_a_process_is_read_from_proc() -> None:
     t1 = process_cpu_seconds(os.getpid())
     assert t1 is not None and t1 > t0 and x > 0
     assert process_cpu_seconds(None) is None and process_cpu_seconds(2**22 + 12345) is None
+
+
+# ------------------------------------------------------------- a process ending
+def test_a_command_or_an_edit_that_meets_an_ended_process_is_answered_ended(capped) -> None:
+    """The braked linger ran out between the web side's look and the runtime's: a
+    re-arm is told ``ended`` (the web side then launches a new process), a stop of
+    what has completed is illegal for that state, a range edit has nothing to narrow."""
+    gone = RtProc("stopped", sid=3)
+    gone.ended, gone.alive = True, False
+    gone.thread = threading.Thread(target=lambda: None)  # its supervising thread, done
+    capped.sessions = {3: gone}
+    with pytest.raises(RuntimeError_) as err:
+        capped.command(3, "rearm")
+    assert err.value.code == "ended"
+    with pytest.raises(RuntimeError_) as err:
+        capped.command(3, "pause")
+    assert err.value.code == "illegal"  # a stopped session is not paused
+    with pytest.raises(RuntimeError_) as err:
+        capped.limits(3, [-10.0] * 7, [10.0] * 7)
+    assert err.value.code == "ended"
+    assert gone.sent == []

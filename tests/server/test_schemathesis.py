@@ -2,11 +2,12 @@
 
 **Per operation** (:func:`test_no_input_gives_a_server_error`): valid and invalid
 requests (both generation modes) for every operation, bounded to ``MAX_EXAMPLES``
-each, with no example database on disk; whatever the input, never a 5xx. They are sent
-in-process to the app, authenticated as an admin who owns a patient (so
-``/patients/{id}`` sometimes hits a real record). The ``client`` fixture runs the
-lifespan, on a fresh database per operation; schemathesis's own ASGI client is used
-unentered, so it never starts a second lifespan.
+each (assessments on the fast clock: ``_fast_assessment``), with no example database
+on disk; whatever the input, never a 5xx. They are sent in-process to the app,
+authenticated as an admin who owns a patient (so ``/patients/{id}`` sometimes hits a
+real record). The ``client`` fixture runs the lifespan, on a fresh database per
+operation; schemathesis's own ASGI client is used unentered, so it never starts a
+second lifespan.
 
 **Stateful** (:func:`test_chains_of_operations_hold_together`): schemathesis's state
 machine chains operations through OpenAPI links, passing real ids from one answer to
@@ -99,6 +100,7 @@ schema = schemathesis.openapi.from_dict(create_app(Settings.model_construct()).o
     suppress_health_check=list(HealthCheck),
 )
 def test_no_input_gives_a_server_error(case, client, admin_headers):
+    _fast_assessment(case)
     response = case.call(
         base_url="http://testserver",
         session=ASGIClient(client.app),
@@ -434,11 +436,24 @@ FAMILIES: dict[str, tuple[str, int, list[str]]] = {
 }
 
 
+def _fast_assessment(case: Any) -> None:
+    """An assessment on the fast clock (a body that is an object only). Real-time runs
+    pile up past the control computer's capacity (``EXOREHAB_MAX_REALTIME_SESSIONS``),
+    whose documented answer is a 503: a run found that for ``POST
+    /patients/{id}/assessments``, whose clock defaults to real time."""
+    if case.operation.label == f"POST {P}/patients/{{patient_id}}/assessments" and isinstance(
+        case.body, dict
+    ):
+        case.body["clock"] = "fast"
+
+
 def _bounded(case: Any) -> None:
     """A session the test can afford: the simulated arm (no network), the fast clock,
-    one repetition per exercise. Only sessions' bodies are touched, only when they are
-    objects (an invalid body of another type goes as generated)."""
-    if case.operation.label != "POST /api/v1/sessions" or not isinstance(case.body, dict):
+    one repetition per exercise; an assessment on the fast clock. Only these bodies are
+    touched, only when they are objects (an invalid body of another type goes as
+    generated)."""
+    _fast_assessment(case)
+    if case.operation.label != f"POST {P}/sessions" or not isinstance(case.body, dict):
         return
     case.body["plant"] = {"kind": "sim"}
     case.body["clock"] = "fast"

@@ -27,7 +27,7 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
 from sqlalchemy import ColumnElement, Select, func, or_, select
 from sqlalchemy.orm import Session
 
-from ...runtime.manager import RuntimeManager, RuntimeUnavailable
+from ...runtime.manager import RuntimeManager, RuntimeUnavailable, SessionEnded
 from .. import audit
 from .. import exercises as ex
 from ..models import Patient, TherapySession, User
@@ -235,6 +235,8 @@ def _tighten_live(
             continue
         try:
             now = runtime.limits(sid, lower, upper)
+        except SessionEnded:
+            continue  # it ended meanwhile: nothing drives the arm, the next one reads the edit
         except RuntimeUnavailable as exc:
             raise HTTPException(
                 503,

@@ -52,6 +52,7 @@ from ...runtime.manager import (
     LeaseConflict,
     RuntimeManager,
     RuntimeUnavailable,
+    SessionEnded,
     loop_health,
 )
 from ...runtime.spec import PlanItem, SessionSpec
@@ -463,6 +464,21 @@ def _spec(
     )
 
 
+def _launch_spec(
+    row: TherapySession, db: Any, user: User, rt: RuntimeManager, resolver: Resolver
+) -> SessionSpec:
+    """The spec a start or a re-arm launches when the session has no live control
+    process: its plan, from where the arm was last seen (the runtime's last status,
+    else the row's)."""
+    if not row.exercises:  # an assessment's run (routers.assessments): no plan
+        raise HTTPException(
+            409, "this was an assessment's run, which is not restarted: start a new one"
+        )
+    known = rt.get(row.id)
+    q = (known.status.get("q") if known is not None else None) or (row.loop_health or {}).get("q")
+    return _spec(row, db, user, rt, q, resolver)
+
+
 @router.post(
     "/{session_id}/{action}",
     response_model=SessionPublic,
@@ -509,11 +525,7 @@ def act(
         )
     spec = None
     if action in ("start", "rearm") and proc is None:
-        if not row.exercises:  # an assessment's run (routers.assessments): no plan
-            raise HTTPException(
-                409, "this was an assessment's run, which is not restarted: start a new one"
-            )
-        spec = _spec(row, db, user, rt, (row.loop_health or {}).get("q"), resolver)
+        spec = _launch_spec(row, db, user, rt, resolver)
     audit.record(db, user, f"session.{action}", f"session:{row.id}", {"from": state})
     db.commit()
     # give the connection back while the runtime works (arming can take many seconds):
@@ -525,7 +537,20 @@ def act(
         if spec is not None:
             rt.launch(spec, action, state, who=who, user_id=uid)
         elif action == "estop" or proc is not None:
-            rt.command(sid, action, who=who, user_id=uid)  # estop: whatever the state
+            try:
+                rt.command(sid, action, who=who, user_id=uid)  # estop: whatever the state
+            except SessionEnded:
+                if action != "rearm":
+                    raise
+                # its braked process ended (the linger ran out) between our look and
+                # the runtime's: a re-arm then starts a new one where the arm was, as
+                # when the process had ended before (a loaded CI run found this 503)
+                again = db.get(TherapySession, sid)
+                if again is None:
+                    raise HTTPException(404, f"session {sid} not found") from None
+                spec = _launch_spec(again, db, user, rt, resolver)
+                db.close()
+                rt.launch(spec, action, state, who=who, user_id=uid)
         else:
             raise RuntimeUnavailable("the session has no live control process")
     except (IllegalTransition, LeaseConflict) as exc:
