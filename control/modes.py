@@ -404,6 +404,13 @@ class AssistiveMode(ReferenceGenerator):
     Degenerate paths: a joint motion that does not move the handle (pronation about
     the forearm axis, with the handle on it) has no tangent (chord < 0.1 mm), so the
     3-axis force sensor sees no effort there and only the assistance advances it.
+
+    ``clocked``: intervals ``[a, b)`` of trajectory time [s] played at the nominal pace
+    whatever the effort (``r = min(1, r_max)``): the approach to an exercise's start
+    and the rests between repetitions, which the robot does as in passive mode (an
+    approach driven by effort would stall where it turns into the exercise: its chord
+    points back while the patient pushes on). Sorted, not overlapping; O(1) per update
+    (progress never goes back, so one pointer walks them).
     """
 
     def __init__(
@@ -418,6 +425,7 @@ class AssistiveMode(ReferenceGenerator):
         max_rate: float = 1.0,  # ṡ ceiling (1 = nominal speed)
         max_rate_change: float = 2.0,  # s̈ ceiling [1/s] [E]
         frame: str = "handle",
+        clocked: Sequence[tuple[float, float]] = (),
     ) -> None:
         if trajectory.n != robot.n:
             raise InvalidGain(f"trajectory has {trajectory.n} joints, robot {robot.n}")
@@ -429,6 +437,8 @@ class AssistiveMode(ReferenceGenerator):
         self.tau_s = _check("tau_s", tau_s, 1e-6)
         self.max_rate = _check("max_rate", max_rate, 0.0, 4.0)
         self.max_rate_change = _check("max_rate_change", max_rate_change, 1e-6)
+        self.clocked = sorted((float(a), float(b)) for a, b in clocked if b > a)
+        self._next_clocked = 0
         self.s = 0.0  # progress [s of trajectory time]
         self.sd = 0.0  # ṡ
         self.sdd = 0.0  # s̈ [1/s]
@@ -446,9 +456,19 @@ class AssistiveMode(ReferenceGenerator):
     def reset(self, state: JointState) -> None:
         """Start at the exercise's beginning, moving at the no-effort rate ``a``."""
         self.s = 0.0
+        self._next_clocked = 0
         self.sd = min(self._a, self.max_rate)
+        if self._is_clocked(0.0):
+            self.sd = min(1.0, self.max_rate)
         self.sdd = 0.0
         self.effort = 0.0
+
+    def _is_clocked(self, s: float) -> bool:
+        """Whether progress ``s`` is in a clocked interval (walks the pointer on)."""
+        ivs = self.clocked
+        while self._next_clocked < len(ivs) and ivs[self._next_clocked][1] <= s:
+            self._next_clocked += 1
+        return self._next_clocked < len(ivs) and ivs[self._next_clocked][0] <= s
 
     @property
     def progress(self) -> float:
@@ -477,6 +497,8 @@ class AssistiveMode(ReferenceGenerator):
             self.effort = 0.0
         r_p = min(max((self.effort - self.deadband) / self.nominal_force, 0.0), self.max_rate)
         rate = min(r_p + self._a * (1.0 - r_p), self.max_rate)
+        if self._is_clocked(self.s):
+            rate = min(1.0, self.max_rate)
         if self.s >= T:
             rate = 0.0
         sdd = (rate - self.sd) / self.tau_s

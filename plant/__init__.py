@@ -14,6 +14,7 @@ from __future__ import annotations
 from .disturbances import NaNSensor, Pulse, Push, Sinusoid, StaleSensor, Step
 from .errors import IKError, InvalidParameter, LifecycleError, PlantError, UnknownRobot
 from .human import (
+    ExerciseFollowing,
     HumanArm,
     PatientProfile,
     VoluntaryMotion,
@@ -35,6 +36,7 @@ __all__ = [
     "STOP_TOLERANCE_RAD",
     "BodyLoad",
     "EtsMarseParams",
+    "ExerciseFollowing",
     "HumanArm",
     "IKError",
     "InvalidParameter",

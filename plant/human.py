@@ -10,7 +10,11 @@ table from height H and mass M), and (b) torques the simulated plant adds each s
   set directly or produced toward a target: ``F = sat(k (x* − x), F_max)`` [E];
 - voluntary *motion* (:class:`VoluntaryMotion`, for assessments): joint torques that
   move one joint toward the end of the patient's true range with a bounded drive,
-  hold the others and the arm's own weight, and a tissue resistance past that range.
+  hold the others and the arm's own weight, and a tissue resistance past that range;
+- *following an exercise* (:class:`ExerciseFollowing`, for therapy sessions): a handle
+  force toward the exercise's next pose, as far as the patient's ``capability`` and
+  true range allow (the handle's sensor measures it, as the active and assistive modes
+  need).
 
 The controller never sees any of this: only the plant does.
 """
@@ -18,6 +22,7 @@ The controller never sees any of this: only the plant does.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +37,7 @@ __all__ = [
     "SPASTICITY_B",
     "TRUE_ROM_DEG",
     "VOLUNTARY_MAX_TORQUE",
+    "ExerciseFollowing",
     "HumanArm",
     "PatientProfile",
     "VoluntaryMotion",
@@ -146,6 +152,7 @@ class HumanArm:
         self.max_force = 30.0  # [N] voluntary force ceiling [E]
         self.active = bool(self._b.any() or self._tremor.any())
         self.motion: VoluntaryMotion | None = None  # voluntary joint motion (assessments)
+        self.follow: ExerciseFollowing | None = None  # doing the exercise (sessions)
 
     def set_force(self, force: Vec | None) -> None:
         """Push the handle with a fixed force (3,) [N]; ``None`` relaxes."""
@@ -161,11 +168,15 @@ class HumanArm:
 
     @property
     def voluntary(self) -> bool:
-        return self.target is not None or bool(self.force.any())
+        return self.follow is not None or self.target is not None or bool(self.force.any())
 
-    def update_force(self, handle_pos: Vec) -> Vec:
-        """The voluntary force (3,) [N] this step, given the handle position."""
-        if self.target is not None:
+    def update_force(self, handle_pos: Vec, q: Vec | None = None, qd: Vec | None = None) -> Vec:
+        """The voluntary force (3,) [N] this step, given the handle position (and the
+        joint positions ``q`` [rad] and velocities ``qd`` [rad/s], which :attr:`follow`
+        needs)."""
+        if self.follow is not None and q is not None:
+            self.force = self.follow.force(q, np.zeros_like(q) if qd is None else qd, handle_pos)
+        elif self.target is not None:
             f = self.gain * (self.target - handle_pos)
             norm = float(np.linalg.norm(f))
             if norm > self.max_force:
@@ -307,3 +318,96 @@ class VoluntaryMotion:
             drive = np.clip(p.kp * (self._aim - q) - p.kd * qd, -p.max_torque, p.max_torque)
             tau += drive + own_gravity
         return tau
+
+
+class ExerciseFollowing:
+    """The simulated patient doing the exercise they were shown, as well as they can.
+
+        ``poses`` (m, n) [rad]: the poses of the plan in order (its start, then each
+        repetition's turning points); ``bases`` (m, n) [rad]: for each, the start pose of
+        its exercise; ``capability`` c ∈ [0, 1]: how much of each movement the patient can
+        do (0: does not move at all, no force; 1: the whole movement). ``lower``/``upper``
+        (n,) [rad]: the patient's true range (:class:`VoluntaryParams`); ``fk``: the handle
+        position (3,) [m] of a pose (the plant's own kinematics).
+
+        The patient's aim for pose k is ``a_k = clip(b_k + c (p_k − b_k), lower, upper)`` (a
+        movement scaled about the exercise's start). They push the handle the way their
+        joints would take it toward a point ``overshoot`` past the aim (a patient told "up …
+        and down" pushes on through the turn rather than easing into it)::
+
+            δ = clip(a_k + overshoot · u_k − q, ±step)
+            F = max_force · min(1, ‖a_k + overshoot · u_k − q‖∞ / step) · unit(fk(q + δ) − x)
+
+    (the norm on the joints the stroke moves; δ on every joint: the patient also keeps the
+    exercise's posture on the others)
+        (``u_k``: the stroke's direction, scaled to 1 on its largest joint; no overshoot at
+        the last pose, where the force fades as the arm arrives). They turn to pose k + 1
+        once the arm has *passed* the aim along the stroke, or is within ``reach`` of it and
+        has (nearly) stopped (``|q̇| ≤ still`` on the stroke's joints: the robot or the
+        path has turned), or is within ``reach / 6``. While :attr:`resting` they let go
+        (F = 0). O(n) and one forward kinematics per step.
+    """
+
+    def __init__(
+        self,
+        poses: Vec,
+        bases: Vec,
+        capability: float,
+        lower: Vec,
+        upper: Vec,
+        fk: Callable[[Vec], Vec],
+        max_force: float = 20.0,  # [N] [E]
+        step: float = math.radians(10.0),  # [rad] [E]
+        reach: float = math.radians(3.0),  # [rad] [E]
+        still: float = math.radians(3.0),  # [rad/s] [E]
+        overshoot: float = math.radians(10.0),  # [rad] [E]
+    ) -> None:
+        p, b = np.asarray(poses, float), np.asarray(bases, float)
+        if p.ndim != 2 or p.shape != b.shape or p.shape[0] < 1:
+            raise InvalidParameter("poses and bases must be (m, n) arrays of the same shape")
+        _check("capability", capability, 0.0, 1.0)
+        self.capability = float(capability)
+        self.fk, self.max_force, self.step = fk, max_force, step
+        self.reach, self.still = reach, still
+        self.aims = np.clip(b + self.capability * (p - b), lower, upper)
+        prev = np.vstack([self.aims[:1], self.aims[:-1]])
+        move = self.aims - prev
+        self.moving = np.abs(move) > math.radians(0.5)
+        used = self.moving.any(axis=0)
+        self.moving[~self.moving.any(axis=1)] = used if used.any() else True
+        size = np.max(np.abs(move), axis=1)
+        self.unit = move / np.maximum(size, 1e-9)[:, None]  # (m, n), 0 where no stroke
+        self.pushed = np.clip(self.aims + overshoot * self.unit, lower, upper)
+        self.pushed[-1] = self.aims[-1]  # the end: arrive, do not push past
+        self.k = 0  # the pose aimed at
+        self.resting = False
+        self._f = np.zeros(3)
+
+    def _turn(self, q: Vec, qd: Vec) -> bool:
+        k, mask = self.k, self.moving[self.k]
+        off = q - self.aims[k]
+        dist = float(np.max(np.abs(off[mask])))
+        passed = bool(self.unit[k].any()) and float(off @ self.unit[k]) > 0.0
+        slow = float(np.max(np.abs(qd[mask]))) <= self.still
+        return passed or dist <= self.reach / 6 or (dist <= self.reach and slow)
+
+    def force(self, q: Vec, qd: Vec, handle_pos: Vec) -> Vec:
+        """The handle force (3,) [N] at ``q`` [rad], ``qd`` [rad/s], handle ``handle_pos``."""
+        f = self._f
+        if self.resting or self.capability == 0.0:
+            f[:] = 0.0
+            return f
+        last = self.aims.shape[0] - 1
+        if self.k < last and self._turn(q, qd):
+            self.k += 1
+        k = self.k
+        delta = self.pushed[k] - q  # the others held at the exercise's posture
+        far = float(np.max(np.abs(delta[self.moving[k]])))
+        np.clip(delta, -self.step, self.step, out=delta)
+        np.subtract(self.fk(q + delta), handle_pos, out=f)
+        norm = float(np.linalg.norm(f))
+        if norm < 1e-6:
+            f[:] = 0.0
+            return f
+        f *= self.max_force * min(1.0, far / self.step) / norm
+        return f

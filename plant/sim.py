@@ -299,7 +299,7 @@ class SimulatedPlant:
                 tau += h.involuntary_torque(self.t, self.qd)
             if h.voluntary:
                 r = self.true_robot
-                f = h.update_force(r.fk(self.q, "handle"))
+                f = h.update_force(r.fk(self.q, "handle"), self.q, self.qd)
                 tau += r.jacobian(self.q, "handle").T @ f
             m = h.motion
             if m is not None:

@@ -29,6 +29,7 @@ from .spec import PlanItem
 
 __all__ = [
     "REFERENCE_SPEED_FRACTION",
+    "item_cycle",
     "item_trajectory",
     "reference_speed_limit",
     "repeat_and_scale",
@@ -86,11 +87,13 @@ def repeat_and_scale(cycle: Trajectory, speed: float, repetitions: int) -> Traje
     return traj
 
 
+def item_cycle(item: PlanItem, robot: Robot) -> Trajectory:
+    """One repetition of a plan item at speed 1 (the exercise's own cycle)."""
+    if item.definition is None:
+        return make_exercise(item.exercise_id, robot)
+    return spline_of(item.definition)
+
+
 def item_trajectory(item: PlanItem, robot: Robot) -> Trajectory:
     """One plan item's whole reference, for ``robot`` (the device fitted to the patient)."""
-    cycle = (
-        make_exercise(item.exercise_id, robot)
-        if item.definition is None
-        else spline_of(item.definition)
-    )
-    return repeat_and_scale(cycle, item.speed, item.repetitions)
+    return repeat_and_scale(item_cycle(item, robot), item.speed, item.repetitions)

@@ -508,7 +508,11 @@ class Supervisor:
                     ev,
                     new,
                     old,
-                    reason=st.get("fault") if ev in ("fault", "estop") else None,
+                    reason=st.get("fault")
+                    if ev in ("fault", "estop")
+                    else st.get("end_reason")  # a complete that ran out of time says so
+                    if ev == "complete"
+                    else None,
                     who=pend.get("who"),
                     user_id=pend.get("user_id"),
                     via=pend.get("via"),

@@ -18,6 +18,28 @@ for ``BRAKED_RECORD_S`` after torque off (and after each later change of state w
 braked, e.g. a re-arm) only: the record covers the exercise and its stop, not the
 linger.
 
+**Completion and repetitions follow the measured arm** (``control.progress``): a
+repetition counts when the measured joints reached the exercise's turning points in
+order, within 5°; ``progress`` is the share of the plan's movement covered (never the
+share of its time). When a session ends:
+
+- *passive*: when its reference has played the plan (the robot moved the arm);
+- *assistive*: when its progress along the plan reached the end (effort and
+  assistance together), or every planned repetition was counted and the movement came
+  to rest (a patient easing into the last pose), or when the time allowance ran out;
+- *active*: when every planned repetition was counted, or when the time allowance ran
+  out.
+
+The time allowance is ``ALLOWANCE_FACTOR`` × the plan's nominal time +
+``ALLOWANCE_EXTRA_S`` (moving time: pauses do not count). A session that ends on it is
+``completed`` — nothing went wrong, the patient did what they could — with the
+repetitions actually counted (0 if the arm never moved), the progress actually covered,
+and ``end_reason`` saying so in words ("the time for the plan ran out: 0 of 3
+repetitions done"), in the status, the metrics and the journal's ``complete`` entry. It
+never says "completed, 100 %" for a movement that did not happen. On the simulated
+plant, ``plant.patient_capability`` (0..1) makes the simulated patient try to follow
+the plan (``plant.human.ExerciseFollowing``); without it the patient stays passive.
+
 ``limits`` (any state) narrows the safety layer's position limits at once: a range of
 motion edited while the session runs (``app.safety.Safety.tighten``), and, in the same
 period, the mode's own walls (``control.modes.ActiveMode.tighten``: the admittance's
@@ -52,9 +74,11 @@ from control.gains import FtsmcGains, default_gains, with_overrides
 from control.metrics import MetricsAccumulator
 from control.modes import ActiveMode, AssistiveMode, PassiveMode
 from control.performance import Envelope
+from control.progress import ItemPath, RepetitionCounter
 from control.references import Limits, approach
 from control.trajectories import Piecewise, Trajectory
 from plant import (
+    ExerciseFollowing,
     JointState,
     Lifecycle,
     PatientProfile,
@@ -68,7 +92,7 @@ from plant import (
 from ..runner import ControlLoop, FastClock, RealtimeClock
 from ..safety import FaultCode, Safety, SafetyConfig
 from .cpu import pin
-from .plan import item_trajectory
+from .plan import item_cycle, item_trajectory
 from .spec import SessionSpec
 from .telemetry import FrameRing
 from .watch import Watchdog
@@ -81,6 +105,8 @@ CODE = {s: i for i, s in enumerate(STATES)}
 HOLD_S = 0.5  # [s] reference hold before torque off, on stop and on completion
 STATUS_EVERY_S = 0.05
 BRAKED_RECORD_S = 1.0  # [s] braked frames recorded after torque off (the stop is visible)
+ALLOWANCE_FACTOR = 2.0  # the time a patient-led session may take: twice the plan's …
+ALLOWANCE_EXTRA_S = 10.0  # … nominal time, and 10 s more [s]
 
 
 class SessionReference:
@@ -92,6 +118,10 @@ class SessionReference:
     def __init__(self, spec: SessionSpec, robot: Any, limits: Limits, dt: float) -> None:
         self.spec, self.robot, self.limits, self.dt = spec, robot, limits, dt
         self.items = [item_trajectory(it, robot) for it in spec.plan]
+        # what the measured arm must do: each item's turning points (control.progress)
+        self.paths = [ItemPath.of(item_cycle(it, robot), it.repetitions) for it in spec.plan]
+        self.counter = RepetitionCounter(self.paths) if self.paths else None
+        self.allowance = math.inf  # [s] of moving time, for the patient-led modes
         self.mode: Any = None
         self.segments: list[tuple[float, float, int, float]] = []  # start, end, item, cycle
         self.duration = 0.0
@@ -121,9 +151,11 @@ class SessionReference:
         q = np.asarray(state.q, float)
         t = 0.0
         self.segments = []
+        clocked: list[tuple[float, float]] = []  # the robot's own moves (approaches)
         for i, traj in enumerate(self.items):
             move = approach(traj, q).move
             parts.append(move)
+            clocked.append((t, t + move.duration))
             t += move.duration
             cycle = traj.duration / max(1, self.spec.plan[i].repetitions)
             self.segments.append((t, t + traj.duration, i, cycle))
@@ -132,13 +164,16 @@ class SessionReference:
             q = traj.end
         whole = Piecewise(parts)
         self.duration = whole.duration
+        self.allowance = ALLOWANCE_FACTOR * self.duration + ALLOWANCE_EXTRA_S
+        if self.counter is not None:
+            self.counter.reset()
         sm = self.spec.mode
         if sm == "passive":
             self.mode = PassiveMode(whole, self.dt)
         elif sm == "active":
             self.mode = ActiveMode(self.robot, self.limits)
         else:
-            self.mode = AssistiveMode(whole, self.robot, self.spec.assistance)
+            self.mode = AssistiveMode(whole, self.robot, self.spec.assistance, clocked=clocked)
         self.mode.reset(state)
         if self._narrowed is not None:
             self.mode.tighten(*self._narrowed)
@@ -159,6 +194,8 @@ class SessionReference:
         self._hold, self._paused_at, self._shift, self._tau = None, None, 0.0, 0.0
 
     def update(self, t: float, dt: float, state: JointState) -> RefSample:
+        if self.counter is not None:
+            self.counter.update(state.q)  # O(n): what the measured arm reached
         if self._hold is not None:
             return self._hold
         self._tau = t - self._shift
@@ -184,12 +221,59 @@ class SessionReference:
 
     @property
     def done(self) -> bool:
-        if self.spec.mode == "assistive":
-            return bool(self.mode is not None and self.mode.done)
+        """Whether the session's movement is over (the module docstring says when)."""
+        sm = self.spec.mode
+        if sm == "assistive":
+            counted = self.counter is not None and self.counter.finished
+            rest = self.mode is not None and self.mode.sd < 0.05  # the movement came to rest
+            return (
+                bool(self.mode is not None and self.mode.done)
+                or (counted and rest)
+                or (self.timed_out)
+            )
+        if sm == "active" and self.counter is not None:
+            return self.counter.finished or self.timed_out
         return self._tau >= self.duration
 
+    @property
+    def timed_out(self) -> bool:
+        """A patient-led session's time allowance ran out (moving time, pauses excluded)."""
+        return self._tau >= self.allowance
+
+    def end_reason(self) -> str | None:
+        """Why the movement ended, in words, when the plan was not done (else None)."""
+        c = self.counter
+        if c is None or c.finished or not self.done:
+            return None
+        done, planned = c.total, sum(c.planned)
+        why = (
+            f"the time for the plan ran out ({self.allowance:.0f} s)"
+            if self.timed_out and self.spec.mode != "passive"
+            else "the plan's time was over"
+        )
+        return (
+            f"{why}: {done} of {planned} repetitions done, {100 * c.progress:.0f} % of the movement"
+        )
+
+    def repetitions(self) -> dict[str, Any]:
+        """The repetitions counted from the measured arm, per plan item and in all."""
+        c = self.counter
+        if c is None:
+            return {"done": [], "planned": [], "total": 0, "planned_total": 0}
+        return {
+            "done": list(c.done),
+            "planned": list(c.planned),
+            "total": c.total,
+            "planned_total": sum(c.planned),
+        }
+
     def progress(self) -> tuple[float, int, int]:
-        """``(fraction of the plan, exercise index, repetition)`` (0-based)."""
+        """``(share of the plan's movement covered, exercise index, repetitions done in
+        it)`` (0-based index), from the measured arm (``control.progress``)."""
+        c = self.counter
+        if c is not None and self.spec.mode != "assessment":
+            idx = min(c.item, len(c.items) - 1)
+            return c.progress, idx, c.done[idx]
         frac = min(1.0, self._tau / self.duration) if self.duration > 0 else 0.0
         idx, rep = 0, 0
         for start, end, i, cycle in self.segments:
@@ -232,6 +316,9 @@ class Worker:
                 # the simulated patient follows the protocol's instructions as a patient
                 # follows the therapist's (plant.human.VoluntaryMotion)
                 self.plant.human.motion = VoluntaryMotion(VoluntaryParams.default(robot.n))
+            capability = spec.plant.get("patient_capability")
+            if capability is not None and spec.mode != "assessment" and self.plant.human:
+                self.plant.human.follow = self._follower(float(capability))
         self._instructed = -1  # the protocol phase last told to the simulated patient
         if spec.mode == "assessment":  # a bad protocol fails the arming, in words
             rom_protocol([int(j) for j in (spec.assessment or {}).get("joints", ())])
@@ -298,6 +385,18 @@ class Worker:
         self._metrics_at = 0.0
         if self.plant.lifecycle is Lifecycle.UNCONFIGURED:
             self.plant.configure()
+
+    def _follower(self, capability: float) -> ExerciseFollowing:
+        """The simulated patient trying to do the plan (``plant.human.ExerciseFollowing``):
+        its start and turning points in order, each about its exercise's start pose."""
+        paths = SessionReference(self.spec, self.robot, self.limits, self.dt).paths
+        poses = np.vstack([p.poses() for p in paths])
+        bases = np.vstack([np.tile(p.start, (p.poses().shape[0], 1)) for p in paths])
+        true = VoluntaryParams.default(self.robot.n)
+        fk = self.plant.true_robot.fk
+        return ExerciseFollowing(
+            poses, bases, capability, true.lower, true.upper, lambda q: fk(q, "handle")
+        )
 
     # ---------------------------------------------------------------- commands
     def handle(self, msg: dict[str, Any]) -> None:
@@ -371,6 +470,8 @@ class Worker:
     def _set(self, state: str) -> None:
         """Enter ``state`` and publish the full status at once (the server waits on it)."""
         self.state = state
+        if state in ("completed", "stopped", "faulted"):
+            self._metrics_at = -math.inf  # the record gets the metrics of the very end
         self.conn.send(self.status())
 
     # ---------------------------------------------------------------- loop
@@ -488,6 +589,13 @@ class Worker:
         assessment = self.assessment_status()
         if m is not None and assessment is not None:
             m["assessment"] = assessment  # kept with the session's metrics when it ends
+        reps = self.ref.repetitions()
+        end_reason = self.ref.end_reason() if self.state == "completed" else None
+        if m is not None and self.spec.mode != "assessment":
+            # fresh at every status: the record is the live view's last word
+            m["repetitions"] = reps
+            m["progress"] = round(frac, 4)
+            m["end_reason"] = end_reason
         return {
             "type": "status",
             "state": self.state,
@@ -496,6 +604,9 @@ class Worker:
             "progress": round(frac, 4),
             "exercise_index": idx,
             "repetition": rep,
+            "repetitions_done": reps["total"],
+            "repetitions": reps,
+            "end_reason": end_reason,
             "t": round(self.session_t, 4),
             "estop_at": self.estop_at,
             "pid": os.getpid(),

@@ -296,6 +296,16 @@ class TherapySession(Base):
     signed_off_by: Mapped[str | None] = mapped_column(String(64))  # the username then
     signed_off_at: Mapped[datetime | None] = mapped_column()
 
+    @property
+    def repetitions_done(self) -> int:
+        """The repetitions the *measured* arm did (the runtime counts them,
+        ``control.progress``; kept in ``metrics["repetitions"]``). A session recorded
+        before they were counted so has only its clock-based count."""
+        reps = (self.metrics or {}).get("repetitions")
+        if isinstance(reps, dict) and isinstance(reps.get("total"), int):
+            return int(reps["total"])
+        return self.repetition + 1 if self.state == "completed" else self.repetition
+
 
 class SessionEvent(Base):
     """One event of a session's timeline: what happened, the state it led to, and why.

@@ -27,6 +27,7 @@ class Rig:
         controller: str = "pd-gravity",
         mode: str = "passive",
         plan: tuple[PlanItem, ...] = (PlanItem("elbow-flexion"),),
+        **spec_fields: Any,
     ) -> None:
         spec = SessionSpec(
             session_id=1,
@@ -34,6 +35,7 @@ class Rig:
             plan=plan,
             controller=controller,
             clock="fast",
+            **spec_fields,
         )
         self.ring = FrameRing(7, capacity=4096)
         self.a, self.b = Pipe()

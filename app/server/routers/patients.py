@@ -392,7 +392,7 @@ def _progress_item(row: TherapySession, names: dict[str, str], zone: Any) -> Pro
             for item in row.exercises
         ],
         duration_s=duration,
-        repetitions_done=row.repetition + 1 if row.state == "completed" else row.repetition,
+        repetitions_done=row.repetitions_done,
         rom_min_deg=rom[0] if rom else None,
         rom_max_deg=rom[1] if rom else None,
         rom_range_deg=[round(b - a, 2) for a, b in zip(*rom, strict=True)] if rom else None,

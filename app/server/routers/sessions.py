@@ -98,6 +98,10 @@ class PlantSpec(StrictBody):
     # hardware only: no fresh state for this long is a protective stop (the link's
     # default, 10 ms, suits a dedicated real-time network; a shared one may need more)
     stale_ms: int | None = Field(None, ge=5, le=100)
+    # simulated plant only: the simulated patient tries to do the plan, moving this
+    # share of each movement (0: does not move; 1: the whole movement;
+    # plant.human.ExerciseFollowing); null: the patient stays passive
+    patient_capability: float | None = Field(None, ge=0.0, le=1.0)
 
 
 def _finite_gain(value: Any) -> Any:
@@ -122,7 +126,9 @@ class SessionCreate(StrictBody):
     controller: str = "rbf-ftsmc-pp"
     gains: dict[str, GainValue] = Field(default_factory=dict, max_length=40)
     plant: PlantSpec = Field(
-        default_factory=lambda: PlantSpec(kind="sim", host=None, port=None, stale_ms=None)
+        default_factory=lambda: PlantSpec(
+            kind="sim", host=None, port=None, stale_ms=None, patient_capability=None
+        )
     )
     clock: Literal["realtime", "fast"] = "realtime"
     assistance: float = Field(0.5, ge=0.0, le=1.0)
@@ -145,9 +151,14 @@ class SessionPublic(BaseModel):
     # the latest fault of its whole history, never erased by a re-arm (the timeline,
     # GET /sessions/{id}/events, has every one)
     last_fault: str | None = None
+    # how far the *measured* arm got (control.progress): the share of the plan's
+    # movement covered, the exercise under way, the repetitions counted in it and in all
     progress: float
     exercise_index: int
     repetition: int
+    repetitions_done: int = 0
+    repetitions_planned: int = 0
+    end_reason: str | None = None  # why it ended short of the plan, in words
     loop_health: dict[str, Any] | None
     created_at: datetime
     started_at: datetime | None
@@ -190,6 +201,8 @@ OwnedSession = Annotated[TherapySession, Depends(owned_session)]
 
 def _public(row: TherapySession, rt: RuntimeManager | None) -> SessionPublic:
     out = SessionPublic.model_validate(row)
+    out.repetitions_planned = sum(int(x.get("repetitions", 1)) for x in row.exercises)
+    out.end_reason = (row.metrics or {}).get("end_reason")
     out.latched = bool((row.loop_health or {}).get("latched", False))  # the last one known
     out.last_fault = row.fault
     if row.state not in ("faulted", "aborted") and not out.latched:
@@ -204,6 +217,8 @@ def _public(row: TherapySession, rt: RuntimeManager | None) -> SessionPublic:
         out.state = known.state
         out.fault = known.status.get("fault", out.fault)
         out.latched = bool(known.status.get("latched", out.latched))
+        out.repetitions_done = int(known.status.get("repetitions_done", out.repetitions_done))
+        out.end_reason = known.status.get("end_reason", out.end_reason)
     if proc is not None:
         st = proc.status
         out.live = True
@@ -214,6 +229,8 @@ def _public(row: TherapySession, rt: RuntimeManager | None) -> SessionPublic:
         out.progress = float(st.get("progress", out.progress))
         out.exercise_index = int(st.get("exercise_index", out.exercise_index))
         out.repetition = int(st.get("repetition", out.repetition))
+        out.repetitions_done = int(st.get("repetitions_done", out.repetitions_done))
+        out.end_reason = st.get("end_reason", out.end_reason)
         if st.get("loop") is not None:
             out.loop_health = loop_health(out.loop_health, st)
     return out
@@ -272,6 +289,11 @@ def create_session(
             )
         if body.clock != "realtime":
             raise HTTPException(422, 'a hardware plant runs in real time: use "clock": "realtime"')
+        if body.plant.patient_capability is not None:
+            raise HTTPException(
+                422,
+                "patient_capability is the simulated patient's: a real patient moves as they can",
+            )
         checked_host(body.plant.model_dump(), settings, resolver)
     _validate_gains(body.controller, body.gains)
     problems: list[str] = []
@@ -586,13 +608,25 @@ def session_metrics(row: OwnedSession, request: Request) -> dict[str, Any]:
         "state": proc.state if proc is not None else row.state,
         "control": m,
         "exercises": row.exercises,
-        "repetitions_done": (row.repetition + 1) if row.state == "completed" else row.repetition,
+        # counted from the measured arm (control.progress): the live status's count
+        "repetitions_done": _repetitions_done(row, m),
+        "repetitions_planned": sum(int(x.get("repetitions", 1)) for x in row.exercises),
+        "progress": (m or {}).get("progress", row.progress),
+        "end_reason": (m or {}).get("end_reason"),
         "exercise_index": row.exercise_index,
         "range_of_motion_deg": None
         if not m
         else {"min": m.get("rom_min_deg"), "max": m.get("rom_max_deg")},
         "duration_s": duration,
     }
+
+
+def _repetitions_done(row: TherapySession, metrics: dict[str, Any] | None) -> int:
+    """The repetitions counted in ``metrics`` (the live status's, or the record's)."""
+    reps = (metrics or {}).get("repetitions")
+    if isinstance(reps, dict) and isinstance(reps.get("total"), int):
+        return int(reps["total"])
+    return row.repetitions_done
 
 
 CSV_UNITS = {"q": "rad", "q_ref": "rad", "e": "rad", "phi": "rad", "tau": "Nm", "s": "au"}
