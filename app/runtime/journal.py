@@ -10,7 +10,8 @@ One JSON object per line in ``<data_dir>/runtime/journal.jsonl``::
   never below the highest ``seq`` the database already holds (``floor``: a data
   directory restored without its journal must not reuse numbers the web side would
   take for entries it already has);
-- ``event`` is one of :data:`EVENTS`; ``state`` the state entered, ``from`` the one left;
+- ``event`` is one of :data:`EVENTS`; ``state`` the state entered, ``from`` the one left
+  (``assistance``: the state it happened in, ``from`` null, ``reason`` "50 % → 70 %");
 - ``who``/``user_id`` name who asked (a username and user id, or null for the
   runtime's own decisions); ``via`` is ``estop-listener`` for STOPs that came to the
   runtime's own listener, ``dashboard`` for commands relayed by the web server;
@@ -37,7 +38,9 @@ from typing import Any
 
 __all__ = ["EVENTS", "Journal", "JournalBusy"]
 
-EVENTS = ("start", "pause", "resume", "fault", "estop", "rearm", "stop", "complete", "abort")
+TRANSITIONS = ("start", "pause", "resume", "fault", "estop", "rearm", "stop", "complete", "abort")
+"""The events that change a session's state."""
+EVENTS = (*TRANSITIONS, "assistance")  # assistance: a live change of level, no change of state
 
 
 class JournalBusy(Exception):

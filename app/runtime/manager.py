@@ -74,6 +74,12 @@ def loop_health(old: dict[str, Any] | None, status: dict[str, Any]) -> dict[str,
         "sched": status.get("sched"),  # fifo | other
         "cpu": status.get("cpu"),  # the pinned CPU, or None
         "latched": bool(status.get("latched")),
+        # the assistive level in force (a live change included): a re-launch goes on at it
+        **(
+            {"assistance": status["assistance"]["level"]}
+            if isinstance(status.get("assistance"), dict)
+            else {}
+        ),
     }
 
 
@@ -388,6 +394,15 @@ class RuntimeManager:
             session=session_id,
             lower_deg=list(lower_deg),
             upper_deg=list(upper_deg),
+        )
+
+    def assistance(
+        self, session_id: int, level: float, who: str | None = None, user_id: int | None = None
+    ) -> dict[str, Any]:
+        """An assistive session's assistance level, changed live (journalled by the
+        runtime); ``{"state", "level", "from"}`` once its control process uses it."""
+        return self.request(
+            "assistance", timeout=15.0, session=session_id, level=level, who=who, user_id=user_id
         )
 
     def journal_since(self, after: int) -> list[dict[str, Any]]:

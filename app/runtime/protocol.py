@@ -33,6 +33,12 @@ true, …}`` or ``{"re": id, "ok": false, "code": C, "error": "words"}`` with ``
   the session's control process lives (7 finite numbers each): only the narrowing
   applies, at once (``app.safety.Safety.tighten``); answers ``{"state", "lower_deg",
   "upper_deg"}``, the limits the safety layer now checks;
+- ``assistance {session, level, who, user_id}``: an assistive session's assistance
+  level changed while its control process lives (``level`` a finite number in [0, 1];
+  ``illegal`` if the session is not assistive or not armed, running or paused; ``ended``
+  if it has no live process): applied from the next period, journalled (event
+  ``assistance``, with who and the session time); answers ``{"state", "level"}``, the
+  level the control process now uses;
 - ``sessions``: every session the runtime holds: ``{"sessions": {id: status}}``;
 - ``journal {after}``: journal entries with ``seq > after`` (``{"entries": […]}``);
 - ``leases``: ``{"leases": {target: session}}``.

@@ -425,6 +425,7 @@ class Supervisor:
         self._locks: dict[int, threading.RLock] = {}
         self._admitting: set[int] = set()  # real-time sessions admitted, process starting
         self._limits_seq = 0  # numbers each live-limits request (the worker echoes it)
+        self._assistance_seq = 0  # numbers each live assistance change (echoed too)
         self._web: Watchdog | None = None
         self._web_lost_reported = False
         self._last_status: dict[int, float] = {}
@@ -552,6 +553,10 @@ class Supervisor:
             )
         if op == "limits":
             return self.limits(int(msg["session"]), msg.get("lower_deg"), msg.get("upper_deg"))
+        if op == "assistance":
+            return self.assistance(
+                int(msg["session"]), msg.get("level"), msg.get("who"), msg.get("user_id")
+            )
         if op == "sessions":
             return {
                 "sessions": {
@@ -731,6 +736,63 @@ class Supervisor:
             "lower_deg": applied["lower_deg"],
             "upper_deg": applied["upper_deg"],
         }
+
+    def assistance(
+        self,
+        session_id: int,
+        level: Any,
+        who: str | None = None,
+        user_id: int | None = None,
+        timeout: float = 12.0,
+    ) -> dict[str, Any]:
+        """An assistive session's assistance level, changed live: sent to its control
+        process, confirmed (the status echoes the request's number), journalled. Not
+        behind the session's action lock, like :meth:`limits`."""
+        if isinstance(level, bool) or not isinstance(level, int | float):
+            raise RuntimeError_("bad_request", "level: a number from 0 to 1")
+        if not (math.isfinite(level) and 0.0 <= level <= 1.0):
+            raise RuntimeError_("bad_request", f"level {level!r} is outside 0 to 1")
+        proc = self.live(session_id)
+        if proc is None:
+            raise RuntimeError_("ended", "the session has no live control process")
+        if proc.spec.mode != "assistive":
+            raise RuntimeError_(
+                "illegal",
+                f"session {session_id} is {proc.spec.mode}: only an assistive "
+                "session has an assistance level",
+            )
+        if proc.state not in LIVE:
+            raise RuntimeError_(
+                "illegal", f"cannot change the assistance of a session that is {proc.state}"
+            )
+        old = (proc.status.get("assistance") or {}).get("level")
+        with self._lock:
+            self._assistance_seq += 1
+            seq = self._assistance_seq
+        proc.send("assistance", level=float(level), seq=seq)
+
+        def echoed() -> bool:
+            return int((proc.status.get("assistance") or {}).get("seq", 0)) >= seq
+
+        if not proc.wait_until(echoed, timeout):
+            if proc.ended or not proc.alive:
+                raise RuntimeError_("ended", "the session's control process ended")
+            raise RuntimeError_("unavailable", "the control process did not confirm the level")
+        now = float(proc.status["assistance"]["level"])
+        was = "?" if old is None else f"{100 * float(old):.0f} %"
+        entry = self.journal.append(
+            session_id,
+            "assistance",
+            proc.state,
+            None,
+            reason=f"{was} → {100 * now:.0f} %",
+            who=who,
+            user_id=user_id,
+            via="dashboard",
+            session_t=proc.status.get("t"),
+        )
+        self.broadcast({"ev": "journal", "entry": entry}, must=True)
+        return {"state": proc.state, "level": now, "from": old}
 
     def _estop(
         self, session_id: int, who: str | None, user_id: int | None, via: str | None

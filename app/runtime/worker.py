@@ -40,6 +40,11 @@ never says "completed, 100 %" for a movement that did not happen. On the simulat
 plant, ``plant.patient_capability`` (0..1) makes the simulated patient try to follow
 the plan (``plant.human.ExerciseFollowing``); without it the patient stays passive.
 
+``assistance`` (an assistive session, any state) sets the assistance level ``a`` of
+the progress law (``control.modes.AssistiveMode``) from the next period, and for a later
+start; the status's ``assistance`` says the level in force and echoes the request's
+``seq``.
+
 ``limits`` (any state) narrows the safety layer's position limits at once: a range of
 motion edited while the session runs (``app.safety.Safety.tighten``), and, in the same
 period, the mode's own walls (``control.modes.ActiveMode.tighten``: the admittance's
@@ -132,6 +137,7 @@ class SessionReference:
         self._tau = 0.0
         self._t0 = 0.0
         self._narrowed: tuple[Vec, Vec] | None = None  # live limits so far [rad]
+        self.assistance = float(spec.assistance)  # the assistive level in force, in [0, 1]
 
     def tighten(self, lower: Vec, upper: Vec) -> None:
         """Narrow the mode's range of motion (n,) [rad] now and for every later start."""
@@ -141,6 +147,12 @@ class SessionReference:
         self._narrowed = (np.array(lower, float), np.array(upper, float))
         if self.mode is not None:
             self.mode.tighten(*self._narrowed)
+
+    def set_assistance(self, level: float) -> None:
+        """The assistive mode's level from now on (and for a later start), in [0, 1]."""
+        self.assistance = float(level)
+        if isinstance(self.mode, AssistiveMode):
+            self.mode.assistance = self.assistance
 
     def reset(self, state: JointState) -> None:
         """Build the plan from the measured pose: approach, items, approaches between."""
@@ -173,7 +185,7 @@ class SessionReference:
         elif sm == "active":
             self.mode = ActiveMode(self.robot, self.limits)
         else:
-            self.mode = AssistiveMode(whole, self.robot, self.spec.assistance, clocked=clocked)
+            self.mode = AssistiveMode(whole, self.robot, self.assistance, clocked=clocked)
         self.mode.reset(state)
         if self._narrowed is not None:
             self.mode.tighten(*self._narrowed)
@@ -369,6 +381,7 @@ class Worker:
         self._hold_until: float | None = None
         self.estop_at: float | None = None
         self.limits_seq = 0  # the last live-limits request applied (the supervisor's number)
+        self.assistance_seq = 0  # the last live assistance change applied (its number)
         self.session_t = 0.0  # [s] the session's own clock: frame times, monotonic
         self.t_base = 0.0
         self.started = False
@@ -455,6 +468,11 @@ class Worker:
             lo, hi = self.safety.tighten(np.radians(msg["lower_deg"]), np.radians(msg["upper_deg"]))
             self.ref.tighten(lo, hi)
             self.limits_seq = int(msg["seq"])
+        elif cmd == "assistance" and self.spec.mode == "assistive":
+            # the therapist's live change: the progress law's a from the next period
+            # (control.modes.AssistiveMode), bounded here too
+            self.ref.set_assistance(min(1.0, max(0.0, float(msg["level"]))))
+            self.assistance_seq = int(msg["seq"])
         elif cmd == "shutdown":
             self._torque_off()
             self._exit = True
@@ -607,6 +625,9 @@ class Worker:
             "repetitions_done": reps["total"],
             "repetitions": reps,
             "end_reason": end_reason,
+            "assistance": None
+            if self.spec.mode != "assistive"
+            else {"level": round(self.ref.assistance, 4), "seq": self.assistance_seq},
             "t": round(self.session_t, 4),
             "estop_at": self.estop_at,
             "pid": os.getpid(),

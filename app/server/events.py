@@ -71,6 +71,7 @@ ENTERS = {
     "stop": "stopped",
     "complete": "completed",
     "abort": "aborted",
+    "assistance": "running",  # a change of level, no change of state
 }
 """The state each kind of event normally enters (``record``'s default)."""
 ESTOP_LISTENER = "estop-listener"

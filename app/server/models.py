@@ -94,8 +94,10 @@ SESSION_STATES = (
 """``idle → armed → running ⇄ paused → completed | stopped | faulted | aborted``."""
 ASSESSMENT_KINDS = ("rom-active", "rom-passive", "strength")
 """Assessments with the robot (``Assessment.kind``; ``control.assessment`` runs them)."""
-EVENT_KINDS = ("start", "pause", "resume", "fault", "estop", "rearm", "stop", "complete", "abort")
-"""What happened to a session (``SessionEvent.kind``); the state it entered is separate."""
+STATE_EVENTS = ("start", "pause", "resume", "fault", "estop", "rearm", "stop", "complete", "abort")
+EVENT_KINDS = (*STATE_EVENTS, "assistance")  # assistance: migration 0007, a live change
+"""What happened to a session (``SessionEvent.kind``); the state it entered is separate
+(``assistance`` changes no state: ``state`` is the one it happened in)."""
 
 NAMING = {
     "ix": "ix_%(column_0_label)s",

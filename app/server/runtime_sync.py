@@ -131,6 +131,9 @@ class RuntimeSync:
             row = db.get(TherapySession, int(entry["session"]))
             if row is None:
                 return
+            if entry.get("event") == "assistance":
+                db.commit()  # a change of level, not of state: audited by the API's request
+                return
             new, old = entry.get("state"), entry.get("from")
             if new:
                 row.state = new

@@ -19,6 +19,7 @@ const WORDS = {
   stop: ["Stopped"],
   complete: ["Completed"],
   abort: ["Aborted"],
+  assistance: ["Assistance changed"], // its reason: "50 % → 70 %"
 };
 
 // One event in plain words, with who did it and why: "Emergency stop pressed by

@@ -3,6 +3,8 @@
 - ``POST /``: create (``idle``), validated against the patient: every exercise
   against the patient's range of motion and predicted torque, the controller name
   and its gain overrides.
+- ``POST /{id}/assistance {"level": 0..1}``: an assistive session's assistance level,
+  changed live (audited; an ``assistance`` event of its timeline): :func:`set_assistance`.
 - ``POST /{id}/start|pause|resume|stop|estop|rearm``: drive the state machine
   ``idle → armed → running ⇄ paused → completed | stopped | faulted | aborted``. An
   action not allowed in the current state answers 409 saying why. ``estop`` is
@@ -159,6 +161,7 @@ class SessionPublic(BaseModel):
     repetitions_done: int = 0
     repetitions_planned: int = 0
     end_reason: str | None = None  # why it ended short of the plan, in words
+    assistance: float | None = None  # assistive: the level in force (0..1), live changes too
     loop_health: dict[str, Any] | None
     created_at: datetime
     started_at: datetime | None
@@ -203,6 +206,9 @@ def _public(row: TherapySession, rt: RuntimeManager | None) -> SessionPublic:
     out = SessionPublic.model_validate(row)
     out.repetitions_planned = sum(int(x.get("repetitions", 1)) for x in row.exercises)
     out.end_reason = (row.metrics or {}).get("end_reason")
+    if row.mode == "assistive":
+        level = (row.loop_health or {}).get("assistance")
+        out.assistance = float(level) if isinstance(level, int | float) else None
     out.latched = bool((row.loop_health or {}).get("latched", False))  # the last one known
     out.last_fault = row.fault
     if row.state not in ("faulted", "aborted") and not out.latched:
@@ -231,6 +237,8 @@ def _public(row: TherapySession, rt: RuntimeManager | None) -> SessionPublic:
         out.repetition = int(st.get("repetition", out.repetition))
         out.repetitions_done = int(st.get("repetitions_done", out.repetitions_done))
         out.end_reason = st.get("end_reason", out.end_reason)
+        if isinstance(st.get("assistance"), dict):
+            out.assistance = float(st["assistance"]["level"])
         if st.get("loop") is not None:
             out.loop_health = loop_health(out.loop_health, st)
     return out
@@ -499,6 +507,73 @@ def _launch_spec(
     known = rt.get(row.id)
     q = (known.status.get("q") if known is not None else None) or (row.loop_health or {}).get("q")
     return _spec(row, db, user, rt, q, resolver)
+
+
+class AssistanceChange(StrictBody):
+    level: FiniteFloat = Field(
+        ge=0.0,
+        le=1.0,
+        description="0: the patient's effort alone moves the exercise on; 1: the robot "
+        "keeps the nominal pace whatever the effort (control.modes.AssistiveMode)",
+    )
+
+
+@router.post(
+    "/{session_id}/assistance",
+    response_model=SessionPublic,
+    responses={
+        403: {"description": "not the session's therapist"},
+        409: {"description": "not an assistive session, or not live (armed, running, paused)"},
+    },
+)
+def set_assistance(
+    body: AssistanceChange, row: OwnedSession, user: CurrentUser, db: SessionDep, rt: RuntimeDep
+) -> SessionPublic:
+    """Change an assistive session's assistance level while it is live: the control
+    process uses it from its next period. Only the session's own therapist may; every
+    change is audited (``session.assistance``, from and to) and is an ``assistance``
+    event of the session's timeline (who, when, "50 % → 70 %"), marked on its plots."""
+    if row.therapist_id != user.id:
+        raise HTTPException(403, "only the session's own therapist changes its assistance")
+    if row.mode != "assistive":
+        raise HTTPException(
+            409,
+            f"session {row.id} is {row.mode}: only an assistive session has an assistance level",
+        )
+    proc = rt.live(row.id)
+    if proc is None or proc.state not in ("armed", "running", "paused"):
+        state = proc.state if proc is not None else row.state
+        raise HTTPException(
+            409, f"the assistance changes while the session is live; session {row.id} is {state}"
+        )
+    sid, who, uid = row.id, user.username, user.id
+    try:
+        got = rt.assistance(sid, body.level, who=who, user_id=uid)
+    except SessionEnded:
+        raise HTTPException(
+            409, f"session {sid} has ended: its assistance no longer changes"
+        ) from None
+    except IllegalTransition as exc:
+        raise HTTPException(409, str(exc)) from None
+    except RuntimeUnavailable as exc:
+        raise HTTPException(
+            503, f"the control runtime could not change the assistance: {exc}"
+        ) from None
+    fresh = db.get(TherapySession, sid)
+    if fresh is None:
+        raise HTTPException(404, f"session {sid} not found")
+    fresh.loop_health = {**(fresh.loop_health or {}), "assistance": got["level"]}
+    audit.record(
+        db,
+        user,
+        "session.assistance",
+        f"session:{sid}",
+        {"from": got.get("from"), "to": got["level"]},
+    )
+    db.commit()
+    out = _public(fresh, rt)
+    out.assistance = float(got["level"])  # confirmed by the control process (its status
+    return out  # reaches this side a moment later)
 
 
 @router.post(

@@ -19,6 +19,7 @@ import {
 import { noteSession, noteState, setLatched, watchFrame } from "../estop.js";
 import { bandOptions, linesOptions, makePlot, Ring } from "../plots.js";
 import { liveTimeline } from "../timeline.js";
+import { therapyPanel } from "../therapy.js";
 import { mount3d } from "../view3d.js";
 import { controllerDetail, controllerWords, details, jointTitle, modeWords, planItem, WORDS } from "../words.js";
 
@@ -108,6 +109,12 @@ export async function render(main, params) {
     ),
   );
 
+  // ---------------------------------------------------------------- therapy (§3)
+  // How the patient takes part: the assistance level of an assistive session (changed
+  // live, audited, marked on the plots), the patient's effort and participation, and
+  // the rest between repetitions (therapy.js).
+  const therapy = therapyPanel(session, { onChange: () => timeline.refresh() });
+
   const errorBoxes = JOINTS.map((name, j) =>
     h("div", { class: "plot-box plot-err", "data-joint": String(j + 1), title: name }),
   );
@@ -177,6 +184,7 @@ export async function render(main, params) {
         ),
         el.done,
         el.actionError,
+        therapy.box,
       ),
       h(
         "section",
@@ -314,6 +322,7 @@ export async function render(main, params) {
     progress: session.progress,
     exerciseIndex: session.exercise_index,
     repetition: session.repetition,
+    repetitionsDone: session.repetitions_done,
     loop: session.loop_health,
   };
 
@@ -325,6 +334,8 @@ export async function render(main, params) {
     if (typeof s.progress === "number") view.progress = s.progress;
     if (typeof s.exercise_index === "number") view.exerciseIndex = s.exercise_index;
     if (typeof s.repetition === "number") view.repetition = s.repetition;
+    if (typeof s.repetitions_done === "number") view.repetitionsDone = s.repetitions_done;
+    therapy.apply(s);
     const loop = s.loop || s.loop_health;
     if (loop && typeof loop.cycles === "number") view.loop = loop;
     if (!LIVE.has(view.state) && view.state !== "stopped" && view.state !== "faulted") view.latched = false;
@@ -358,11 +369,13 @@ export async function render(main, params) {
     const item = session.exercises[Math.min(view.exerciseIndex || 0, session.exercises.length - 1)];
     const itemName = item ? names.get(item.exercise_id) || item.exercise_id : "";
     setText(el.percent, `${(frac * 100).toFixed(0)} %`);
+    // counted from what the measured arm did (the runtime's turning points), never the clock
     setText(el.progressText, `Exercise ${
       (view.exerciseIndex || 0) + 1
-    } of ${session.exercises.length} (${itemName}), repetition ${(view.repetition || 0) + 1} of ${
+    } of ${session.exercises.length} (${itemName}): ${view.repetition || 0} of ${
       item ? item.repetitions : 1
-    }`);
+    } repetitions done`);
+    therapy.show(st);
     showHealth();
     // on its own line under the actions; while Re-arm is offered the session has not
     // ended (it may run again), so the note does not say so

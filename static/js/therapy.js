@@ -1,0 +1,106 @@
+// The live view's therapy panel (issue 13, §3): how the patient takes part.
+//
+// - Assistance (assistive sessions): the level in force, in words ("Assistance 50 %"),
+//   and a bounded slider with − and + buttons (steps of 5 %). Each change is sent to
+//   POST /sessions/{id}/assistance: the control process uses it from its next period,
+//   the server audits it and it becomes an "assistance" event of the timeline (marked
+//   on the plots). Changes only while the session is live (armed, running, paused).
+
+import { post } from "./api.js";
+import { h } from "./dom.js";
+
+const LIVE = new Set(["armed", "running", "paused"]);
+const STEP = 5; // [%] one press of − or +
+
+export function therapyPanel(session, { onChange = null } = {}) {
+  const box = h("section", { class: "therapy", "aria-label": "Therapy" });
+  const parts = [];
+  if (session.mode === "assistive") parts.push(assistanceControl(session, onChange));
+  for (const p of parts) box.append(p.el);
+  return {
+    box,
+    apply: (s) => parts.forEach((p) => p.apply(s)),
+    show: (state) => parts.forEach((p) => p.show(state)),
+  };
+}
+
+function percent(level) {
+  return Math.round(Math.min(1, Math.max(0, Number(level) || 0)) * 100);
+}
+
+function assistanceControl(session, onChange) {
+  let level = percent(session.assistance ?? 0.5);
+  let state = session.state;
+  let busy = false;
+  const value = h("output", { class: "assist-value num", id: "assist-value" }, `${level} %`);
+  const slider = h("input", {
+    type: "range",
+    min: "0",
+    max: "100",
+    step: String(STEP),
+    value: String(level),
+    id: "assist-slider",
+    "aria-label": "Assistance",
+    "aria-valuetext": `${level} %`,
+  });
+  const less = h("button", { type: "button", class: "secondary assist-less", "aria-label": "Less assistance" }, "−");
+  const more = h("button", { type: "button", class: "secondary assist-more", "aria-label": "More assistance" }, "+");
+  const error = h("p", { class: "alert assist-error", role: "alert", hidden: true });
+  const el = h(
+    "div",
+    { class: "assistance", role: "group", "aria-labelledby": "assist-h" },
+    h("div", { class: "assist-head" }, h("span", { class: "label", id: "assist-h" }, "Assistance"), value),
+    h("div", { class: "assist-row" }, less, slider, more),
+    h(
+      "p",
+      { class: "hint" },
+      "0 %: the patient's effort alone moves the exercise on. 100 %: the robot keeps the pace whatever the effort.",
+    ),
+    error,
+  );
+
+  function render() {
+    value.textContent = `${level} %`;
+    if (document.activeElement !== slider) slider.value = String(level);
+    slider.setAttribute("aria-valuetext", `${level} %`);
+    const off = busy || !LIVE.has(state);
+    for (const c of [slider, less, more]) c.disabled = off;
+    less.disabled = off || level <= 0;
+    more.disabled = off || level >= 100;
+  }
+
+  async function send(target) {
+    const want = Math.min(100, Math.max(0, Math.round(target / STEP) * STEP));
+    if (want === level) return render();
+    busy = true;
+    error.hidden = true;
+    render();
+    try {
+      const s = await post(`/sessions/${session.id}/assistance`, { level: want / 100 });
+      if (typeof s.assistance === "number") level = percent(s.assistance);
+      if (onChange) onChange();
+    } catch (e) {
+      error.textContent = `Could not change the assistance: ${e.message}`;
+      error.hidden = false;
+    } finally {
+      busy = false;
+      render();
+    }
+  }
+
+  slider.addEventListener("change", () => send(Number(slider.value)));
+  slider.addEventListener("input", () => (value.textContent = `${slider.value} %`));
+  less.addEventListener("click", () => send(level - STEP));
+  more.addEventListener("click", () => send(level + STEP));
+  render();
+  return {
+    el,
+    apply(s) {
+      if (!busy && typeof s.assistance === "number") level = percent(s.assistance);
+    },
+    show(st) {
+      state = st;
+      render();
+    },
+  };
+}
