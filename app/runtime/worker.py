@@ -40,6 +40,11 @@ never says "completed, 100 %" for a movement that did not happen. On the simulat
 plant, ``plant.patient_capability`` (0..1) makes the simulated patient try to follow
 the plan (``plant.human.ExerciseFollowing``); without it the patient stays passive.
 
+**Participation** (``control.participation``): each running period the patient's and
+the robot's power into the arm are added up (positive work only); ``participation`` is
+the patient's share, ``effort_n`` the handle force they push with, in the status and
+the metrics.
+
 ``assistance`` (an assistive session, any state) sets the assistance level ``a`` of
 the progress law (``control.modes.AssistiveMode``) from the next period, and for a later
 start; the status's ``assistance`` says the level in force and echoes the request's
@@ -78,6 +83,7 @@ from control.controllers import make_controller, pretrained_rbf, uses_rbf
 from control.gains import FtsmcGains, default_gains, with_overrides
 from control.metrics import MetricsAccumulator
 from control.modes import ActiveMode, AssistiveMode, PassiveMode
+from control.participation import ParticipationAccumulator, powers
 from control.performance import Envelope
 from control.progress import ItemPath, RepetitionCounter
 from control.references import Limits, approach
@@ -376,6 +382,8 @@ class Worker:
         self.fault: str | None = None
         self.latched = False
         self.metrics = MetricsAccumulator(robot.n)
+        # who did the movement's work, and the patient's effort (control.participation)
+        self.participation = ParticipationAccumulator()
         self.q_min = np.full(robot.n, np.inf)
         self.q_max = np.full(robot.n, -np.inf)
         self._hold_until: float | None = None
@@ -420,6 +428,7 @@ class Worker:
         elif cmd == "start" and self.state == "armed":
             self.safety.reset()
             self.metrics.reset()
+            self.participation.reset()
             self.loop = ControlLoop(
                 self.plant,
                 self.controller,
@@ -520,6 +529,12 @@ class Worker:
                     self.metrics.add(t, s.q - ref.q, self.loop.last_tau, phi)
                     np.minimum(self.q_min, s.q, out=self.q_min)
                     np.maximum(self.q_max, s.q, out=self.q_max)
+                    if st == "running" and self.spec.mode != "assessment":
+                        p_patient, p_robot = powers(
+                            self.robot, s.q, s.qd, self.loop.last_tau, s.handle_force
+                        )
+                        force = float(np.linalg.norm(s.handle_force))
+                        self.participation.add(self.dt, p_patient, p_robot, force)
             if not self.safety.ok and self.safety.fault is not None and not self.latched:
                 if self.safety.torque_off:
                     self.fault = self.safety.fault.message
@@ -609,11 +624,13 @@ class Worker:
             m["assessment"] = assessment  # kept with the session's metrics when it ends
         reps = self.ref.repetitions()
         end_reason = self.ref.end_reason() if self.state == "completed" else None
-        if m is not None and self.spec.mode != "assessment":
+        work = self.participation.as_dict() if self.spec.mode != "assessment" else None
+        if m is not None and work is not None:
             # fresh at every status: the record is the live view's last word
             m["repetitions"] = reps
             m["progress"] = round(frac, 4)
             m["end_reason"] = end_reason
+            m.update(work)  # participation, work_patient_j, work_robot_j, effort_n
         return {
             "type": "status",
             "state": self.state,
@@ -625,6 +642,8 @@ class Worker:
             "repetitions_done": reps["total"],
             "repetitions": reps,
             "end_reason": end_reason,
+            "participation": None if work is None else work["participation"],
+            "effort_n": None if work is None else work["effort_n"],
             "assistance": None
             if self.spec.mode != "assistive"
             else {"level": round(self.ref.assistance, 4), "seq": self.assistance_seq},

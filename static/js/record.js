@@ -5,6 +5,7 @@
 import { get, request } from "./api.js";
 import { clear, DEG, failure, h, JOINT_COLOURS, JOINT_SHORT, num, pageTitle } from "./dom.js";
 import { bandOptions, linesOptions, makePlot } from "./plots.js";
+import { participationWords } from "./therapy.js";
 import { eventMarks, loadEvents, safetySummary } from "./timeline.js";
 import { controllerDetail, controllerWords, details, jointTitle, JOINT_WORDS, METRICS, modeWords, planItem, WORDS } from "./words.js";
 
@@ -137,7 +138,10 @@ export function summary(record) {
     ["Clock", session.clock],
     ["Plant", session.plant.kind === "hardware" ? `robot ${session.plant.host}:${session.plant.port}` : "simulated arm"],
     ["Duration", metrics && metrics.duration_s != null ? `${num(metrics.duration_s, 1)} s` : "—"],
-    ["Repetitions done", metrics ? String(metrics.repetitions_done) : "—"],
+    // counted from the measured arm; the patient's share of the work (therapy.js)
+    ["Repetitions done", metrics ? `${metrics.repetitions_done} of ${metrics.repetitions_planned ?? "—"}` : "—"],
+    ["Participation", metrics ? participationWords(metrics.participation) : "—"],
+    ...(metrics && metrics.end_reason ? [["Ended", metrics.end_reason]] : []),
     // the latest fault of the whole session: a re-arm since does not erase it
     ["Last fault", session.last_fault || session.fault || "none"],
     ["Safety stops during the session", safetySummary(events)],

@@ -6,8 +6,12 @@
 //   the server audits it and it becomes an "assistance" event of the timeline (marked
 //   on the plots). Changes only while the session is live (armed, running, paused).
 
+// - Effort and participation (every therapy mode): the handle force the patient pushes
+//   with ("Patient's effort 12 N") and their share of the movement's positive work
+//   so far ("Participation 62 %"; control/participation.py defines it).
+
 import { post } from "./api.js";
-import { h } from "./dom.js";
+import { h, num } from "./dom.js";
 
 const LIVE = new Set(["armed", "running", "paused"]);
 const STEP = 5; // [%] one press of − or +
@@ -16,6 +20,7 @@ export function therapyPanel(session, { onChange = null } = {}) {
   const box = h("section", { class: "therapy", "aria-label": "Therapy" });
   const parts = [];
   if (session.mode === "assistive") parts.push(assistanceControl(session, onChange));
+  parts.push(takingPart(session));
   for (const p of parts) box.append(p.el);
   return {
     box,
@@ -102,5 +107,34 @@ function assistanceControl(session, onChange) {
       state = st;
       render();
     },
+  };
+}
+
+// "Participation 62 %": a share (0..1) in words; "—" before anything moved.
+export function participationWords(share) {
+  return typeof share === "number" ? `${Math.round(share * 100)} %` : "—";
+}
+
+function takingPart(session) {
+  const effort = h("span", { class: "num", id: "patient-effort" }, "—");
+  const share = h("span", { class: "num", id: "participation" }, participationWords(session.participation));
+  const el = h(
+    "dl",
+    { class: "taking-part" },
+    h("div", {}, h("dt", { class: "label" }, "Patient's effort"), h("dd", {}, effort)),
+    h(
+      "div",
+      { title: "the patient's share of the positive work that moved the arm" },
+      h("dt", { class: "label" }, "Participation"),
+      h("dd", {}, share),
+    ),
+  );
+  return {
+    el,
+    apply(s) {
+      if (typeof s.effort_n === "number") effort.textContent = `${num(s.effort_n, 0)} N`;
+      if ("participation" in s) share.textContent = participationWords(s.participation);
+    },
+    show() {},
   };
 }

@@ -84,6 +84,8 @@ def test_a_patient_who_moves_does_the_planned_repetitions(mode: str, assistance:
     assert s["repetitions"] == {"done": [2], "planned": [2], "total": 2, "planned_total": 2}
     assert s["repetitions_done"] == 2 and s["progress"] == 1.0
     assert s["end_reason"] is None
+    # the patient pushed the arm through the plan: most of its positive work is theirs
+    assert s["participation"] > 0.8 and s["metrics"]["participation"] == s["participation"]
 
 
 @pytest.mark.usefixtures("short_allowance")
@@ -98,3 +100,9 @@ def test_half_a_movement_is_counted_as_half_a_movement() -> None:
 def test_a_passive_session_counts_what_the_robot_did() -> None:
     s = run("passive", capability=None)
     assert s["repetitions_done"] == 2 and s["progress"] == 1.0 and s["end_reason"] is None
+    assert s["participation"] == 0.0 and s["metrics"]["work_robot_j"] > 1.0  # all the robot's
+
+
+def test_full_assistance_with_a_patient_who_does_not_move_is_the_robots_work() -> None:
+    s = run("assistive", capability=0.0, assistance=1.0)
+    assert s["repetitions_done"] == 2 and s["participation"] == 0.0 and s["effort_n"] == 0.0

@@ -79,6 +79,9 @@ def test_an_assistive_patient_who_moves_does_the_planned_repetitions(client, tea
     assert s["progress"] == 1.0 and s["end_reason"] is None
     assert m["repetitions_done"] == 2 and m["control"]["repetitions"]["done"] == [2]
     assert row.repetitions_done == 2 and row.progress == 1.0
+    # and it was the patient's work (control.participation): in the record and the API
+    assert s["participation"] > 0.8
+    assert m["participation"] == s["participation"] == row.metrics["participation"]
 
 
 def test_the_simulated_patients_capability_is_checked(client, team) -> None:

@@ -91,6 +91,13 @@ class PlanEntry(StrictBody):
     exercise_id: str = Field(min_length=1, max_length=64)
     repetitions: int = Field(1, ge=1, le=100)
     speed: float = Field(1.0, gt=0.0, le=4.0)
+    rest_s: float = Field(
+        0.0,
+        ge=0.0,
+        le=60.0,
+        description="seconds of rest between repetitions, the arm held still at the "
+        "exercise's start (neither movement nor tracking error)",
+    )
 
 
 class PlantSpec(StrictBody):
@@ -162,6 +169,10 @@ class SessionPublic(BaseModel):
     repetitions_planned: int = 0
     end_reason: str | None = None  # why it ended short of the plan, in words
     assistance: float | None = None  # assistive: the level in force (0..1), live changes too
+    # the patient's share of the movement's positive work (0..1; control.participation)
+    # and the handle force they push with [N], live or as recorded
+    participation: float | None = None
+    effort_n: float | None = None
     loop_health: dict[str, Any] | None
     created_at: datetime
     started_at: datetime | None
@@ -206,6 +217,7 @@ def _public(row: TherapySession, rt: RuntimeManager | None) -> SessionPublic:
     out = SessionPublic.model_validate(row)
     out.repetitions_planned = sum(int(x.get("repetitions", 1)) for x in row.exercises)
     out.end_reason = (row.metrics or {}).get("end_reason")
+    out.participation = (row.metrics or {}).get("participation")
     if row.mode == "assistive":
         level = (row.loop_health or {}).get("assistance")
         out.assistance = float(level) if isinstance(level, int | float) else None
@@ -237,6 +249,8 @@ def _public(row: TherapySession, rt: RuntimeManager | None) -> SessionPublic:
         out.repetition = int(st.get("repetition", out.repetition))
         out.repetitions_done = int(st.get("repetitions_done", out.repetitions_done))
         out.end_reason = st.get("end_reason", out.end_reason)
+        out.participation = st.get("participation", out.participation)
+        out.effort_n = st.get("effort_n")
         if isinstance(st.get("assistance"), dict):
             out.assistance = float(st["assistance"]["level"])
         if st.get("loop") is not None:
@@ -470,7 +484,11 @@ def _spec(
         definition = dict(entry.row.definition) if entry.row is not None else None
         plan.append(
             PlanItem(
-                item["exercise_id"], int(item["repetitions"]), float(item["speed"]), definition
+                item["exercise_id"],
+                int(item["repetitions"]),
+                float(item["speed"]),
+                definition,
+                rest_s=float(item.get("rest_s", 0.0)),
             )
         )
     return SessionSpec(
@@ -688,6 +706,8 @@ def session_metrics(row: OwnedSession, request: Request) -> dict[str, Any]:
         "repetitions_planned": sum(int(x.get("repetitions", 1)) for x in row.exercises),
         "progress": (m or {}).get("progress", row.progress),
         "end_reason": (m or {}).get("end_reason"),
+        # the patient's share of the movement's positive work, 0..1 (control.participation)
+        "participation": (m or {}).get("participation"),
         "exercise_index": row.exercise_index,
         "range_of_motion_deg": None
         if not m
