@@ -188,6 +188,9 @@ class ActiveMode(ReferenceGenerator):
     4. acceleration limit: the change ``Δq̇`` scaled so every ``|Δq̇_i| ≤ a_max,i dt``;
     5. ``q_d ← clip(q_d + dt q̇, wall_lower, wall_upper)``, ``q̈_d = Δq̇ / dt``.
 
+    While :attr:`hold_still` is set (a rest between repetitions) the handle force is
+    taken as none: the virtual velocity decays and the reference brakes to rest.
+
     If any of 1–5 changed the motion, ``v ← J_f q̇_f`` (anti-windup: the virtual mass
     keeps only the motion the reference actually made, so it does not push on into a
     bound). With no force the
@@ -255,6 +258,7 @@ class ActiveMode(ReferenceGenerator):
         self.qdd: Vec = np.zeros(self.n)  # reference acceleration [rad/s²]
         self.v: Vec = np.zeros(3)  # virtual handle velocity [m/s]
         self.force_used: Vec = np.zeros(3)  # [N] after dead band and saturation
+        self.hold_still = False  # a rest: the patient's push moves nothing
         self._w: Vec = np.zeros(self.n)  # scratch: the new joint velocity
         self._w0: Vec = np.zeros(self.n)  # scratch: the same before the limits
         self._stop: Vec = np.zeros(self.n)  # scratch: where the reference can stop [rad]
@@ -322,7 +326,11 @@ class ActiveMode(ReferenceGenerator):
         if not dt > 0.0:
             return RefSample(self.q.copy(), self.qd.copy(), self.qdd.copy())
         lim = self.limits
-        f = self._shape_force(_force(state))
+        if self.hold_still:
+            self.force_used[:] = 0.0
+            f = self.force_used
+        else:
+            f = self._shape_force(_force(state))
         # virtual mass-damper, semi-implicit Euler
         self.v += (dt / self.mass) * f
         self.v /= 1.0 + dt * self.damping / self.mass
@@ -406,8 +414,9 @@ class AssistiveMode(ReferenceGenerator):
     3-axis force sensor sees no effort there and only the assistance advances it.
 
     ``clocked``: intervals ``[a, b)`` of trajectory time [s] played at the nominal pace
-    whatever the effort (``r = min(1, r_max)``): the approach to an exercise's start
-    and the rests between repetitions, which the robot does as in passive mode (an
+    whatever the effort (``ṡ = min(1, r_max)`` at once: the reference is at rest at such
+    an interval's start, so no step): the approach to an exercise's start and the rests
+    between repetitions, which the robot does as in passive mode (an
     approach driven by effort would stall where it turns into the exercise: its chord
     points back while the patient pushes on). Sorted, not overlapping; O(1) per update
     (progress never goes back, so one pointer walks them).
@@ -498,7 +507,9 @@ class AssistiveMode(ReferenceGenerator):
         r_p = min(max((self.effort - self.deadband) / self.nominal_force, 0.0), self.max_rate)
         rate = min(r_p + self._a * (1.0 - r_p), self.max_rate)
         if self._is_clocked(self.s):
-            rate = min(1.0, self.max_rate)
+            # on the clock at once: the reference is at rest where a clocked interval
+            # begins (a hold, or the rest-to-rest approach), so θ̇d = θd' ṡ steps nowhere
+            self.sd = rate = min(1.0, self.max_rate)
         if self.s >= T:
             rate = 0.0
         sdd = (rate - self.sd) / self.tau_s

@@ -17,6 +17,8 @@ import numpy.typing as npt
 
 from control.trajectories import (
     CubicSpline,
+    Hold,
+    Piecewise,
     Repeated,
     TimeScaled,
     Trajectory,
@@ -30,6 +32,7 @@ from .spec import PlanItem
 __all__ = [
     "REFERENCE_SPEED_FRACTION",
     "item_cycle",
+    "item_rests",
     "item_trajectory",
     "reference_speed_limit",
     "repeat_and_scale",
@@ -95,5 +98,28 @@ def item_cycle(item: PlanItem, robot: Robot) -> Trajectory:
 
 
 def item_trajectory(item: PlanItem, robot: Robot) -> Trajectory:
-    """One plan item's whole reference, for ``robot`` (the device fitted to the patient)."""
-    return repeat_and_scale(item_cycle(item, robot), item.speed, item.repetitions)
+    """One plan item's whole reference, for ``robot`` (the device fitted to the patient):
+    its repetitions at its speed, with ``rest_s`` of holding still at the cycle's start
+    between them (:func:`item_rests` says when)."""
+    cycle = item_cycle(item, robot)
+    if item.rest_s <= 0.0 or item.repetitions == 1:
+        return repeat_and_scale(cycle, item.speed, item.repetitions)
+    one = repeat_and_scale(cycle, item.speed, 1)
+    if not one.is_closed(1e-6, 1e-3):
+        raise TrajectoryError("only a closed cycle can be repeated: use repetitions=1")
+    parts: list[Trajectory] = [one]
+    for _ in range(item.repetitions - 1):
+        parts += [Hold(one.end, item.rest_s), one]
+    return Piecewise(parts, join_tol=1e-6)
+
+
+def item_rests(item: PlanItem, robot: Robot) -> list[tuple[float, float]]:
+    """The rests of :func:`item_trajectory`, ``[(start, end)]`` [s] from the item's own
+    start (none without ``rest_s`` or with one repetition)."""
+    if item.rest_s <= 0.0 or item.repetitions == 1:
+        return []
+    period = item_cycle(item, robot).duration / item.speed
+    return [
+        (k * period + (k - 1) * item.rest_s, k * (period + item.rest_s))
+        for k in range(1, item.repetitions)
+    ]

@@ -14,6 +14,7 @@ class PlanItem:
     repetitions: int = 1
     speed: float = 1.0
     definition: dict[str, Any] | None = None  # a custom exercise's stored definition
+    rest_s: float = 0.0  # [s] rest between repetitions, holding still at the start pose
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,13 @@ never says "completed, 100 %" for a movement that did not happen. On the simulat
 plant, ``plant.patient_capability`` (0..1) makes the simulated patient try to follow
 the plan (``plant.human.ExerciseFollowing``); without it the patient stays passive.
 
+**Rest between repetitions** (``rest_s`` per plan item): the arm holds still at the
+exercise's start pose — passive and assistive, a hold in the plan's reference (played on
+the clock in assistive mode); active, after each counted repetition the admittance
+ignores the patient's push (``ActiveMode.hold_still``). A rest counts neither as
+movement (repetitions, progress, participation) nor as tracking error (the metrics);
+the status says ``resting`` and the seconds left.
+
 **Participation** (``control.participation``): each running period the patient's and
 the robot's power into the arm are added up (positive work only); ``participation`` is
 the patient's share, ``effort_n`` the handle force they push with, in the status and
@@ -103,7 +110,7 @@ from plant import (
 from ..runner import ControlLoop, FastClock, RealtimeClock
 from ..safety import FaultCode, Safety, SafetyConfig
 from .cpu import pin
-from .plan import item_cycle, item_trajectory
+from .plan import item_cycle, item_rests, item_trajectory
 from .spec import SessionSpec
 from .telemetry import FrameRing
 from .watch import Watchdog
@@ -133,6 +140,13 @@ class SessionReference:
         self.paths = [ItemPath.of(item_cycle(it, robot), it.repetitions) for it in spec.plan]
         self.counter = RepetitionCounter(self.paths) if self.paths else None
         self.allowance = math.inf  # [s] of moving time, for the patient-led modes
+        # rests between repetitions: windows of the plan's time [s] (passive: the clock;
+        # assistive: the progress s); active: after each counted repetition
+        self.rests: list[tuple[float, float]] = []
+        self._rest_k = 0  # the first rest window not yet over (time only goes on)
+        self._rest_until: float | None = None  # active: the rest under way ends [s]
+        self._reps_seen = 0
+        self.resting = False
         self.mode: Any = None
         self.segments: list[tuple[float, float, int, float]] = []  # start, end, item, cycle
         self.duration = 0.0
@@ -170,6 +184,8 @@ class SessionReference:
         t = 0.0
         self.segments = []
         clocked: list[tuple[float, float]] = []  # the robot's own moves (approaches)
+        self.rests, self._rest_k, self._rest_until, self._reps_seen = [], 0, None, 0
+        self.resting = False
         for i, traj in enumerate(self.items):
             move = approach(traj, q).move
             parts.append(move)
@@ -178,6 +194,9 @@ class SessionReference:
             cycle = traj.duration / max(1, self.spec.plan[i].repetitions)
             self.segments.append((t, t + traj.duration, i, cycle))
             parts.append(traj)
+            rests = [(t + a, t + b) for a, b in item_rests(self.spec.plan[i], self.robot)]
+            self.rests += rests
+            clocked += rests  # assistive: the rest runs on the clock, effort or not
             t += traj.duration
             q = traj.end
         whole = Piecewise(parts)
@@ -211,9 +230,39 @@ class SessionReference:
         self._t0 = float(state.t)
         self._hold, self._paused_at, self._shift, self._tau = None, None, 0.0, 0.0
 
+    def _rest_now(self) -> bool:
+        """Whether the plan is in a rest between repetitions (O(1) amortised)."""
+        if self.spec.mode == "active":
+            c = self.counter
+            if c is not None and c.total > self._reps_seen:  # a repetition just counted
+                self._reps_seen = c.total
+                item = self.spec.plan[min(c.item, len(c.items) - 1)]
+                if not c.finished and c.point == 0 and c.done[c.item] > 0 and item.rest_s > 0:
+                    self._rest_until = self._tau + item.rest_s
+            if self._rest_until is not None and self._tau >= self._rest_until:
+                self._rest_until = None
+            self.mode.hold_still = self._rest_until is not None
+            return self._rest_until is not None
+        x = self.mode.s if self.spec.mode == "assistive" else self._tau
+        rests = self.rests
+        while self._rest_k < len(rests) and rests[self._rest_k][1] <= x:
+            self._rest_k += 1
+        return self._rest_k < len(rests) and rests[self._rest_k][0] <= x
+
+    def rest_left(self) -> float | None:
+        """Seconds of the rest under way still to go (None when not resting)."""
+        if not self.resting:
+            return None
+        if self._rest_until is not None:
+            return max(0.0, self._rest_until - self._tau)
+        x = self.mode.s if self.spec.mode == "assistive" else self._tau
+        return max(0.0, self.rests[self._rest_k][1] - x)
+
     def update(self, t: float, dt: float, state: JointState) -> RefSample:
-        if self.counter is not None:
-            self.counter.update(state.q)  # O(n): what the measured arm reached
+        if self.counter is not None and self.mode is not None:
+            self.resting = self._rest_now()
+            if not self.resting:  # a rest is no movement: nothing to count
+                self.counter.update(state.q)  # O(n): what the measured arm reached
         if self._hold is not None:
             return self._hold
         self._tau = t - self._shift
@@ -384,6 +433,7 @@ class Worker:
         self.metrics = MetricsAccumulator(robot.n)
         # who did the movement's work, and the patient's effort (control.participation)
         self.participation = ParticipationAccumulator()
+        self._rested = 0.0
         self.q_min = np.full(robot.n, np.inf)
         self.q_max = np.full(robot.n, -np.inf)
         self._hold_until: float | None = None
@@ -429,6 +479,7 @@ class Worker:
             self.safety.reset()
             self.metrics.reset()
             self.participation.reset()
+            self._rested = 0.0  # [s] of rest so far (the metrics' clock leaves it out)
             self.loop = ControlLoop(
                 self.plant,
                 self.controller,
@@ -525,8 +576,15 @@ class Worker:
                     self.loop.last_tau,
                     self.controller.diag.s,
                 )
-                if np.isfinite(s.q).all():
-                    self.metrics.add(t, s.q - ref.q, self.loop.last_tau, phi)
+                resting = self.ref.resting  # neither movement nor tracking error
+                follow = getattr(getattr(self.plant, "human", None), "follow", None)
+                if follow is not None:
+                    follow.resting = resting  # the simulated patient rests too
+                if resting:
+                    self._rested += self.dt
+                elif np.isfinite(s.q).all():
+                    # on the moving clock (rests taken out): no integral across a rest
+                    self.metrics.add(t - self._rested, s.q - ref.q, self.loop.last_tau, phi)
                     np.minimum(self.q_min, s.q, out=self.q_min)
                     np.maximum(self.q_max, s.q, out=self.q_max)
                     if st == "running" and self.spec.mode != "assessment":
@@ -642,6 +700,8 @@ class Worker:
             "repetitions_done": reps["total"],
             "repetitions": reps,
             "end_reason": end_reason,
+            "resting": self.ref.resting and self.state in ("running", "paused"),
+            "rest_left_s": None if (r := self.ref.rest_left()) is None else round(r, 1),
             "participation": None if work is None else work["participation"],
             "effort_n": None if work is None else work["effort_n"],
             "assistance": None

@@ -84,7 +84,7 @@ function columnName(raw) {
 
 export function describePlan(session, names) {
   return session.exercises
-    .map((x) => planItem(names.get(x.exercise_id) || x.exercise_id, x.repetitions, x.speed))
+    .map((x) => planItem(names.get(x.exercise_id) || x.exercise_id, x.repetitions, x.speed, x.rest_s))
     .join(", then ");
 }
 

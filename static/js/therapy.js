@@ -6,6 +6,8 @@
 //   the server audits it and it becomes an "assistance" event of the timeline (marked
 //   on the plots). Changes only while the session is live (armed, running, paused).
 
+// - Rest: between repetitions (a plan item's rest_s) the arm holds still at the
+//   exercise's start; the panel says "Rest — 4 s left" (body data-resting for styles).
 // - Effort and participation (every therapy mode): the handle force the patient pushes
 //   with ("Patient's effort 12 N") and their share of the movement's positive work
 //   so far ("Participation 62 %"; control/participation.py defines it).
@@ -21,6 +23,7 @@ export function therapyPanel(session, { onChange = null } = {}) {
   const parts = [];
   if (session.mode === "assistive") parts.push(assistanceControl(session, onChange));
   parts.push(takingPart(session));
+  if (session.exercises.some((x) => Number(x.rest_s) > 0)) parts.push(restNote());
   for (const p of parts) box.append(p.el);
   return {
     box,
@@ -134,6 +137,21 @@ function takingPart(session) {
     apply(s) {
       if (typeof s.effort_n === "number") effort.textContent = `${num(s.effort_n, 0)} N`;
       if ("participation" in s) share.textContent = participationWords(s.participation);
+    },
+    show() {},
+  };
+}
+
+function restNote() {
+  const el = h("p", { class: "rest-note", id: "rest-note", role: "status", hidden: true });
+  return {
+    el,
+    apply(s) {
+      if (!("resting" in s)) return;
+      el.hidden = !s.resting;
+      const left = typeof s.rest_left_s === "number" ? ` — ${Math.ceil(s.rest_left_s)} s left` : "";
+      el.textContent = s.resting ? `Rest${left}: the arm holds still at the start` : "";
+      document.body.dataset.resting = s.resting ? "true" : "false";
     },
     show() {},
   };

@@ -91,8 +91,9 @@ export function details(...children) {
 }
 
 // "Elbow flexion × 3 at speed 1 (as designed)": one plan item in words.
-export function planItem(name, repetitions, speed) {
+export function planItem(name, repetitions, speed, restS = 0) {
   const s = Number(speed);
   const pace = s === 1 ? "speed 1 (as designed)" : s < 1 ? `speed ${s} (slower)` : `speed ${s} (faster)`;
-  return `${name} × ${repetitions} at ${pace}`;
+  const rest = Number(restS) > 0 && repetitions > 1 ? `, ${Number(restS)} s rest between` : "";
+  return `${name} × ${repetitions} at ${pace}${rest}`;
 }

@@ -101,3 +101,19 @@ def test_the_simulated_patients_capability_is_checked(client, team) -> None:
         headers=alice.headers,
     )
     assert r.status_code == 422 and "simulated patient" in r.json()["detail"], r.text
+
+
+def test_a_rest_between_repetitions_is_bounded_and_kept(client, team) -> None:
+    alice = team.alice
+    pid = _patient(client, alice)
+    ex = {"exercise_id": "elbow-flexion", "repetitions": 2}
+    for bad in (60.5, -1.0, "5"):
+        body = {"patient_id": pid, "exercises": [{**ex, "rest_s": bad}], "clock": "fast"}
+        r = client.post("/api/v1/sessions", json=body, headers=alice.headers)
+        assert r.status_code == 422 and "rest_s" in r.text, (bad, r.text)
+    sid = _session(client, alice, pid, exercises=[{**ex, "rest_s": 60}])
+    s = client.get(f"/api/v1/sessions/{sid}", headers=alice.headers).json()
+    assert s["exercises"][0]["rest_s"] == 60.0
+    plain = _session(client, alice, pid, exercises=[ex])  # no rest by default
+    s = client.get(f"/api/v1/sessions/{plain}", headers=alice.headers).json()
+    assert s["exercises"][0]["rest_s"] == 0.0

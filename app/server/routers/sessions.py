@@ -173,6 +173,8 @@ class SessionPublic(BaseModel):
     # and the handle force they push with [N], live or as recorded
     participation: float | None = None
     effort_n: float | None = None
+    resting: bool = False  # live: a rest between repetitions, the arm held at the start
+    rest_left_s: float | None = None
     loop_health: dict[str, Any] | None
     created_at: datetime
     started_at: datetime | None
@@ -251,6 +253,8 @@ def _public(row: TherapySession, rt: RuntimeManager | None) -> SessionPublic:
         out.end_reason = st.get("end_reason", out.end_reason)
         out.participation = st.get("participation", out.participation)
         out.effort_n = st.get("effort_n")
+        out.resting = bool(st.get("resting", False))
+        out.rest_left_s = st.get("rest_left_s")
         if isinstance(st.get("assistance"), dict):
             out.assistance = float(st["assistance"]["level"])
         if st.get("loop") is not None:

@@ -127,7 +127,7 @@ export async function render(main, params) {
   const viewerBox = h("div", { id: "viewer-box", class: "viewer-box" });
   const eventList = h("ol", { id: "session-events", class: "timeline", "aria-label": "Session events" });
   const plan = session.exercises
-    .map((x) => planItem(names.get(x.exercise_id) || x.exercise_id, x.repetitions, x.speed))
+    .map((x) => planItem(names.get(x.exercise_id) || x.exercise_id, x.repetitions, x.speed, x.rest_s))
     .join(", then ");
 
   clear(

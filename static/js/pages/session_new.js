@@ -84,13 +84,23 @@ export async function render(main, _params, query) {
     );
     const reps = h("input", { type: "number", min: "1", max: "100", step: "1", value: "1" });
     const speed = h("input", { type: "text", inputmode: "decimal", value: "1" });
+    const rest = h("input", { type: "text", inputmode: "decimal", value: "0", class: "rest-s" });
     const remove = h("button", { type: "button", class: "secondary small" }, "Remove");
     const parts = {
       select: field("Exercise", select),
       reps: field("Repetitions", reps),
       speed: field("Speed", speed, { hint: "1 = as designed, 2 = twice as fast (max 4)" }),
+      rest: field("Rest between repetitions (s)", rest, { hint: "0 to 60 s, the arm held still at the start" }),
     };
-    const li = h("li", { class: "plan-row" }, parts.select.wrap, parts.reps.wrap, parts.speed.wrap, remove);
+    const li = h(
+      "li",
+      { class: "plan-row" },
+      parts.select.wrap,
+      parts.reps.wrap,
+      parts.speed.wrap,
+      parts.rest.wrap,
+      remove,
+    );
     li.parts = parts;
     remove.addEventListener("click", () => {
       li.remove();
@@ -103,7 +113,7 @@ export async function render(main, _params, query) {
       if (reps.disabled) reps.value = "1";
       renumber();
     });
-    for (const el of [reps, speed]) el.addEventListener("input", renumber);
+    for (const el of [reps, speed, rest]) el.addEventListener("input", renumber);
     const x = byId.get(select.value);
     reps.disabled = Boolean(x && !x.repeatable);
     rows.append(li);
@@ -121,6 +131,7 @@ export async function render(main, _params, query) {
         ["select", "Exercise", "exercise_id"],
         ["reps", "Repetitions", "repetitions"],
         ["speed", "Speed", "speed"],
+        ["rest", "Rest between repetitions (s)", "rest_s"],
       ];
       for (const [key, label, name] of names) {
         const part = li.parts[key];
@@ -133,7 +144,8 @@ export async function render(main, _params, query) {
       const x = byId.get(li.parts.select.input.value);
       const r = Number(li.parts.reps.input.value) || 1;
       const s = Number(String(li.parts.speed.input.value).replace(",", ".")) || 1;
-      if (x) seconds += (x.duration_s * r) / s;
+      const pause = Number(String(li.parts.rest.input.value).replace(",", ".")) || 0;
+      if (x) seconds += (x.duration_s * r) / s + pause * (r - 1);
     });
     total.textContent = `About ${Math.round(seconds)} s of exercise in all (${items.length} item${
       items.length === 1 ? "" : "s"
@@ -215,7 +227,11 @@ export async function render(main, _params, query) {
         fields[`exercises.${i}.repetitions`] = ["enter a whole number from 1 to 100"];
       if (!s || !Number.isFinite(speed) || speed <= 0 || speed > 4)
         fields[`exercises.${i}.speed`] = ["enter a speed above 0 and at most 4"];
-      return { exercise_id: li.parts.select.input.value, repetitions: reps, speed };
+      const p = li.parts.rest.input.value.trim().replace(",", ".") || "0";
+      const rest_s = Number(p);
+      if (!Number.isFinite(rest_s) || rest_s < 0 || rest_s > 60)
+        fields[`exercises.${i}.rest_s`] = ["enter a rest from 0 to 60 seconds"];
+      return { exercise_id: li.parts.select.input.value, repetitions: reps, speed, rest_s };
     });
     const body = {
       patient_id: Number(patient.value),

@@ -1,7 +1,12 @@
-"""An assistive session's assistance, changed live in the browser: the live view's
-"Assistance" control (− / slider / +) sends the change, the level in force is shown in
-words, the change is listed in the session's events with who made it, and the record's
-plots mark it (a dashed blue line, plots.js). ``fast`` clock; every wait is bounded."""
+"""The therapy panel of the live view (static/js/therapy.js) in a real browser.
+
+- An assistive session's assistance, changed live: the "Assistance" control (− / slider
+  / +) sends the change, the level in force is shown in words, the change is listed in
+  the session's events with who made it, and the record's plots mark it (a dashed blue
+  line, plots.js).
+- A rest between repetitions: the live view says "Rest" while the arm holds still.
+
+``fast`` clock; every wait is bounded."""
 
 from __future__ import annotations
 
@@ -53,3 +58,24 @@ def test_the_assistance_changes_live_and_is_marked(ui: Tab, api: Api) -> None:
         arg=PLOTS,
     )
     ui.screenshot("assistance-record")
+
+
+def test_the_live_view_says_rest_between_repetitions(ui: Tab, api: Api) -> None:
+    pid = api.patient()["id"]
+    body = {
+        "patient_id": pid,
+        "mode": "passive",
+        "exercises": [{"exercise_id": "elbow-flexion", "repetitions": 3, "rest_s": 60}],
+        "clock": "fast",
+    }
+    sid = int(api.ok("POST", "/sessions", json=body)["id"])
+    api.started.append(sid)
+    page = ui.page
+    login(ui)
+    open_live(ui, sid)
+    expect(page.locator(".plan-text")).to_contain_text("60 s rest between")
+    start(ui)
+    note = page.locator("#rest-note")
+    expect(note).to_contain_text("Rest")  # a minute of rest: some wall seconds, fast
+    expect(note).to_contain_text("the arm holds still at the start")
+    assert api.ok("GET", f"/sessions/{sid}")["repetitions_done"] >= 1  # one done before it
