@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import pytest
 
-from .conftest import REPETITIONS, USERNAME, Api, Tab, expect, login, open_live, start
+from .conftest import REPETITIONS, START_S, USERNAME, Api, Tab, expect, login, open_live, start
 
 pytestmark = pytest.mark.e2e
 
@@ -76,6 +76,9 @@ def test_the_live_view_says_rest_between_repetitions(ui: Tab, api: Api) -> None:
     expect(page.locator(".plan-text")).to_contain_text("60 s rest between")
     start(ui)
     note = page.locator("#rest-note")
-    expect(note).to_contain_text("Rest")  # a minute of rest: some wall seconds, fast
-    expect(note).to_contain_text("the arm holds still at the start")
+    # after the first repetition (≈ 15 s of session time); then a minute of rest
+    expect(note).to_contain_text("the arm holds still at the start", timeout=START_S * 1000)
+    expect(note).to_contain_text("Rest — ")
+    expect(note).to_be_visible()
+    ui.screenshot("live-rest")
     assert api.ok("GET", f"/sessions/{sid}")["repetitions_done"] >= 1  # one done before it
