@@ -127,6 +127,11 @@ ALLOWANCE_FACTOR = 2.0  # the time a patient-led session may take: twice the pla
 ALLOWANCE_EXTRA_S = 10.0  # … nominal time, and 10 s more [s]
 
 
+def plan_paths(spec: SessionSpec, robot: Any) -> list[ItemPath]:
+    """What the measured arm must do: each plan item's turning points (control.progress)."""
+    return [ItemPath.of(item_cycle(it, robot), it.repetitions) for it in spec.plan]
+
+
 class SessionReference:
     """The session's reference: approach + plan, played by the mode; pause and hold.
 
@@ -136,8 +141,7 @@ class SessionReference:
     def __init__(self, spec: SessionSpec, robot: Any, limits: Limits, dt: float) -> None:
         self.spec, self.robot, self.limits, self.dt = spec, robot, limits, dt
         self.items = [item_trajectory(it, robot) for it in spec.plan]
-        # what the measured arm must do: each item's turning points (control.progress)
-        self.paths = [ItemPath.of(item_cycle(it, robot), it.repetitions) for it in spec.plan]
+        self.paths = plan_paths(spec, robot)
         self.counter = RepetitionCounter(self.paths) if self.paths else None
         self.allowance = math.inf  # [s] of moving time, for the patient-led modes
         # rests between repetitions: windows of the plan's time [s] (passive: the clock;
@@ -316,7 +320,7 @@ class SessionReference:
         why = (
             f"the time for the plan ran out ({self.allowance:.0f} s)"
             if self.timed_out and self.spec.mode != "passive"
-            else "the plan's time was over"
+            else "the plan was played to its end"
         )
         return (
             f"{why}: {done} of {planned} repetitions done, {100 * c.progress:.0f} % of the movement"
@@ -460,7 +464,7 @@ class Worker:
     def _follower(self, capability: float) -> ExerciseFollowing:
         """The simulated patient trying to do the plan (``plant.human.ExerciseFollowing``):
         its start and turning points in order, each about its exercise's start pose."""
-        paths = SessionReference(self.spec, self.robot, self.limits, self.dt).paths
+        paths = plan_paths(self.spec, self.robot)
         poses = np.vstack([p.poses() for p in paths])
         bases = np.vstack([np.tile(p.start, (p.poses().shape[0], 1)) for p in paths])
         true = VoluntaryParams.default(self.robot.n)
