@@ -45,7 +45,8 @@ function symmetric(u, min, max) {
 // Vertical lines at a session's events (a uPlot plugin): `marks()` gives
 // [{t, safety}] (session time [s]; timeline.js eventMarks) and is read at every draw, so
 // a live list may change. Safety stops (fault, e-stop, abort) are solid red, assistance
-// changes dashed blue, the others dashed grey. The plot's root element tells how many are in view (data-markers).
+// changes dashed blue, the others dashed grey. The plot's root element tells how many
+// are in view (data-markers; assistance changes among them: data-assistance-markers).
 export const MARK_SAFETY = "#b91c1c";
 export const MARK_OTHER = "rgba(51,65,85,0.75)";
 export const MARK_ASSIST = "#1d4ed8"; // an assistance change: dashed blue
@@ -60,12 +61,14 @@ export function markerPlugin(marks) {
           const ctx = u.ctx;
           const px = window.devicePixelRatio || 1;
           let shown = 0;
+          let assists = 0;
           ctx.save();
           for (const m of list) {
             if (typeof m.t !== "number") continue;
             const x = Math.round(u.valToPos(m.t, "x", true));
             if (!Number.isFinite(x) || x < left || x > left + width) continue;
             shown += 1;
+            if (m.kind === "assistance") assists += 1;
             ctx.strokeStyle = m.safety ? MARK_SAFETY : m.kind === "assistance" ? MARK_ASSIST : MARK_OTHER;
             ctx.lineWidth = (m.safety ? 2 : 1) * px;
             ctx.setLineDash(m.safety ? [] : [3 * px, 3 * px]);
@@ -76,6 +79,7 @@ export function markerPlugin(marks) {
           }
           ctx.restore();
           u.root.dataset.markers = String(shown);
+          u.root.dataset.assistanceMarkers = String(assists);
         },
       ],
     },

@@ -43,6 +43,12 @@ def test_the_assistance_changes_live_and_is_marked(ui: Tab, api: Api) -> None:
     change = f"Assistance changed by {USERNAME}: 50 % → 55 %"
     events = page.locator("#session-events li")
     expect(events.filter(has_text=change)).to_have_count(1)
+    # and marked on the live plots while it is in their 10 s window (the timeline is
+    # fetched again as soon as the change is confirmed)
+    page.wait_for_function(
+        """() => [...document.querySelectorAll("#error-plots .uplot, #torque-plot .uplot")]
+            .some((u) => Number(u.dataset.assistanceMarkers || 0) >= 1)"""
+    )
     assert api.ok("GET", f"/sessions/{sid}")["assistance"] == 0.55  # the server's too
     page.get_by_role("button", name="Stop", exact=True).click()
     expect(page.locator("#session-state")).to_have_text("stopped")
@@ -52,7 +58,7 @@ def test_the_assistance_changes_live_and_is_marked(ui: Tab, api: Api) -> None:
         """(plots) => {
             const plotted = ".record-plots .uplot, .plot-torque .uplot";
             const shown = [...document.querySelectorAll(plotted)]
-                .map((u) => Number(u.dataset.markers || 0));
+                .map((u) => Number(u.dataset.assistanceMarkers || 0));
             return shown.length === plots && shown.every((k) => k >= 1);
         }""",
         arg=PLOTS,
