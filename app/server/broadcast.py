@@ -7,8 +7,8 @@ JSON 30 times a second: the web process's cost grew with the number of open stre
 (``period``, 1/30 s):
 
 1. reads the runtime once (``read(session_id, after)``, :data:`Read`): the session's
-   head ``{state, fault, progress, latched, loop}`` and its frames newer than the last
-   tick's;
+   head (``{state, fault, progress, latched, loop, exercise_index, repetition}``) and
+   its frames newer than the last tick's;
 2. encodes the message ``{**head, "frames": rows}`` once (``encode``, compact JSON);
 3. hands the same string to every subscriber's bounded queue (:class:`Subscriber`).
 

@@ -177,8 +177,9 @@ def create_access_token(
 
 VIEW_SCOPE = "view"
 """The ``scope`` claim of a viewing token: it opens one 3D view (its ``target``, e.g.
-``sessions/12``) and nothing else. viser's client shows its server URL in its panel and
-prints it to the console, so the URL must not carry the user's full bearer token."""
+``sessions/12``), a session's token that session's live stream too (the patient
+screen), and nothing else. viser's client shows its server URL in its panel and prints
+it to the console, so the URL must not carry the user's full bearer token."""
 
 
 def create_view_token(user: User, settings: Settings, target: str) -> str:

@@ -17,6 +17,8 @@ from app.server.broadcast import Broadcaster, Broadcasts, Subscriber, encode_jso
 from .test_limits import _session, _url
 
 HEAD_KEYS = ["state", "fault", "progress", "latched", "loop", "frames"]
+# the app's head (sessions._frame_reader) also says where the plan is
+APP_KEYS = [*HEAD_KEYS[:-1], "exercise_index", "repetition", "frames"]
 
 
 class Source:
@@ -218,7 +220,7 @@ def test_the_streams_of_a_session_share_one_broadcaster_in_the_app(client, team,
         for ws in sockets:
             assert "columns" in ws.receive_json()
             msg = ws.receive_json()
-            assert list(msg) == HEAD_KEYS and msg["state"] is None  # not started
+            assert list(msg) == APP_KEYS and msg["state"] is None  # not started
         assert list(app.state.broadcasts.active()) == [sid]
         assert len(app.state.broadcasts.active()[sid].subscribers) == 3
     deadline = time.monotonic() + 30  # bounded: the server notices the closed sockets

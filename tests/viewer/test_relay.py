@@ -217,10 +217,11 @@ def test_a_view_token_opens_its_own_view_and_nothing_else(client, viewer, team) 
         == 404
     )
     assert client.post(f"/api/v1/sessions/{sid}/view-token").status_code == 401
-    # it opens no REST call and no live stream ...
+    # it opens no REST call and no other session's live stream (its own: the patient
+    # screen, tests/server/test_patient_stream.py) ...
     r = client.get(f"/api/v1/sessions/{sid}", headers={"Authorization": f"Bearer {view}"})
     assert r.status_code == 401
-    assert _refused(client, f"/api/v1/sessions/{sid}/stream?token={view}") == 4401
+    assert _refused(client, f"/api/v1/sessions/{other}/stream?token={view}") == 4401
     # ... and no other view: another session's, or an exercise's
     assert _refused(viewer, f"/api/v1/sessions/{other}/viser?token={view}") == 4401
     assert _refused(viewer, f"/api/v1/exercises/elbow-flexion/viser?token={view}") == 4401

@@ -11,7 +11,8 @@
   (Borg CR10), the therapist's sign-off (:func:`update_session`).
 - ``GET /{id}``: state, fault (plain words), progress and loop health;
   ``GET /{id}/metrics``; ``GET /{id}/telemetry?format=csv|parquet`` (100 Hz);
-  ``WS /{id}/stream?token=…``: live frames at ~30 Hz.
+  ``WS /{id}/stream?token=…``: live frames at ~30 Hz (a login token, or the session's
+  viewing token: the patient screen).
 
 WebSockets (this stream, and the 3D view's relay in ``app.server.routers.viewer``) are
 authorised by :func:`socket_session`.
@@ -750,13 +751,17 @@ async def stream(websocket: WebSocket, session_id: int, token: str = "") -> None
     ``EXOREHAB_MAX_STREAMS`` in all, closes with 4429 and the reason in words
     (``app.state.streams``, :class:`app.server.limits.Slots`). An open stream whose
     token is revoked or idle closes with 4401 (``security.guard_socket``: within 5 s).
+    The session's viewing token (``POST …/view-token``) opens it too, for this session
+    only: the patient screen (``static/js/pages/patient_screen.js``), a window with no
+    login, reads the repetition count and the main joint from it.
     """
     from ...runtime.telemetry import frame_columns
     from ..limits import TOO_MANY
     from ..security import decode_token
 
     app = websocket.app
-    if await socket_session(websocket, session_id, token) is None:
+    found = await socket_session(websocket, session_id, token, view=True)
+    if found is None:
         return
     try:  # the token was accepted just now: its subject keys the caps
         user = str(decode_token(token, app.state.settings).get("sub"))
@@ -769,8 +774,9 @@ async def stream(websocket: WebSocket, session_id: int, token: str = "") -> None
         await refuse_socket(websocket, TOO_MANY, refused)
         return
     try:
-        work = _stream(websocket, app.state.runtime, session_id, frame_columns(7))
-        await guard_socket(websocket, token, None, work)
+        plan = [int(x.get("repetitions", 1)) for x in found[0].exercises]
+        work = _stream(websocket, app.state.runtime, session_id, frame_columns(7), plan)
+        await guard_socket(websocket, token, f"sessions/{session_id}", work)
     finally:
         slots.give_back(user)
 
@@ -788,18 +794,24 @@ def _frame_reader(rt: RuntimeManager) -> Read:
             "progress": st.get("progress"),
             "latched": st.get("latched"),
             "loop": st.get("loop"),
+            "exercise_index": st.get("exercise_index"),
+            "repetition": st.get("repetition"),
         }
         return last, head, [[x if math.isfinite(x) else None for x in f] for f in frames]
 
     return read
 
 
-async def _stream(websocket: WebSocket, rt: Any, session_id: int, columns: list[str]) -> None:
+async def _stream(
+    websocket: WebSocket, rt: Any, session_id: int, columns: list[str], plan: list[int]
+) -> None:
     """:func:`stream`'s frames, once the socket is authorised and counted: the session's
     one broadcaster (:mod:`app.server.broadcast`) reads and encodes each message once
-    for all its watchers; this socket only sends them."""
+    for all its watchers; this socket only sends them. The first message names the
+    columns, the states and the plan's ``repetitions`` per exercise."""
     await websocket.accept()
-    await websocket.send_json({"columns": columns, "state_names": list(STATES)})
+    first = {"columns": columns, "state_names": list(STATES), "repetitions": plan}
+    await websocket.send_json(first)
     if not isinstance(rt, RuntimeManager):
         await websocket.send_json({"state": "unavailable"})
         return

@@ -22,10 +22,10 @@ same-origin (same-process) frame of the view can be made.
 
 ``viewer_url`` and the view token come from ``POST /api/v1/{sessions|exercises}/<id>/
 view-token`` (with the login's bearer; :func:`viewer_url`): the token opens that one
-view and nothing else — no REST call, no other view
-(``app.server.security.create_view_token``). viser's client shows its server URL
-in its panel and prints it to the console, so the login token must not be in it. (The
-login token itself is accepted too, for scripts.)
+view (and a session's live stream: the patient screen) and nothing else — no REST
+call, no other view (``app.server.security.create_view_token``). viser's client shows
+its server URL in its panel and prints it to the console, so the login token must not
+be in it. (The login token itself is accepted too, for scripts.)
 
 viser's client reads ``?websocket=`` and then rewrites its own URL *unescaped*
 (``SearchParamsUtils.ts``: ``?websocket=ws://host/api/v1/sessions/1/viser?token=…``).
