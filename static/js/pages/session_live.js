@@ -17,6 +17,7 @@ import {
   STATE_WORDS,
 } from "../dom.js";
 import { noteSession, noteState, setLatched, watchFrame } from "../estop.js";
+import { patientScreenButton } from "../patient_link.js";
 import { bandOptions, linesOptions, makePlot, Ring } from "../plots.js";
 import { liveTimeline } from "../timeline.js";
 import { mount3d } from "../view3d.js";
@@ -129,6 +130,7 @@ export async function render(main, params) {
       "div",
       { class: "page-head" },
       h("h1", {}, `Session ${id}`),
+      patientScreenButton(id),
       h(
         "p",
         { class: "facts" },

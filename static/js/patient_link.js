@@ -1,0 +1,35 @@
+// The live view's "Patient screen" button: opens the patient screen (patient.html,
+// js/pages/patient_screen.js) in a window of its own, for a monitor turned to the
+// patient. The window gets the session's viewing token (POST …/view-token), never the
+// login: it reads this session's live stream and nothing else. "noopener": the window
+// has no handle on this page and does not receive a copy of its sessionStorage (where
+// the login token is), so the patient's monitor is never signed in as the therapist.
+
+import { post } from "./api.js";
+import { h } from "./dom.js";
+
+export function patientScreenUrl(sessionId, viewToken) {
+  return `patient.html#session=${encodeURIComponent(sessionId)}&token=${encodeURIComponent(viewToken)}`;
+}
+
+export function patientScreenButton(sessionId) {
+  const note = h("span", { class: "hint patient-screen-note", role: "status" });
+  const button = h(
+    "button",
+    { type: "button", class: "secondary small", id: "open-patient-screen" },
+    "Patient screen",
+  );
+  button.addEventListener("click", async () => {
+    button.disabled = true;
+    try {
+      const view = await post(`/sessions/${sessionId}/view-token`);
+      window.open(patientScreenUrl(sessionId, view.token), "_blank", "noopener,popup,width=1280,height=800");
+      note.textContent = "Opened in a new window: move it to the patient's monitor (F11: full screen).";
+    } catch (e) {
+      note.textContent = `The patient screen could not be opened: ${e.message}`;
+    } finally {
+      button.disabled = false;
+    }
+  });
+  return h("span", { class: "patient-screen-open" }, button, " ", note);
+}

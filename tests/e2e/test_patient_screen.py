@@ -1,0 +1,108 @@
+"""The patient screen in a real browser: opened from the live view's "Patient screen"
+button into a window of its own, signed in with the session's viewing token only (no
+login in its storage), it follows a fast-clock session — the repetition count climbs,
+"Well done — keep going" while the arm tracks, "Rest now" in a pause, "The therapist
+has stopped the session" after Stop — with nothing on it to click; a refused token
+gets a calm sentence. Saves the README's picture of it (``EXOREHAB_UPDATE_SCREENSHOTS=1``).
+Waits are Playwright timeouts (bounded)."""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import re
+import shutil
+from typing import TYPE_CHECKING, Any
+
+import pytest
+
+from .conftest import ARTIFACTS, ROOT, Api, Tab, expect, live_running
+
+if TYPE_CHECKING:
+    from playwright.sync_api import Page
+
+pytestmark = pytest.mark.e2e
+
+CLICKABLE = (
+    "a, button, input, select, textarea, summary, label, [tabindex], [contenteditable],"
+    " [onclick], [role=button], [role=link], [role=checkbox], [role=slider]"
+)
+CLOSED = "This screen has closed. Your therapist can open it again."
+
+
+def _claims(token: str) -> dict[str, Any]:
+    """A JWT's payload (not verified: the server did)."""
+    part = token.split(".")[1]
+    return dict(json.loads(base64.urlsafe_b64decode(part + "=" * (-len(part) % 4))))
+
+
+def _count(patient: Page) -> int:
+    text = patient.locator("#ps-count").inner_text()
+    m = re.fullmatch(r"(\d+) of 100", text)
+    assert m is not None, text
+    return int(m.group(1))
+
+
+def test_the_patient_screen_follows_the_session(ui: Tab, api: Api) -> None:
+    page = ui.page
+    sid = live_running(ui, api)
+    with ui.context.expect_page() as opened:
+        page.get_by_role("button", name="Patient screen", exact=True).click()
+    patient = opened.value
+    errors: list[str] = []
+    patient.on("pageerror", lambda e: errors.append(str(e)))
+    patient.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+    expect(page.locator(".patient-screen-note")).to_contain_text("Opened in a new window")
+    words = patient.locator("#ps-words")
+    expect(words).to_have_text("Well done — keep going")
+    # the view token came in the fragment and left the address bar; no login here
+    assert patient.url.endswith(f"/patient.html#session={sid}"), patient.url
+    keys = patient.evaluate("() => Object.keys(sessionStorage)")
+    assert keys == ["exorehab.patient-screen"], keys
+    assert patient.evaluate("() => window.opener") is None
+    kept = patient.evaluate("() => JSON.parse(sessionStorage.getItem('exorehab.patient-screen'))")
+    assert kept["session"] == sid
+    claims = _claims(kept["token"])  # the session's viewing token, not a login
+    assert (claims["scope"], claims["target"]) == ("view", f"sessions/{sid}"), claims
+
+    # the count climbs with the session (repetitions of 100)
+    expect(patient.locator("#ps-count")).to_have_text(re.compile(r"^\d+ of 100$"))
+    first = _count(patient)
+    patient.wait_for_function(
+        "(n) => parseInt(document.getElementById('ps-count').textContent, 10) > n", arg=first
+    )
+    expect(patient.locator("#ps-task")).to_have_text("Follow the circle with your elbow")
+    expect(patient.locator("#ps-picture")).to_be_visible()
+    expect(patient.locator("#ps-picture.on-target")).to_have_count(1)
+    # nothing to click, nothing to type into, nothing to tab to
+    assert patient.locator(CLICKABLE).count() == 0
+    patient.keyboard.press("Tab")
+    assert patient.evaluate("() => document.activeElement === document.body")
+
+    shot = ARTIFACTS / f"{ui.name}-patient-screen.png"
+    patient.screenshot(path=str(shot))
+    if os.environ.get("EXOREHAB_UPDATE_SCREENSHOTS") == "1":
+        (ROOT / "docs" / "img").mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(shot, ROOT / "docs" / "img" / "patient-screen.png")
+
+    api.ok("POST", f"/sessions/{sid}/pause")
+    expect(words).to_have_text("Rest now")
+    expect(patient.locator("body")).to_have_attribute("data-state", "paused")
+    api.ok("POST", f"/sessions/{sid}/resume")
+    expect(words).to_have_text("Well done — keep going")
+    page.get_by_role("button", name="Stop", exact=True).click()
+    expect(words).to_have_text("The therapist has stopped the session")
+    expect(patient.locator("#ps-task")).to_have_text("")
+    assert not errors, errors
+
+
+@pytest.mark.parametrize(
+    "fragment", ["#session=1&token=not-a-token", "", "#session=1"], ids=["refused", "none", "kept"]
+)
+def test_a_refused_or_missing_token_gets_a_calm_sentence(ui: Tab, fragment: str) -> None:
+    ui.goto(f"/patient.html{fragment}")
+    expect(ui.page.locator("#ps-words")).to_have_text(CLOSED)
+    expect(ui.page.locator("#ps-picture")).to_be_hidden()
+    expect(ui.page.locator(".ps-count-box")).to_be_hidden()
+    assert not ui.page_errors, ui.page_errors
