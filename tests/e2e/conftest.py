@@ -576,3 +576,15 @@ def box(tab: Tab, selector: str) -> FloatRect:
     b = tab.page.locator(selector).bounding_box()
     assert b is not None, f"{selector} is not displayed"
     return b
+
+
+def inside(b: FloatRect | None, width: int, height: int | None = None) -> bool:
+    """Whether box ``b`` (a bounding box: page pixels) lies within a viewport ``width``
+    wide (and ``height`` high, when given), to half a pixel; ``None`` (not displayed)
+    is not inside."""
+    if b is None:
+        return False
+    ok = b["x"] >= -0.5 and b["x"] + b["width"] <= width + 0.5
+    if height is not None:
+        ok = ok and b["y"] >= -0.5 and b["y"] + b["height"] <= height + 0.5
+    return ok

@@ -5,7 +5,6 @@ to another host on any page."""
 from __future__ import annotations
 
 import re
-from typing import TYPE_CHECKING
 
 import pytest
 
@@ -15,14 +14,12 @@ from .conftest import (
     Tab,
     box,
     expect,
+    inside,
     live_running,
     login,
     state,
     wait_streaming,
 )
-
-if TYPE_CHECKING:
-    from playwright.sync_api import FloatRect
 
 pytestmark = pytest.mark.e2e
 
@@ -47,13 +44,6 @@ UNLABELLED = """(els) => els.filter((e) => {
     || e.getAttribute("aria-labelledby") || e.getAttribute("title");
   return !named;
 }).map((e) => e.outerHTML.slice(0, 120))"""
-
-
-def _inside(inner: FloatRect, width: int, height: int | None = None) -> bool:
-    ok = inner["x"] >= 0 and inner["x"] + inner["width"] <= width + 0.5
-    if height is not None:
-        ok = ok and inner["y"] >= 0 and inner["y"] + inner["height"] <= height + 0.5
-    return ok
 
 
 def _assert_no_shift_while_streaming(tab: Tab) -> None:
@@ -85,7 +75,7 @@ def test_tablet_stop_in_view_plots_fit_and_no_layout_shift(tablet: Tab, api: Api
     stop = page.locator("#estop")
     expect(stop).to_be_visible()
     expect(stop).to_be_in_viewport(ratio=1.0)
-    assert _inside(box(tablet, "#estop"), width, height), box(tablet, "#estop")
+    assert inside(box(tablet, "#estop"), width, height), box(tablet, "#estop")
     page.evaluate("() => window.scrollTo(0, document.body.scrollHeight)")  # STOP stays
     expect(stop).to_be_in_viewport(ratio=1.0)
     assert page.evaluate("() => document.documentElement.scrollWidth") <= width, (
@@ -94,11 +84,11 @@ def test_tablet_stop_in_view_plots_fit_and_no_layout_shift(tablet: Tab, api: Api
     plots = page.locator("#error-plots .uplot")
     expect(plots).to_have_count(JOINTS)
     for sel in ("#error-plots", "#torque-plot", "#viewer-box"):
-        assert _inside(box(tablet, sel), width), (sel, box(tablet, sel))
+        assert inside(box(tablet, sel), width), (sel, box(tablet, sel))
     for i in range(JOINTS):
         b = plots.nth(i).bounding_box()
         assert b is not None and b["width"] > 0 and b["height"] > 0, (i, b)
-        assert _inside(b, width), (i, b)
+        assert inside(b, width), (i, b)
     page.evaluate("() => window.scrollTo(0, 0)")
     tablet.screenshot("live-800x1280")
 

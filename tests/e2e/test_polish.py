@@ -23,6 +23,7 @@ from .conftest import (
     Tab,
     box,
     expect,
+    inside,
     live_running,
     login,
     state,
@@ -32,22 +33,10 @@ from .conftest import (
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-    from playwright.sync_api import FloatRect
-
 pytestmark = pytest.mark.e2e
 
 TABLET_WIDE = (820, 1180)
 JOINTS = 7
-
-
-def _inside(b: FloatRect | None, width: int, height: int) -> bool:
-    return (
-        b is not None
-        and b["x"] >= -0.5
-        and b["y"] >= -0.5
-        and b["x"] + b["width"] <= width + 0.5
-        and b["y"] + b["height"] <= height + 0.5
-    )
 
 
 def test_desktop_live_view_shows_all_seven_error_plots_without_scrolling(ui: Tab, api: Api) -> None:
@@ -60,7 +49,7 @@ def test_desktop_live_view_shows_all_seven_error_plots_without_scrolling(ui: Tab
     width, height = DESKTOP
     boxes = [plots.nth(j).bounding_box() for j in range(JOINTS)]
     ui.screenshot("polish-live-1280x800")
-    outside = [(j + 1, b) for j, b in enumerate(boxes) if not _inside(b, width, height)]
+    outside = [(j + 1, b) for j, b in enumerate(boxes) if not inside(b, width, height)]
     assert not outside, f"error plots not fully in the 1280×800 viewport: {outside}"
     # each is a real plot (its canvas drawn at a readable size), not a squashed box
     for j in range(JOINTS):

@@ -29,6 +29,27 @@ export async function loadCourse(id, from, to) {
   return { course, patient };
 }
 
+// The preamble of the pages of a course (this one and the course report): the period
+// from the query, the page's title ("Progress · P-101"), `loading` meanwhile, and the
+// failure shown in `main` (then null). Resolves to {from, to, qs, course, patient}: qs
+// is the period as a query string ("from=…&to=…", "" for all sessions).
+export async function coursePage(main, id, query, { title, loading }) {
+  const from = query.get("from") || "";
+  const to = query.get("to") || "";
+  pageTitle(title);
+  clear(main, h("p", { class: "loading" }, loading));
+  let loaded;
+  try {
+    loaded = await loadCourse(id, from, to);
+  } catch (e) {
+    failure(main, e);
+    return null;
+  }
+  pageTitle(`${title} · ${loaded.patient.code}`);
+  const qs = new URLSearchParams({ ...(from && { from }), ...(to && { to }) }).toString();
+  return { from, to, qs, ...loaded };
+}
+
 // Joints that moved (range reached ≥ MOVED_DEG) in at least one session, by index.
 export function movedJoints(sessions) {
   const moved = [];
@@ -299,21 +320,10 @@ export function rangeWords(from, to) {
 
 export async function render(main, params, query) {
   const id = Number(params.id);
-  const from = query.get("from") || "";
-  const to = query.get("to") || "";
-  pageTitle("Progress");
-  clear(main, h("p", { class: "loading" }, "Loading the progress…"));
-  let course;
-  let patient;
-  try {
-    ({ course, patient } = await loadCourse(id, from, to));
-  } catch (e) {
-    failure(main, e);
-    return;
-  }
-  pageTitle(`Progress · ${patient.code}`);
+  const page = await coursePage(main, id, query, { title: "Progress", loading: "Loading the progress…" });
+  if (page === null) return;
+  const { from, to, qs, course, patient } = page;
   const sessions = course.sessions;
-  const qs = new URLSearchParams({ ...(from && { from }), ...(to && { to }) }).toString();
   const plots = h("section", { class: "progress-plots", id: "progress-plots", "aria-label": "Trend plots" });
   const compareBox = h("div", { id: "compare-table" });
   const labelOf = (s) => `Session ${s.session_id} · ${dateTime(s.started_at)}`;

@@ -7,10 +7,10 @@
 import { currentUser } from "../api.js";
 import { datesList, scoresList } from "../clinical.js";
 import { dateTime, loadClinicZone } from "../dates.js";
-import { clear, failure, h, pageTitle } from "../dom.js";
+import { clear, h } from "../dom.js";
 import { describePlan, metricsTable, recordPage, recordPlots, summary } from "../record.js";
 import { timelineList } from "../timeline.js";
-import { loadCourse, rangeForm, rangeWords, sessionsTable, trendPlots } from "./progress.js";
+import { coursePage, rangeForm, rangeWords, sessionsTable, trendPlots } from "./progress.js";
 
 function printedLine() {
   const user = currentUser();
@@ -92,22 +92,11 @@ export async function render(main, params, query) {
 
 // The course report: the patient, the period, the trends and every session of it.
 async function renderCourse(main, id, query) {
-  const from = query.get("from") || "";
-  const to = query.get("to") || "";
-  pageTitle("Course report");
-  clear(main, h("p", { class: "loading" }, "Loading the course…"));
-  let course;
-  let patient;
-  try {
-    ({ course, patient } = await loadCourse(id, from, to));
-  } catch (e) {
-    failure(main, e);
-    return;
-  }
-  pageTitle(`Course report · ${patient.code}`);
+  const page = await coursePage(main, id, query, { title: "Course report", loading: "Loading the course…" });
+  if (page === null) return;
+  const { from, to, qs, course, patient } = page;
   const sessions = course.sessions;
   const plots = h("section", { class: "progress-plots", "aria-label": "Trend plots" });
-  const qs = new URLSearchParams({ ...(from && { from }), ...(to && { to }) }).toString();
   clear(
     main,
     h(
