@@ -2,9 +2,10 @@
 button into a window of its own, signed in with the session's viewing token only (no
 login in its storage), it follows a fast-clock session — the repetition count climbs,
 "Well done — keep going" while the arm tracks, "Rest now" in a pause, "The therapist
-has stopped the session" after Stop — with nothing on it to click; a refused token
-gets a calm sentence. Saves the README's picture of it (``EXOREHAB_UPDATE_SCREENSHOTS=1``).
-Waits are Playwright timeouts (bounded)."""
+has stopped the session" after Stop — with nothing on it to click and no
+Content-Security-Policy violation; a refused token gets a calm sentence. Saves the
+README's picture of it (``EXOREHAB_UPDATE_SCREENSHOTS=1``). Waits are Playwright
+timeouts (bounded)."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 import pytest
 
 from .conftest import ARTIFACTS, ROOT, Api, Tab, expect, live_running
+from .test_csp import _watch as watch_csp
 
 if TYPE_CHECKING:
     from playwright.sync_api import Page
@@ -46,6 +48,7 @@ def _count(patient: Page) -> int:
 
 def test_the_patient_screen_follows_the_session(ui: Tab, api: Api) -> None:
     page = ui.page
+    violations, csp_console = watch_csp(ui)  # every page of the context: the window too
     sid = live_running(ui, api)
     with ui.context.expect_page() as opened:
         page.get_by_role("button", name="Patient screen", exact=True).click()
@@ -95,6 +98,8 @@ def test_the_patient_screen_follows_the_session(ui: Tab, api: Api) -> None:
     expect(words).to_have_text("The therapist has stopped the session")
     expect(patient.locator("#ps-task")).to_have_text("")
     assert not errors, errors
+    assert patient.evaluate("() => typeof window.__exorehabCsp") == "function"  # watched
+    assert not violations and not csp_console, (violations, csp_console)
 
 
 @pytest.mark.parametrize(
