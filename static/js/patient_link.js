@@ -4,9 +4,15 @@
 // login: it reads this session's live stream and nothing else. "noopener": the window
 // has no handle on this page and does not receive a copy of its sessionStorage (where
 // the login token is), so the patient's monitor is never signed in as the therapist.
+//
+// A viewing token lasts as long as a login (EXOREHAB_TOKEN_MINUTES). When this page's
+// login is refreshed (api.js: the "exorehab:token" event), a fresh viewing token goes
+// to the open patient screens over a BroadcastChannel (same origin only; the screen
+// takes one for its own session only), so a long session's screen does not go dark.
 
 import { post } from "./api.js";
 import { h } from "./dom.js";
+import { CHANNEL } from "./patient_words.js";
 
 export function patientScreenUrl(sessionId, viewToken) {
   return `patient.html#session=${encodeURIComponent(sessionId)}&token=${encodeURIComponent(viewToken)}`;
@@ -19,12 +25,31 @@ export function patientScreenButton(sessionId) {
     { type: "button", class: "secondary small", id: "open-patient-screen" },
     "Patient screen",
   );
+  let handing = false;
+  async function handOver() {
+    if (!button.isConnected) {
+      document.removeEventListener("exorehab:token", handOver); // the live view was left
+      return;
+    }
+    try {
+      const view = await post(`/sessions/${sessionId}/view-token`);
+      const channel = new BroadcastChannel(CHANNEL);
+      channel.postMessage({ session: sessionId, token: view.token });
+      channel.close();
+    } catch {
+      // the screen keeps its token until it expires; the button opens a new one
+    }
+  }
   button.addEventListener("click", async () => {
     button.disabled = true;
     try {
       const view = await post(`/sessions/${sessionId}/view-token`);
       window.open(patientScreenUrl(sessionId, view.token), "_blank", "noopener,popup,width=1280,height=800");
       note.textContent = "Opened in a new window: move it to the patient's monitor (F11: full screen).";
+      if (!handing) {
+        handing = true;
+        document.addEventListener("exorehab:token", handOver);
+      }
     } catch (e) {
       note.textContent = `The patient screen could not be opened: ${e.message}`;
     } finally {

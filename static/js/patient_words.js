@@ -21,6 +21,10 @@ export const SAY = {
   unavailable: "This screen cannot show the session. Your therapist will help you.",
 };
 
+// The BroadcastChannel on which the live view hands a fresh viewing token to the open
+// patient screens (patient_link.js → pages/patient_screen.js).
+export const CHANNEL = "exorehab.patient-screen";
+
 // The joint a patient moves, as they would say it ("follow the circle with your elbow").
 export const BODY_PART = ["shoulder", "shoulder", "shoulder", "elbow", "forearm", "wrist", "wrist"];
 

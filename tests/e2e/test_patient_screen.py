@@ -30,6 +30,7 @@ CLICKABLE = (
     "a, button, input, select, textarea, summary, label, [tabindex], [contenteditable],"
     " [onclick], [role=button], [role=link], [role=checkbox], [role=slider]"
 )
+KEY = "exorehab.patient-screen"  # its sessionStorage: {session, token}
 CLOSED = "This screen has closed. Your therapist can open it again."
 
 
@@ -44,6 +45,13 @@ def _count(patient: Page) -> int:
     m = re.fullmatch(r"(\d+) of 100", text)
     assert m is not None, text
     return int(m.group(1))
+
+
+def _climbs(patient: Page, n: int) -> None:
+    """Wait for the repetition count to pass ``n``."""
+    patient.wait_for_function(
+        "(n) => parseInt(document.getElementById('ps-count').textContent, 10) > n", arg=n
+    )
 
 
 def test_the_patient_screen_follows_the_session(ui: Tab, api: Api) -> None:
@@ -62,9 +70,9 @@ def test_the_patient_screen_follows_the_session(ui: Tab, api: Api) -> None:
     # the view token came in the fragment and left the address bar; no login here
     assert patient.url.endswith(f"/patient.html#session={sid}"), patient.url
     keys = patient.evaluate("() => Object.keys(sessionStorage)")
-    assert keys == ["exorehab.patient-screen"], keys
+    assert keys == [KEY], keys
     assert patient.evaluate("() => window.opener") is None
-    kept = patient.evaluate("() => JSON.parse(sessionStorage.getItem('exorehab.patient-screen'))")
+    kept = patient.evaluate(f"() => JSON.parse(sessionStorage.getItem({KEY!r}))")
     assert kept["session"] == sid
     claims = _claims(kept["token"])  # the session's viewing token, not a login
     assert (claims["scope"], claims["target"]) == ("view", f"sessions/{sid}"), claims
@@ -72,9 +80,17 @@ def test_the_patient_screen_follows_the_session(ui: Tab, api: Api) -> None:
     # the count climbs with the session (repetitions of 100)
     expect(patient.locator("#ps-count")).to_have_text(re.compile(r"^\d+ of 100$"))
     first = _count(patient)
+    _climbs(patient, first)
+    # the live view refreshes its login: the screen gets a fresh viewing token and
+    # carries on with it (its first one would expire with the login)
+    page.evaluate("() => document.dispatchEvent(new CustomEvent('exorehab:token'))")
     patient.wait_for_function(
-        "(n) => parseInt(document.getElementById('ps-count').textContent, 10) > n", arg=first
+        f"(old) => JSON.parse(sessionStorage.getItem({KEY!r})).token !== old", arg=kept["token"]
     )
+    fresh = patient.evaluate(f"() => JSON.parse(sessionStorage.getItem({KEY!r})).token")
+    assert _claims(fresh)["target"] == f"sessions/{sid}" and _claims(fresh)["jti"] != claims["jti"]
+    now = _count(patient)
+    _climbs(patient, now)
     expect(patient.locator("#ps-task")).to_have_text("Follow the circle with your elbow")
     expect(patient.locator("#ps-picture")).to_be_visible()
     expect(patient.locator("#ps-picture.on-target")).to_have_count(1)

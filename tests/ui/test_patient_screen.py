@@ -182,7 +182,8 @@ def test_the_page_has_nothing_to_click_and_no_inline_script() -> None:
     assert '<link rel="stylesheet" href="css/patient.css">' in html
     assert "app.css" not in html and "estop" not in html  # not the dashboard's frame
     page = PAGE.read_text(encoding="utf-8")
-    assert "api.js" not in page  # no login, no REST: the stream only
+    imports = re.findall(r'from "([^"]+)"', page + (STATIC / "js" / "patient.js").read_text())
+    assert sorted(set(imports)) == ["../patient_words.js", "./pages/patient_screen.js"]  # no api.js
     assert 'createElement("' not in page  # it adds nothing to the markup
 
 

@@ -8,7 +8,9 @@
 // session's live stream (WS /sessions/{id}/stream, the one the live view reads) and
 // nothing else, so the window can stand on a monitor facing the patient. The token
 // comes in the URL's fragment (never sent to the server, nor in a Referer), is kept in
-// this window's sessionStorage for a reload, and taken out of the address bar.
+// this window's sessionStorage for a reload, and taken out of the address bar. A fresh
+// one comes over a BroadcastChannel while the live view refreshes its login
+// (patient_link.js), so the screen outlives its first token.
 //
 // The picture: ONE horizontal track, the target as a large ring moving along it, the
 // patient's hand as a dot; the ring fills when the dot is inside it. Why not the hand
@@ -21,6 +23,7 @@
 
 import {
   BODY_PART,
+  CHANNEL,
   countWords,
   DEFAULT_JOINT,
   feedbackWords,
@@ -47,7 +50,7 @@ export function credentials(loc = location, store = sessionStorage, hist = histo
   const session = Number(args.get("session"));
   const token = args.get("token");
   if (Number.isInteger(session) && session > 0 && token) {
-    store.setItem(STORE, JSON.stringify({ session, token }));
+    keep(store, session, token);
     hist.replaceState(null, "", `#session=${session}`);
     return { session, token };
   }
@@ -58,6 +61,10 @@ export function credentials(loc = location, store = sessionStorage, hist = histo
     // nothing usable kept
   }
   return null;
+}
+
+function keep(store, session, token) {
+  store.setItem(STORE, JSON.stringify({ session, token }));
 }
 
 export function render(root, creds) {
@@ -161,6 +168,7 @@ export function render(root, creds) {
     const sock = new WebSocket(url);
     ws = sock;
     sock.addEventListener("message", (event) => {
+      if (sock !== ws) return; // replaced (a fresh token): the new socket carries on
       let msg;
       try {
         msg = JSON.parse(event.data);
@@ -206,10 +214,27 @@ export function render(root, creds) {
     });
   }
 
+  // a fresh viewing token for this session (patient_link.js): the stream moves to it
+  // (the old socket's close is then ignored), and a closed screen comes back
+  const channel = creds ? new BroadcastChannel(CHANNEL) : null;
+  if (channel) {
+    channel.addEventListener("message", (event) => {
+      const { session, token } = event.data || {};
+      if (session !== creds.session || typeof token !== "string" || !token || token === creds.token) return;
+      creds = { session, token };
+      keep(sessionStorage, session, token);
+      clearTimeout(timer);
+      const old = ws;
+      connect();
+      if (old) old.close(1000, "a new token");
+    });
+  }
+
   show();
   if (creds) connect();
   return () => {
     clearTimeout(timer);
+    if (channel) channel.close();
     if (ws) ws.close(1000, "screen closed");
   };
 }
