@@ -10,7 +10,10 @@ table from height H and mass M), and (b) torques the simulated plant adds each s
   set directly or produced toward a target: ``F = sat(k (x* − x), F_max)`` [E];
 - voluntary *motion* (:class:`VoluntaryMotion`, for assessments): joint torques that
   move one joint toward the end of the patient's true range with a bounded drive,
-  hold the others and the arm's own weight, and a tissue resistance past that range.
+  hold the others and the arm's own weight, and a tissue resistance past that range;
+  for the passive and strength assessments, :class:`RelaxedPatient` (no voluntary
+  torque; :class:`TissueParams`, the resistance past the true *passive* range) and
+  :class:`IsometricEffort` (a maximal push on one joint, :data:`ISOMETRIC_MAX_TORQUE`).
 
 The controller never sees any of this: only the plant does.
 """
@@ -19,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -29,11 +33,16 @@ from .robot import BodyLoad
 from .urdf import cylinder_inertia, ets_segment_point
 
 __all__ = [
+    "ISOMETRIC_MAX_TORQUE",
+    "PASSIVE_ROM_DEG",
     "SPASTICITY_B",
     "TRUE_ROM_DEG",
     "VOLUNTARY_MAX_TORQUE",
     "HumanArm",
+    "IsometricEffort",
     "PatientProfile",
+    "RelaxedPatient",
+    "TissueParams",
     "VoluntaryMotion",
     "VoluntaryParams",
     "human_loads",
@@ -128,6 +137,17 @@ def human_loads(params: EtsMarseParams, p: PatientProfile) -> list[BodyLoad]:
     return loads
 
 
+class MotionModel(Protocol):
+    """What the plant asks of a patient's joint-torque model (``HumanArm.motion``):
+    :class:`VoluntaryMotion`, :class:`RelaxedPatient`, :class:`IsometricEffort`."""
+
+    relaxed: bool
+
+    def instruct(self, q: Vec, joint: int | None, direction: int) -> None: ...
+
+    def torque(self, q: Vec, qd: Vec, own_gravity: Vec) -> Vec: ...
+
+
 class HumanArm:
     """Spasticity, tremor and voluntary handle force as joint torques (n=7); and, when
     :attr:`motion` is set, the voluntary motion of :class:`VoluntaryMotion`."""
@@ -145,7 +165,7 @@ class HumanArm:
         self.gain = 150.0  # [N/m] voluntary stiffness toward the target [E]
         self.max_force = 30.0  # [N] voluntary force ceiling [E]
         self.active = bool(self._b.any() or self._tremor.any())
-        self.motion: VoluntaryMotion | None = None  # voluntary joint motion (assessments)
+        self.motion: MotionModel | None = None  # voluntary joint motion (assessments)
 
     def set_force(self, force: Vec | None) -> None:
         """Push the handle with a fixed force (3,) [N]; ``None`` relaxes."""
@@ -307,3 +327,159 @@ class VoluntaryMotion:
             drive = np.clip(p.kp * (self._aim - q) - p.kd * qd, -p.max_torque, p.max_torque)
             tau += drive + own_gravity
         return tau
+
+
+PASSIVE_ROM_DEG = (
+    (-38.0, 110.0),
+    (-25.0, 130.0),
+    (-72.0, 65.0),
+    (5.0, 112.0),
+    (-78.0, 78.0),
+    (-25.0, 15.0),
+    (-45.0, 55.0),
+)
+"""The simulated patient's default *true passive* range per joint, J1–J7 [deg] [E]:
+:data:`TRUE_ROM_DEG` widened by 0–12° on each end (a passive range is at least the
+active one), every end at least 4° inside the device's limits, so a passive
+assessment's sweep meets the patient before the device."""
+ISOMETRIC_MAX_TORQUE = (
+    (10.0, 12.0),
+    (9.0, 14.0),
+    (6.0, 7.0),
+    (8.0, 12.0),
+    (2.0, 2.5),
+    (2.5, 2.5),
+    (3.0, 4.0),
+)
+"""The simulated patient's maximum voluntary isometric torque per joint, J1–J7, as
+(toward the lower end, toward the upper end) [N·m] [E]: a hemiparetic adult, about a
+fifth of a healthy adult's (elbow flexion ≈ 60 N·m healthy [E]), flexion stronger than
+extension; each with the arm's own weight under the device's torque limits (40/40/20/
+20/9/9/9 N·m), so the robot can hold the joint still against it. Larger than
+:data:`VOLUNTARY_MAX_TORQUE`, the effort the patient puts into *moving*."""
+
+
+@dataclass(frozen=True)
+class TissueParams:
+    """The passive tissues of a relaxed arm (all [E]); arrays (n,) per joint.
+
+    ``lower``, ``upper`` [rad]: the true passive range — the angles where the slack of
+    the tissues (capsule, ligaments, stretched antagonists) is taken up; ``k``
+    [N·m/rad]: the stiffness past them; ``c`` [N·m·s/rad]: the damping there.
+    """
+
+    lower: Vec
+    upper: Vec
+    k: Vec
+    c: float = 1.0
+
+    @classmethod
+    def default(cls, n: int = 7) -> TissueParams:
+        """:data:`PASSIVE_ROM_DEG`, with the end feel of :class:`VoluntaryParams`
+        (``tissue_k``: the joint's moving effort reached 1.5° past the end)."""
+        rom = np.radians(np.array(PASSIVE_ROM_DEG[:n], dtype=float))
+        return cls(rom[:, 0].copy(), rom[:, 1].copy(), VoluntaryParams.default(n).tissue_k)
+
+    def __post_init__(self) -> None:
+        lo, hi, k = (np.asarray(v, float) for v in (self.lower, self.upper, self.k))
+        if not (lo.shape == hi.shape == k.shape and lo.ndim == 1):
+            raise InvalidParameter("lower, upper and k must be (n,) arrays")
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all() and (lo < hi).all()):
+            raise InvalidParameter("the passive range needs finite lower < upper on every joint")
+        if not (np.isfinite(k).all() and (k > 0).all()):
+            raise InvalidParameter("k must be finite and > 0")
+        _check("c", self.c, 0.0, 1e4)
+        object.__setattr__(self, "lower", lo)
+        object.__setattr__(self, "upper", hi)
+        object.__setattr__(self, "k", k)
+
+    def torque(self, q: Vec, qd: Vec) -> Vec:
+        """The tissues' resistance (n,) [N·m]: zero inside the passive range, a spring
+        and damper past it, always against the stretch."""
+        over = np.maximum(q - self.upper, 0.0)
+        under = np.maximum(self.lower - q, 0.0)
+        out: Vec = self.k * (under - over) - self.c * qd * ((over > 0) | (under > 0))
+        return out
+
+
+class RelaxedPatient:
+    """A relaxed patient for a passive range-of-motion assessment (``plant.human.
+    HumanArm.motion``): no voluntary torque at all, whatever the instruction (the
+    instruction of a passive assessment *is* "relax"); only the passive tissues
+    (:class:`TissueParams`) resist past the true passive range. The arm's weight is the
+    plant's (the robot carries it)."""
+
+    relaxed = True
+
+    def __init__(self, tissue: TissueParams) -> None:
+        self.tissue = tissue
+        self.n = tissue.lower.size
+
+    def instruct(self, q: Vec, joint: int | None, direction: int) -> None:
+        """Told anything, a relaxed patient stays relaxed."""
+
+    def relax(self) -> None:
+        """Already relaxed."""
+
+    def torque(self, q: Vec, qd: Vec, own_gravity: Vec) -> Vec:
+        """The tissues' torque (n,) [N·m] (``own_gravity`` unused)."""
+        return self.tissue.torque(q, qd)
+
+
+class IsometricEffort:
+    """The simulated patient of an isometric strength assessment (``HumanArm.motion``).
+
+    Told to push ``joint`` toward its upper (``+1``) or lower (``−1``) end, they push
+    as hard as they can: the torque on that joint rises to their maximum
+    ``max_torque[joint, 0 if −1 else 1]`` (:data:`ISOMETRIC_MAX_TORQUE`) with a first-
+    order rise of ``rise_s`` (a maximal voluntary contraction reaches its plateau in
+    about half a second [E]) and holds it; told to rest (``0``), it decays the same
+    way. Every other joint is relaxed; the tissues (:class:`TissueParams`) resist past
+    the passive range. The arm's own weight stays the robot's to carry (the push is
+    on top of it). :meth:`torque` is called once per plant step of ``dt`` [s] (the
+    plant holds the patient's torque over its step).
+    """
+
+    def __init__(
+        self,
+        max_torque: Vec,
+        tissue: TissueParams,
+        rise_s: float = 0.15,
+        dt: float = 1e-3,
+    ) -> None:
+        mx = np.asarray(max_torque, float)
+        if mx.shape != (tissue.lower.size, 2) or not (np.isfinite(mx).all() and (mx >= 0).all()):
+            raise InvalidParameter("max_torque must be (n, 2) finite values >= 0")
+        _check("rise_s", rise_s, 1e-3, 5.0)
+        _check("dt", dt, 1e-5, 0.1)
+        self.max_torque, self.tissue = mx, tissue
+        self.n = tissue.lower.size
+        self._alpha = dt / (rise_s + dt)
+        self._aim = np.zeros(self.n)  # [N·m] the effort asked for
+        self._drive = np.zeros(self.n)  # [N·m] the effort produced (rising toward the aim)
+        self.relaxed = True
+
+    @classmethod
+    def default(cls, n: int = 7) -> IsometricEffort:
+        """:data:`ISOMETRIC_MAX_TORQUE` with :meth:`TissueParams.default`."""
+        return cls(np.array(ISOMETRIC_MAX_TORQUE[:n], dtype=float), TissueParams.default(n))
+
+    def instruct(self, q: Vec, joint: int | None, direction: int) -> None:
+        """Push ``joint`` as hard as they can toward its upper (``+1``) or lower
+        (``−1``) end, or rest (``0``, or ``joint`` ``None``)."""
+        if direction not in (-1, 0, 1):
+            raise InvalidParameter(f"direction must be -1, 0 or +1, not {direction!r}")
+        if joint is not None and not 0 <= joint < self.n:
+            raise InvalidParameter(f"joint must be 0..{self.n - 1}, not {joint!r}")
+        self._aim[:] = 0.0
+        if joint is not None and direction:
+            self._aim[joint] = direction * self.max_torque[joint, 0 if direction < 0 else 1]
+        self.relaxed = not self._aim.any()
+
+    def relax(self) -> None:
+        self.instruct(np.zeros(self.n), None, 0)
+
+    def torque(self, q: Vec, qd: Vec, own_gravity: Vec) -> Vec:
+        """The push plus the tissues (n,) [N·m] this step (``own_gravity`` unused)."""
+        self._drive += self._alpha * (self._aim - self._drive)
+        return self._drive + self.tissue.torque(q, qd)

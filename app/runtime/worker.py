@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from control.assessment import TransparentMode, rom_protocol
+from control.assessment import GuidedMode, TransparentMode, assessment_mode
 from control.base import RefSample
 from control.controllers import make_controller, pretrained_rbf, uses_rbf
 from control.gains import FtsmcGains, default_gains, with_overrides
@@ -55,13 +55,18 @@ from control.performance import Envelope
 from control.references import Limits, approach
 from control.trajectories import Piecewise, Trajectory
 from plant import (
+    EtsMarseParams,
+    IsometricEffort,
     JointState,
     Lifecycle,
     PatientProfile,
+    RelaxedPatient,
     SimConfig,
     SimulatedPlant,
+    TissueParams,
     VoluntaryMotion,
     VoluntaryParams,
+    human_loads,
     load_robot,
 )
 
@@ -88,6 +93,8 @@ class SessionReference:
 
     Implements the runner's ``RefSource``. Times are loop times [s] on the dt grid.
     """
+
+    patient_model: Any = None  # assessments: the device with the patient's arm estimate
 
     def __init__(self, spec: SessionSpec, robot: Any, limits: Limits, dt: float) -> None:
         self.spec, self.robot, self.limits, self.dt = spec, robot, limits, dt
@@ -148,11 +155,11 @@ class SessionReference:
     def _reset_assessment(self, state: JointState) -> None:
         """Mode ``assessment``: the guided protocol (``control.assessment``), no plan."""
         spec = self.spec.assessment or {}
-        protocol = rom_protocol([int(j) for j in spec.get("joints", ())])
-        self.mode = TransparentMode(self.robot, self.limits, protocol)
+        kind, joints = str(spec.get("kind", "rom-active")), spec.get("joints", ())
+        self.mode = assessment_mode(kind, self.robot, self.limits, joints, self.patient_model)
+        self.mode.reset(state)  # a guided mode plans from the pose
         self.duration = self.mode.duration
         self.segments = [(0.0, self.duration, 0, self.duration)]
-        self.mode.reset(state)
         if self._narrowed is not None:
             self.mode.tighten(*self._narrowed)
         self._t0 = float(state.t)
@@ -184,7 +191,9 @@ class SessionReference:
 
     @property
     def done(self) -> bool:
-        if self.spec.mode == "assistive":
+        if self.spec.mode == "assistive" or isinstance(self.mode, GuidedMode):
+            # a guided assessment's phases end when their condition is met: its
+            # duration is known only at the end
             return bool(self.mode is not None and self.mode.done)
         return self._tau >= self.duration
 
@@ -197,6 +206,17 @@ class SessionReference:
                 idx = i
                 rep = int((min(self._tau, end - 1e-9) - start) // cycle)  # cycle > 0
         return frac, idx, max(0, rep)
+
+
+def simulated_patient(spec: SessionSpec, n: int) -> Any:
+    """The simulated patient of an assessment (``plant.human``): moving on instruction
+    (active ROM), relaxed (passive ROM) or pushing as hard as they can (strength)."""
+    kind = (spec.assessment or {}).get("kind", "rom-active")
+    if kind == "rom-passive":
+        return RelaxedPatient(TissueParams.default(n))
+    if kind == "strength":
+        return IsometricEffort.default(n)
+    return VoluntaryMotion(VoluntaryParams.default(n))
 
 
 class Worker:
@@ -230,11 +250,20 @@ class Worker:
             link_clock = None
             if spec.mode == "assessment" and self.plant.human is not None:
                 # the simulated patient follows the protocol's instructions as a patient
-                # follows the therapist's (plant.human.VoluntaryMotion)
-                self.plant.human.motion = VoluntaryMotion(VoluntaryParams.default(robot.n))
+                # follows the therapist's (plant.human)
+                self.plant.human.motion = simulated_patient(spec, robot.n)
         self._instructed = -1  # the protocol phase last told to the simulated patient
+        patient_model = None
         if spec.mode == "assessment":  # a bad protocol fails the arming, in words
-            rom_protocol([int(j) for j in (spec.assessment or {}).get("joints", ())])
+            a = spec.assessment or {}
+            # the patient's arm as their record estimates it (Winter's table): a guided
+            # assessment tells the arm's weight from the patient's resistance or push
+            params = robot.meta["params"]
+            assert isinstance(params, EtsMarseParams)
+            patient_model = robot.with_loads(human_loads(params, patient))
+            assessment_mode(
+                str(a.get("kind", "rom-active")), robot, self.limits, a.get("joints", ())
+            )
         gains = default_gains(spec.controller, robot.n)
         if spec.gains:
             gains = with_overrides(gains, **spec.gains)
@@ -265,6 +294,7 @@ class Worker:
         )
         self.clock: Any = link_clock or (FastClock() if spec.clock == "fast" else RealtimeClock())
         self.ref = SessionReference(spec, robot, self.limits, self.dt)
+        self.ref.patient_model = patient_model
         self.loop = ControlLoop(
             self.plant,
             self.controller,
@@ -449,7 +479,8 @@ class Worker:
         """Tell the simulated patient a new protocol phase, once per phase (O(1) else)."""
         mode = self.ref.mode
         human = getattr(self.plant, "human", None)
-        if not isinstance(mode, TransparentMode) or human is None or human.motion is None:
+        guided = isinstance(mode, (TransparentMode, GuidedMode))
+        if not guided or human is None or human.motion is None:
             return
         if mode.phase_index != self._instructed:
             self._instructed = mode.phase_index
@@ -461,16 +492,21 @@ class Worker:
 
     def assessment_status(self) -> dict[str, Any] | None:
         """The assessment's instruction in force and its results so far (mode
-        ``assessment`` only): ``{"kind", "phase": {joint, direction} | None, "done",
-        "results"}``."""
+        ``assessment`` only): ``{"kind", "phase": {joint, direction, action} | None,
+        "done", "progress", "results"}``."""
         mode = self.ref.mode
-        if self.spec.mode != "assessment" or not isinstance(mode, TransparentMode):
+        guided = isinstance(mode, (TransparentMode, GuidedMode))
+        if self.spec.mode != "assessment" or not guided:
             return None
         ph = mode.phase
+        phase = None
+        if ph is not None:
+            phase = {"joint": ph.joint, "direction": ph.direction, "action": ph.action}
         return {
             "kind": (self.spec.assessment or {}).get("kind"),
-            "phase": None if ph is None else {"joint": ph.joint, "direction": ph.direction},
+            "phase": phase,
             "done": mode.done,  # the protocol played to its end: the results are final
+            "progress": round(mode.progress, 4),
             "results": mode.results(),
         }
 

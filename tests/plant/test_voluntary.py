@@ -9,26 +9,30 @@ import pytest
 
 from plant import (
     InvalidParameter,
-    PatientProfile,
+    IsometricEffort,
+    RelaxedPatient,
     SimConfig,
     SimulatedPlant,
+    TissueParams,
     VoluntaryMotion,
     VoluntaryParams,
-    load_robot,
 )
+from tests.conftest import ASSESS_Q0
 
-Q0 = np.radians([0.0, 20.0, 0.0, 60.0, 0.0, 0.0, 0.0])
+Q0 = np.radians(ASSESS_Q0)
 
 
-def _plant(motion: VoluntaryMotion | None) -> tuple[SimulatedPlant, object]:
-    patient = PatientProfile()
-    robot = load_robot("ets-marse", patient)
-    plant = SimulatedPlant(robot, SimConfig.ideal(), patient, q0=Q0)
-    assert plant.human is not None
-    plant.human.motion = motion
-    plant.configure()
-    plant.activate()
-    return plant, robot
+@pytest.fixture
+def plant_with(patient_plant):
+    """The ideal plant (no noise) with ``motion``, powered; ``robot`` the device."""
+
+    def make(motion):
+        plant = patient_plant(motion, SimConfig.ideal())
+        plant.configure()
+        plant.activate()
+        return plant, plant.robot
+
+    return make
 
 
 def _run(plant: SimulatedPlant, robot, seconds: float, damping: float = 2.0) -> list[float]:
@@ -42,10 +46,10 @@ def _run(plant: SimulatedPlant, robot, seconds: float, damping: float = 2.0) -> 
     return out
 
 
-def test_the_patient_moves_to_the_end_of_their_range_and_no_further() -> None:
+def test_the_patient_moves_to_the_end_of_their_range_and_no_further(plant_with) -> None:
     p = VoluntaryParams.default()
     motion = VoluntaryMotion(p)
-    plant, robot = _plant(motion)
+    plant, robot = plant_with(motion)
     motion.instruct(plant.q.copy(), 3, +1)
     up = _run(plant, robot, 3.0)
     top = math.degrees(p.upper[3])
@@ -82,9 +86,9 @@ def test_the_drive_is_bounded() -> None:
     assert np.allclose(np.delete(tau, 3), 0.0)  # every other joint holds at its posture
 
 
-def test_without_motion_the_plant_is_unchanged() -> None:
-    a, robot = _plant(None)
-    b, _ = _plant(VoluntaryMotion(VoluntaryParams.default()))  # relaxed, inside the range
+def test_without_motion_the_plant_is_unchanged(plant_with) -> None:
+    a, robot = plant_with(None)
+    b, _ = plant_with(VoluntaryMotion(VoluntaryParams.default()))  # relaxed, inside the range
     qa, qb = _run(a, robot, 0.3), _run(b, robot, 0.3)
     assert qa == qb
 
@@ -95,3 +99,66 @@ def test_bad_parameters_are_refused() -> None:
         VoluntaryParams(p.upper, p.lower, p.max_torque)
     with pytest.raises(InvalidParameter):
         VoluntaryMotion(p).instruct(Q0, 3, 2)
+
+
+def test_the_passive_range_holds_the_active_one_inside_the_device() -> None:
+    """A passive range is at least the active one, and the device never hides it."""
+    from plant import load_robot
+    from plant.human import PASSIVE_ROM_DEG, TRUE_ROM_DEG
+
+    robot = load_robot("ets-marse")
+    lo_dev, hi_dev = np.degrees(robot.lower), np.degrees(robot.upper)
+    for j, ((plo, phi), (alo, ahi)) in enumerate(zip(PASSIVE_ROM_DEG, TRUE_ROM_DEG, strict=True)):
+        assert plo <= alo and phi >= ahi, j
+        assert plo >= lo_dev[j] + 4.0 and phi <= hi_dev[j] - 4.0, j
+
+
+def test_a_relaxed_patient_resists_only_past_the_passive_range() -> None:
+    tissue = TissueParams.default()
+    patient = RelaxedPatient(tissue)
+    patient.instruct(Q0, 3, +1)  # told anything, they stay relaxed
+    q = Q0.copy()
+    q[3] = tissue.upper[3] - math.radians(0.5)  # just inside: nothing
+    assert np.allclose(patient.torque(q, np.zeros(7), np.ones(7)), 0.0)
+    q[3] = tissue.upper[3] + math.radians(2.0)
+    tau = patient.torque(q, np.zeros(7), np.ones(7))
+    assert tau[3] == pytest.approx(-tissue.k[3] * math.radians(2.0))
+    assert np.count_nonzero(tau) == 1
+    q[3] = tissue.lower[3] - math.radians(1.0)
+    assert patient.torque(q, np.zeros(7), np.zeros(7))[3] > 0.0  # pushes back up
+
+
+def test_an_isometric_push_rises_to_the_patients_maximum_and_rests() -> None:
+    effort = IsometricEffort.default()
+    dt = 1e-3
+    effort.instruct(Q0, 3, +1)
+    assert not effort.relaxed
+    taus = [effort.torque(Q0, np.zeros(7), np.zeros(7)) for _ in range(2000)]
+    assert taus[0][3] < 0.1 * effort.max_torque[3, 1]  # it rises, no step
+    assert taus[-1][3] == pytest.approx(effort.max_torque[3, 1], rel=1e-3)  # the plateau
+    assert max(t[3] for t in taus) <= effort.max_torque[3, 1] + 1e-12
+    assert np.allclose(np.delete(taus[-1], 3), 0.0)  # every other joint relaxed
+    k63 = next(
+        k for k, t in enumerate(taus) if t[3] >= (1 - math.exp(-1)) * effort.max_torque[3, 1]
+    )
+    assert k63 * dt == pytest.approx(0.15, abs=0.01)  # the declared rise time
+    effort.instruct(Q0, 3, -1)
+    for _ in range(2000):
+        tau = effort.torque(Q0, np.zeros(7), np.zeros(7))
+    assert tau[3] == pytest.approx(-effort.max_torque[3, 0], rel=1e-3)  # the other way
+    effort.relax()
+    for _ in range(2000):
+        tau = effort.torque(Q0, np.zeros(7), np.zeros(7))
+    assert abs(tau[3]) < 1e-3 and effort.relaxed
+
+
+def test_bad_tissue_and_effort_parameters_are_refused() -> None:
+    t = TissueParams.default()
+    with pytest.raises(InvalidParameter):
+        TissueParams(t.upper, t.lower, t.k)
+    with pytest.raises(InvalidParameter):
+        TissueParams(t.lower, t.upper, -t.k)
+    with pytest.raises(InvalidParameter):
+        IsometricEffort(np.ones(7), t)  # one value a joint: a direction is missing
+    with pytest.raises(InvalidParameter):
+        IsometricEffort.default().instruct(Q0, 7, 1)
