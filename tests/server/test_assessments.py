@@ -9,7 +9,7 @@ import time
 import pytest
 
 from app.server import Settings
-from plant.human import TRUE_ROM_DEG
+from plant.human import ISOMETRIC_MAX_TORQUE, PASSIVE_ROM_DEG, TRUE_ROM_DEG
 
 from .conftest import patient_body, tolerant_settings
 
@@ -27,7 +27,9 @@ def _wait_done(client, headers, pid, aid, timeout=240.0) -> dict:
         a = client.get(f"{URL.format(pid=pid)}/{aid}", headers=headers).json()
         # the run ends in a terminal state; a completed one's results may arrive a
         # moment before or after its state says so (the protocol's end, then the hold)
-        if a["state"] in ("stopped", "faulted", "aborted"):
+        if a["state"] in ("faulted", "aborted"):
+            return a
+        if a["state"] == "stopped" and a["results"] is not None:
             return a
         if a["state"] == "completed" and a["results"] is not None:
             return a
@@ -88,15 +90,106 @@ def test_bad_requests_are_refused_in_words(client, team) -> None:
     pid = client.post("/api/v1/patients", json=patient_body("P-BAD"), headers=alice.headers)
     pid = pid.json()["id"]
     url = URL.format(pid=pid)
-    r = client.post(url, json={"kind": "rom-active", "joints": [8]}, headers=alice.headers)
+    for kind in ("rom-active", "rom-passive", "strength"):
+        r = client.post(url, json={"kind": kind, "joints": [4, 8]}, headers=alice.headers)
+        assert r.status_code == 422
+        (e,) = r.json()["detail"]
+        assert e["loc"] == ["body", "joints", 1] and e["ctx"] == {"joint": 8}
+        assert e["msg"] == (
+            "8 is not one of the device's joints: 1 (Shoulder abduction) to 7 (Wrist flexion)"
+        )
+        r = client.post(url, json={"kind": kind, "joints": [4, 4]}, headers=alice.headers)
+        assert r.status_code == 422
+        assert r.json()["detail"][0]["msg"] == "Elbow (J4) is named twice: name each joint once"
+        r = client.post(url, json={"kind": kind, "joints": []}, headers=alice.headers)
+        assert r.status_code == 422 and "choose at least one joint" in r.text
+    r = client.post(url, json={"kind": "balance", "joints": [4]}, headers=alice.headers)
     assert r.status_code == 422
-    r = client.post(url, json={"kind": "rom-active", "joints": [4, 4]}, headers=alice.headers)
-    assert r.status_code == 422 and "once" in r.text
-    r = client.post(url, json={"kind": "strength", "joints": [4]}, headers=alice.headers)
-    assert r.status_code == 422 and "not available yet" in r.text
+    assert "'rom-active', 'rom-passive' or 'strength'" in r.json()["detail"][0]["msg"]
     r = client.post(url, json={"kind": "rom-active", "joints": [4]}, headers=team.bob.headers)
     assert r.status_code == 404  # another therapist's patient
     assert client.get(url, headers=alice.headers).json() == []
+
+
+def _run(client, headers, pid: int, kind: str, joints: list[int]) -> dict:
+    body = {"kind": kind, "joints": joints, "clock": "fast"}
+    r = client.post(URL.format(pid=pid), json=body, headers=headers)
+    assert r.status_code == 201, r.text
+    a = _wait_done(client, headers, pid, r.json()["id"])
+    assert a["state"] == "completed", a
+    assert a["progress"] == 1.0 and a["kind"] == kind
+    return a
+
+
+def test_passive_rom_measures_the_passive_range_and_proposes_it(client, team) -> None:
+    alice = team.alice
+    r = client.post("/api/v1/patients", json=patient_body("P-PROM"), headers=alice.headers)
+    pid = r.json()["id"]
+    a = _run(client, alice.headers, pid, "rom-passive", [4])
+    res = a["results"]
+    assert abs(res["lower_deg"][3] - PASSIVE_ROM_DEG[3][0]) < 5.0
+    assert abs(res["upper_deg"][3] - PASSIVE_ROM_DEG[3][1]) < 5.0
+    assert res["lower_end"][3] == res["upper_end"][3] == "resistance"
+    assert res["lower_deg"][0] is None and res["upper_end"][0] is None
+    # the proposal, rounded inward; accepted, it is the patient's range
+    assert a["proposed_upper_deg"][3] <= res["upper_deg"][3]
+    assert a["proposed_upper_deg"][3] == pytest.approx(res["upper_deg"][3], abs=1.0)
+    r = client.post(f"{URL.format(pid=pid)}/{a['id']}/accept", json={}, headers=alice.headers)
+    assert r.status_code == 200, r.text
+    p = client.get(f"/api/v1/patients/{pid}", headers=alice.headers).json()
+    assert p["rom_upper_deg"][3] == a["proposed_upper_deg"][3]
+    assert p["rom_lower_deg"][3] == a["proposed_lower_deg"][3]
+
+
+def test_strength_is_measured_stored_and_not_applied_to_limits(client, team) -> None:
+    alice = team.alice
+    r = client.post("/api/v1/patients", json=patient_body("P-STR"), headers=alice.headers)
+    pid, before = r.json()["id"], r.json()
+    a = _run(client, alice.headers, pid, "strength", [4])
+    res = a["results"]
+    assert res["up_nm"][3] == pytest.approx(ISOMETRIC_MAX_TORQUE[3][1], rel=0.10)
+    assert res["down_nm"][3] == pytest.approx(ISOMETRIC_MAX_TORQUE[3][0], rel=0.10)
+    mid = 0.5 * (before["rom_lower_deg"][3] + before["rom_upper_deg"][3])  # the patient's
+    assert res["pose_deg"][3] == pytest.approx(mid, abs=0.5)
+    assert res["moved_deg"][3] < 1.0 and res["up_nm"][0] is None
+    assert a["proposed_lower_deg"] is None and a["proposed_upper_deg"] is None
+    r = client.post(f"{URL.format(pid=pid)}/{a['id']}/accept", json={}, headers=alice.headers)
+    assert r.status_code == 409 and "proposes no range of motion" in r.text
+    p = client.get(f"/api/v1/patients/{pid}", headers=alice.headers).json()
+    assert p["rom_lower_deg"] == before["rom_lower_deg"]
+    assert p["rom_upper_deg"] == before["rom_upper_deg"]
+    rows = client.get(URL.format(pid=pid), headers=alice.headers).json()
+    assert [x["id"] for x in rows] == [a["id"]] and rows[0]["results"] == res
+
+
+def test_a_stopped_passive_rom_keeps_what_it_measured(client, team) -> None:
+    """The therapist's STOP midway: the elbow's upper end was reached, its lower end
+    not (real time, so that the stop comes midway): the one is kept, the other empty,
+    and the proposal leaves the joint with half a range at the patient's values."""
+    alice = team.alice
+    r = client.post("/api/v1/patients", json=patient_body("P-STOP"), headers=alice.headers)
+    pid, before = r.json()["id"], r.json()
+    body = {"kind": "rom-passive", "joints": [4], "clock": "realtime"}
+    r = client.post(URL.format(pid=pid), json=body, headers=alice.headers)
+    assert r.status_code == 201, r.text
+    aid, sid = r.json()["id"], r.json()["session_id"]
+    deadline = time.monotonic() + 120.0
+    while True:  # until the sweep up met the patient (the sweep down takes ~6 s more)
+        a = client.get(f"{URL.format(pid=pid)}/{aid}", headers=alice.headers).json()
+        if a["results"] and a["results"]["upper_end"][3]:
+            break
+        assert a["state"] not in ("completed", "stopped", "faulted", "aborted"), a
+        assert time.monotonic() < deadline, a
+        time.sleep(0.1)
+    assert a["instruction"].startswith("Relax your elbow: the robot")
+    r = client.post(f"/api/v1/sessions/{sid}/stop", headers=alice.headers)
+    assert r.status_code == 200, r.text
+    a = _wait_done(client, alice.headers, pid, aid)
+    assert a["state"] == "stopped", a
+    res = a["results"]
+    assert abs(res["upper_deg"][3] - PASSIVE_ROM_DEG[3][1]) < 5.0
+    assert res["lower_deg"][3] is None and res["lower_end"][3] is None
+    assert a["proposed_upper_deg"][3] == before["rom_upper_deg"][3]
 
 
 def test_migration_0006_goes_up_and_down(database_url) -> None:

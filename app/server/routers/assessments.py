@@ -3,11 +3,22 @@
 - ``POST /patients/{id}/assessments`` ``{"kind", "joints", "clock"}``: runs a guided
   protocol as a session of its own (a ``sessions`` row, the runtime's mode
   ``assessment``: the same control process, safety layer, e-stop listener, status
-  stream and timeline as a therapy session). ``kind`` ``"rom-active"``: the robot is
-  transparent on one joint at a time (its own dynamics compensated) and the patient
-  moves it as far as they can each way (``control.assessment``). ``joints`` are 1-based
-  (1 = J1 … 7 = J7). The safety layer checks the *device's* limits during an
-  assessment (its purpose is to find the patient's range), at the same margins.
+  stream and timeline as a therapy session; ``control.assessment``). ``joints`` are
+  1-based (1 = J1 … 7 = J7), each once, in the order they are assessed. ``kind``:
+
+  - ``"rom-active"``: the robot is transparent on one joint at a time (its own
+    dynamics compensated) and the patient moves it as far as they can each way;
+  - ``"rom-passive"``: the patient relaxes; the robot moves one joint at a time at
+    10°/s toward each end until the patient's resistance (their estimated torque
+    against the sweep above 3/3/2/2/1/1/1 N·m, J1–J7, beyond its value at rest) or
+    the device's limit, then brings it back; the therapist's STOP ends it at once;
+  - ``"strength"``: isometric strength — the robot moves each joint to the middle of
+    the patient's range and holds it still while the patient pushes as hard as they
+    can, 4 s toward each end.
+
+  For the ROM kinds the safety layer checks the *device's* limits (the purpose is to
+  find the patient's range), at the same margins; for strength, the patient's.
+  Bad input is a 422 in words: no joint, a joint the device lacks, one named twice.
 - ``GET /patients/{id}/assessments``: the patient's assessments, newest first;
   ``GET …/{aid}``: one, with its run's state, progress and the instruction in force.
 - ``POST …/{aid}/accept`` ``{"rom_lower_deg"?, "rom_upper_deg"?}``: the therapist
@@ -17,9 +28,21 @@
   and ``assessment.accept``).
 
 The results come from the run's last status (``metrics["assessment"]``, kept on the
-session row when it ends); the proposal is the measured range on the assessed joints,
-rounded inward to whole degrees and inside the device's limits; every other joint keeps
-the patient's value.
+session row when it ends), 7 values per list (J1–J7, ``None`` where not assessed):
+
+- ROM (:class:`RomResults`): ``lower_deg``, ``upper_deg`` — the range measured [deg];
+  passive only, ``lower_end``, ``upper_end`` — what ended each sweep: ``"resistance"``
+  (the patient's) or ``"limit"`` (the device's limit came first);
+- strength (:class:`StrengthResults`): ``up_nm``, ``down_nm`` — the peak sustained
+  torque (the largest 0.5 s mean) toward the upper and the lower end [N·m];
+  ``pose_deg`` — the test pose; ``moved_deg`` — how far the joint moved from it.
+
+A completed run stores them; so does a run the therapist stopped (what was measured
+before the stop: a passive sweep stopped midway has no value at that end). A ROM
+result proposes the patient's range of motion: the measured range on the assessed
+joints (both ends measured), rounded inward to whole degrees and inside the device's
+limits; every other joint keeps the patient's value. A strength result is stored and
+shown; it proposes no limits (accepting it answers 409).
 """
 
 from __future__ import annotations
@@ -38,22 +61,80 @@ from .. import audit
 from ..models import Assessment, Patient, TherapySession, utcnow
 from ..schemas import Degrees, IdPath, StrictBody
 from ..security import CurrentUser, SessionDep
-from ..validation import JOINT_NAMES, device_limits, validate_patient
+from ..validation import (
+    JOINT_WORDS,
+    FieldError,
+    InputInvalid,
+    device_limits,
+    joint_word,
+    validate_patient,
+)
 from .patients import OwnedPatient, _tighten_live
 from .sessions import RuntimeDep, _spec
 
 router = APIRouter(prefix="/patients/{patient_id}/assessments", tags=["assessments"])
 
-RUNNABLE = ("rom-active",)
-"""The kinds this server runs today (passive ROM and isometric strength: not yet)."""
+ROM_KINDS = ("rom-active", "rom-passive")
+"""The kinds that measure a range of motion (and propose the patient's)."""
 CONTROLLER = "rbf-ftsmc-pp"
 ENDED = ("completed", "stopped", "faulted", "aborted")
+KEPT = ("completed", "stopped")
+"""The ends of a run whose results are stored (a stop keeps what was measured)."""
 
 
 class AssessmentCreate(StrictBody):
-    kind: Literal["rom-active", "rom-passive", "strength"]
-    joints: list[Annotated[int, Field(ge=1, le=7)]] = Field(min_length=1, max_length=7)
+    kind: Literal["rom-active", "rom-passive", "strength"] = Field(
+        description="active range of motion, passive range of motion, isometric strength"
+    )
+    joints: list[int] = Field(
+        max_length=7,
+        description="the joints to assess, 1-based (1 = J1 … 7 = J7), each once, in order",
+    )
     clock: Literal["realtime", "fast"] = "realtime"
+
+
+def _check_joints(joints: list[int]) -> None:
+    """The joints in words: at least one, each the device's, each once (422)."""
+    n = len(JOINT_WORDS)
+    every = f"1 ({JOINT_WORDS[0]}) to {n} ({JOINT_WORDS[-1]})"
+    if not joints:
+        raise InputInvalid.one("joints", f"choose at least one joint to assess: {every}")
+    errors: list[FieldError] = []
+    for i, j in enumerate(joints):
+        if not 1 <= j <= n:
+            msg = f"{j} is not one of the device's joints: {every}"
+            errors.append(FieldError(("joints", i), msg, ctx={"joint": j}))
+        elif joints.index(j) != i:
+            msg = f"{joint_word(j)} (J{j}) is named twice: name each joint once"
+            errors.append(FieldError(("joints", i), msg, ctx={"joint": j}))
+    if errors:
+        raise InputInvalid(errors)
+
+
+Ends = list[Literal["resistance", "limit"] | None]
+PerJoint = list[float | None]
+
+
+class RomResults(BaseModel):
+    """A range of motion measured (7 values each, ``None`` where not assessed)."""
+
+    lower_deg: PerJoint = Field(description="the lower end reached [deg]")
+    upper_deg: PerJoint = Field(description="the upper end reached [deg]")
+    lower_end: Ends | None = Field(
+        None, description="passive only: what ended the sweep to the lower end"
+    )
+    upper_end: Ends | None = Field(
+        None, description="passive only: what ended the sweep to the upper end"
+    )
+
+
+class StrengthResults(BaseModel):
+    """Isometric strength (7 values each, ``None`` where not assessed)."""
+
+    up_nm: PerJoint = Field(description="peak sustained torque toward the upper end [N·m]")
+    down_nm: PerJoint = Field(description="peak sustained torque toward the lower end [N·m]")
+    pose_deg: PerJoint = Field(description="the test pose (mid-range) [deg]")
+    moved_deg: PerJoint = Field(description="the largest movement from the pose [deg]")
 
 
 class AssessmentAccept(StrictBody):
@@ -78,7 +159,7 @@ class AssessmentPublic(BaseModel):
     fault: str | None = None
     estop_url: str | None = None
     instruction: str | None = None  # what the patient is asked to do now, in words
-    results: dict[str, Any] | None = None
+    results: RomResults | StrengthResults | None = None
     proposed_lower_deg: list[float] | None = None
     proposed_upper_deg: list[float] | None = None
     accepted_lower_deg: list[float] | None = None
@@ -86,14 +167,30 @@ class AssessmentPublic(BaseModel):
     accepted_at: datetime | None = None
 
 
+def _results(kind: str, values: dict[str, Any]) -> RomResults | StrengthResults:
+    if kind in ROM_KINDS:
+        return RomResults.model_validate(values)
+    return StrengthResults.model_validate(values)
+
+
 def _instruction(phase: dict[str, Any] | None) -> str | None:
+    """The phase in force (``control.assessment.Phase``) in the therapist's words."""
     if not phase:
         return None
-    name = JOINT_NAMES[int(phase["joint"])]
-    d = int(phase["direction"])
-    if d == 0:
+    j, d = int(phase["joint"]), int(phase["direction"])
+    name, action = joint_word(j + 1), phase.get("action", "move")
+    way = "up (+)" if d > 0 else "down (−)"
+    if action == "passive":
+        return f"Relax your {name.lower()}: the robot moves it slowly {way}"
+    if action == "return":
+        return f"Relax your {name.lower()}: the robot brings it back"
+    if action == "position":
+        return f"Relax your {name.lower()}: the robot moves it to the test position"
+    if action == "push":
+        return f"{name}: push {'up' if d > 0 else 'down'} as hard as you can"
+    if action == "rest" or d == 0:
         return f"{name}: rest"
-    return f"{name}: move as far as you can, {'up (+)' if d > 0 else 'down (−)'}"
+    return f"{name}: move as far as you can, {way}"
 
 
 def proposal(
@@ -130,19 +227,30 @@ def _refresh(db: Any, a: Assessment, patient: Patient, rt: Any) -> AssessmentPub
     live = status.get("assessment") or {}
     if out.state not in ENDED:
         out.instruction = _instruction(live.get("phase"))
-    if a.results is None and out.state == "completed":
+        if "progress" in live:
+            out.progress = float(live["progress"])  # the protocol's (phases end early)
+    if a.results is None and out.state in KEPT:
         # the runtime's last status if it has one, else the row's copy (which may be a
-        # status from before the end: only a protocol played to its end counts)
-        found = live if live.get("done") else (row.metrics or {}).get("assessment") or {}
-        if found.get("done") and found.get("results") is not None:
+        # status from before the end): a completed run counts once its protocol played
+        # to its end; a stopped one keeps what it had measured
+        kept = (row.metrics or {}).get("assessment") or {}
+        if out.state == "completed":
+            found = live if live.get("done") else kept
+            final = bool(found.get("done"))
+        else:
+            found, final = live or kept, True
+        if final and found.get("results") is not None:
             a.results = found["results"]
-            a.proposed_lower_deg, a.proposed_upper_deg = proposal(
-                a.results, patient.rom_lower_deg, patient.rom_upper_deg
-            )
+            if a.kind in ROM_KINDS:
+                a.proposed_lower_deg, a.proposed_upper_deg = proposal(
+                    found["results"], patient.rom_lower_deg, patient.rom_upper_deg
+                )
             db.commit()
             out = _refresh(db, a, patient, rt)
-    elif a.results is None and out.state not in ENDED:
-        out.results = live.get("results")  # so far
+    elif a.results is None and out.state not in ENDED and live.get("results"):
+        out.results = _results(a.kind, live["results"])  # so far
+    if out.state == "completed" and a.results is not None:
+        out.progress = 1.0
     return out
 
 
@@ -172,14 +280,8 @@ def start_assessment(
     rt: RuntimeDep,
 ) -> AssessmentPublic:
     """Start an assessment on the simulated arm (answers once its run has started)."""
-    if body.kind not in RUNNABLE:
-        raise HTTPException(
-            422,
-            f"the {body.kind} assessment is not available yet; "
-            f"available: {', '.join(RUNNABLE)} (active range of motion)",
-        )
-    if len(set(body.joints)) != len(body.joints):
-        raise HTTPException(422, "joints: name each joint once")
+    _check_joints(body.joints)
+    rom = body.kind in ROM_KINDS
     row = TherapySession(
         patient_id=patient.id,
         therapist_id=patient.therapist_id,
@@ -205,12 +307,13 @@ def start_assessment(
     detail = {"session_id": row.id, "kind": body.kind, "joints": list(body.joints)}
     audit.record(db, user, "assessment.start", f"assessment:{a.id}", detail)
     spec = dataclasses.replace(
-        _spec(row, db, user, rt),
+        _spec(row, db, user, rt),  # the patient's range of motion, as for a session
         mode="assessment",
         assessment={"kind": body.kind, "joints": [j - 1 for j in body.joints]},
-        rom_lower_deg=None,  # the device's limits: the assessment looks for the range
-        rom_upper_deg=None,
     )
+    if rom:  # the device's limits: the assessment looks for the range (strength keeps
+        # the patient's: its test pose is the middle of their range)
+        spec = dataclasses.replace(spec, rom_lower_deg=None, rom_upper_deg=None)
     db.commit()
     aid, who, uid = a.id, user.username, user.id
     try:
@@ -258,6 +361,11 @@ def accept_assessment(
     """Write the proposed (or edited) range of motion into the patient's record."""
     rt = _runtime_or_none(request)
     _refresh(db, a, patient, rt)
+    if a.kind not in ROM_KINDS:
+        raise HTTPException(
+            409,
+            "a strength assessment proposes no range of motion: its results are kept as they are",
+        )
     if a.proposed_lower_deg is None or a.proposed_upper_deg is None:
         raise HTTPException(409, "this assessment has no results to accept (it has not completed)")
     lower = list(body.rom_lower_deg if body.rom_lower_deg is not None else a.proposed_lower_deg)
