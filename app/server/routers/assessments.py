@@ -165,6 +165,10 @@ class AssessmentPublic(BaseModel):
     accepted_lower_deg: list[float] | None = None
     accepted_upper_deg: list[float] | None = None
     accepted_at: datetime | None = None
+    device_lower_deg: list[float] = Field(
+        default_factory=list, description="the device's limits, for showing a range against"
+    )
+    device_upper_deg: list[float] = Field(default_factory=list)
 
 
 def _results(kind: str, values: dict[str, Any]) -> RomResults | StrengthResults:
@@ -212,6 +216,8 @@ def _refresh(db: Any, a: Assessment, patient: Patient, rt: Any) -> AssessmentPub
     """The public view, with the run's live state; stores the results once it completed."""
     out = AssessmentPublic.model_validate(a)
     out.joints = list(a.joints)
+    dev = device_limits()
+    out.device_lower_deg, out.device_upper_deg = list(dev.lower_deg), list(dev.upper_deg)
     row = db.get(TherapySession, a.session_id) if a.session_id is not None else None
     if row is None:
         return out

@@ -1,25 +1,152 @@
-// Assessment with the robot (#/patients/{id}/assess): start an active range-of-motion
-// assessment, follow its progress and the instruction in force, then accept (or edit)
-// the range it proposes into the patient's record. STOP is estop.js's, placed on this
-// page for the assessment's run as on the live page (Escape presses it too).
+// Assessment with the robot (#/patients/{id}/assess): choose the kind — active range of
+// motion (the patient moves, the robot follows), passive range of motion (the robot
+// moves the relaxed arm slowly until the patient's resistance) or isometric strength
+// (the robot holds the arm still, the patient pushes) — follow its progress and the
+// instruction in force, then see the results as a table and a plot: the range per
+// joint against the device's limits, or the strength per joint and direction. A range
+// of motion can be accepted (or edited) into the patient's record; strength is kept
+// as measured. STOP is estop.js's, placed on this page for the assessment's run as on
+// the live page (Escape presses it too).
 //
 // The API: POST/GET /api/v1/patients/{id}/assessments, POST …/{aid}/accept
-// (app/server/routers/assessments.py).
+// (app/server/routers/assessments.py: the results' shape is documented there).
 
 import { get, post } from "../api.js";
 import { clear, failure, h, JOINTS, pageTitle, STATE_WORDS } from "../dom.js";
 import { noteSession, noteState, placeEstop } from "../estop.js";
+import { JOINT_WORDS } from "../words.js";
 
 const POLL_MS = 500;
 const ENDED = new Set(["completed", "stopped", "faulted", "aborted"]);
 const deg = (v) => (v === null || v === undefined ? "—" : `${Math.round(v)}°`);
+const nm = (v) => (v === null || v === undefined ? "—" : `${v.toFixed(1)} N·m`);
 
+export const KINDS = {
+  "rom-active": {
+    name: "Active range of motion",
+    how: "The robot follows the arm, one joint at a time; ask the patient to move as far as they can each way when the instruction says so.",
+  },
+  "rom-passive": {
+    name: "Passive range of motion",
+    how: "The patient relaxes; the robot moves one joint at a time slowly (10°/s) toward each end until it feels the patient's resistance, then brings it back. Press STOP at once if the patient is uncomfortable: what was measured is kept.",
+  },
+  strength: {
+    name: "Strength (isometric)",
+    how: "The robot moves each joint to the middle of the patient's range and holds it still; the patient pushes as hard as they can, 4 seconds each way, when the instruction says so.",
+  },
+};
+const isRom = (kind) => kind !== "strength";
+const ENDS = { resistance: "the patient's resistance", limit: "the device's limit" };
+
+// --------------------------------------------------------------------- plots (SVG)
+const SVG = "http://www.w3.org/2000/svg";
+function s(tag, attrs = {}, ...children) {
+  const el = document.createElementNS(SVG, tag);
+  for (const [k, v] of Object.entries(attrs)) el.setAttribute(k, String(v));
+  for (const c of children) el.append(c instanceof Node ? c : document.createTextNode(String(c)));
+  return el;
+}
+
+const PLOT_W = 720;
+const LABEL_W = 150;
+const ROW_H = 44;
+
+// The range per assessed joint: the device's range (grey), the patient's current range
+// (outline), the measured range (blue), each row on its joint's device scale.
+export function romPlot(a, patient) {
+  const joints = a.joints.map((n) => n - 1);
+  const x0 = LABEL_W;
+  const w = PLOT_W - LABEL_W - 20;
+  const svg = s("svg", {
+    id: "assess-plot",
+    class: "assess-plot",
+    viewBox: `0 0 ${PLOT_W} ${joints.length * ROW_H + 30}`,
+    role: "img",
+    "aria-label": "Range of motion per joint against the device's limits",
+  });
+  joints.forEach((j, row) => {
+    const lo = a.device_lower_deg[j];
+    const hi = a.device_upper_deg[j];
+    const x = (v) => x0 + ((v - lo) / (hi - lo)) * w;
+    const y = row * ROW_H + 8;
+    const g = s("g", { "data-joint": j });
+    g.append(
+      s("text", { x: 0, y: y + 16, "font-size": 13 }, JOINT_WORDS[j]),
+      s("rect", { x: x(lo), y, width: w, height: 20, fill: "#e2e8f0" }),
+      s("text", { x: x(lo), y: y + 34, "font-size": 11, fill: "#475569" }, deg(lo)),
+      s("text", { x: x(hi), y: y + 34, "font-size": 11, fill: "#475569", "text-anchor": "end" }, deg(hi)),
+    );
+    const mlo = a.results.lower_deg[j];
+    const mhi = a.results.upper_deg[j];
+    if (mlo !== null && mhi !== null) {
+      g.append(s("rect", { class: "measured", x: x(mlo), y: y + 3, width: Math.max(1, x(mhi) - x(mlo)), height: 14, fill: "#1f5fbf" }));
+    }
+    for (const [v, anchor, dx] of [[mlo, "end", -3], [mhi, "start", 3]]) {
+      if (v !== null) g.append(s("text", { x: x(v) + dx, y: y + 15, "font-size": 11, "text-anchor": anchor }, deg(v)));
+    }
+    const plo = patient.rom_lower_deg[j];
+    const phi = patient.rom_upper_deg[j];
+    g.append(s("rect", { x: x(plo), y: y - 1, width: Math.max(1, x(phi) - x(plo)), height: 22, fill: "none", stroke: "#0f172a", "stroke-dasharray": "4 3" }));
+    svg.append(g);
+  });
+  const ly = joints.length * ROW_H + 18;
+  svg.append(
+    s("rect", { x: x0, y: ly - 9, width: 14, height: 10, fill: "#1f5fbf" }),
+    s("text", { x: x0 + 18, y: ly, "font-size": 11 }, "measured"),
+    s("rect", { x: x0 + 100, y: ly - 9, width: 14, height: 10, fill: "none", stroke: "#0f172a", "stroke-dasharray": "4 3" }),
+    s("text", { x: x0 + 118, y: ly, "font-size": 11 }, "the patient's current range"),
+    s("rect", { x: x0 + 300, y: ly - 9, width: 14, height: 10, fill: "#e2e8f0" }),
+    s("text", { x: x0 + 318, y: ly, "font-size": 11 }, "the device's range"),
+  );
+  return svg;
+}
+
+// Strength per assessed joint: one bar per direction, on a common N·m scale.
+export function strengthPlot(a) {
+  const joints = a.joints.map((n) => n - 1);
+  const r = a.results;
+  const top = Math.max(1, ...joints.flatMap((j) => [r.up_nm[j] || 0, r.down_nm[j] || 0]));
+  const x0 = LABEL_W;
+  const w = PLOT_W - LABEL_W - 90;
+  const svg = s("svg", {
+    id: "assess-plot",
+    class: "assess-plot",
+    viewBox: `0 0 ${PLOT_W} ${joints.length * ROW_H + 30}`,
+    role: "img",
+    "aria-label": "Strength per joint and direction",
+  });
+  joints.forEach((j, row) => {
+    const y = row * ROW_H + 6;
+    const g = s("g", { "data-joint": j }, s("text", { x: 0, y: y + 20, "font-size": 13 }, JOINT_WORDS[j]));
+    [["up", r.up_nm[j], "#1f5fbf", 0], ["down", r.down_nm[j], "#c2410c", 17]].forEach(([dir, v, colour, dy]) => {
+      const len = v === null ? 0 : (v / top) * w;
+      g.append(
+        s("rect", { class: `bar-${dir}`, x: x0, y: y + dy, width: Math.max(1, len), height: 14, fill: colour }),
+        s("text", { x: x0 + len + 4, y: y + dy + 11, "font-size": 11 }, `${dir} ${nm(v)}`),
+      );
+    });
+    svg.append(g);
+  });
+  svg.append(s("line", { x1: x0, y1: 0, x2: x0, y2: joints.length * ROW_H + 4, stroke: "#0f172a" }));
+  return svg;
+}
+
+// ------------------------------------------------------------------------- page
 export async function render(main, params) {
   const pid = Number(params.id);
   const patient = await get(`/patients/${pid}`);
   pageTitle(`Assessment: ${patient.code}`);
   let timer = null;
 
+  const kind = h(
+    "select",
+    { id: "assess-kind" },
+    ...Object.entries(KINDS).map(([value, k]) => h("option", { value }, k.name)),
+  );
+  const how = h("p", { id: "assess-how" }, KINDS["rom-active"].how);
+  kind.addEventListener("change", () => {
+    how.textContent = KINDS[kind.value].how;
+  });
   const joints = JOINTS.map((name, j) =>
     h(
       "label",
@@ -37,7 +164,7 @@ export async function render(main, params) {
   const startBtn = h("button", { type: "button", id: "assess-start" }, "Start the assessment");
   const alert = h("p", { class: "alert", role: "alert", hidden: true });
   const status = h("p", { id: "assess-status", role: "status" });
-  const instruction = h("p", { id: "assess-instruction", class: "instruction" });
+  const instruction = h("p", { id: "assess-instruction", class: "instruction", "aria-live": "polite" });
   const bar = h("progress", { id: "assess-progress", max: 1, value: 0 });
   const result = h("div", { id: "assess-result" });
   const past = h("div", { id: "assess-list" });
@@ -45,12 +172,8 @@ export async function render(main, params) {
   clear(
     main,
     h("h1", {}, `Assessment with the robot: ${patient.code}`),
-    h(
-      "p",
-      {},
-      "Active range of motion: the robot follows the arm, one joint at a time; ask the patient to move ",
-      "as far as they can each way when the instruction says so.",
-    ),
+    h("label", {}, "Assessment ", kind),
+    how,
     h("fieldset", {}, h("legend", {}, "Joints to assess"), h("div", { style: { display: "flex", flexWrap: "wrap" } }, ...joints)),
     h("label", {}, "Clock ", clock),
     h("div", { class: "actions" }, startBtn, h("a", { href: `#/patients/${pid}`, class: "button secondary" }, "Back to the patient")),
@@ -68,20 +191,60 @@ export async function render(main, params) {
     alert.textContent = e && e.message ? e.message : String(e);
   }
 
-  function table(a) {
+  function romTable(a, editable) {
+    const passive = a.kind === "rom-passive";
     const rows = a.joints.map((n) => {
       const j = n - 1;
-      const lo = h("input", { type: "number", step: "1", value: String(a.proposed_lower_deg[j]), "aria-label": `${JOINTS[j]} lower (°)`, dataset: { joint: String(j), side: "lower" } });
-      const hi = h("input", { type: "number", step: "1", value: String(a.proposed_upper_deg[j]), "aria-label": `${JOINTS[j]} upper (°)`, dataset: { joint: String(j), side: "upper" } });
+      const r = a.results;
+      const cells = [
+        h("th", { scope: "row" }, JOINTS[j]),
+        h("td", {}, `${deg(r.lower_deg[j])} to ${deg(r.upper_deg[j])}`),
+      ];
+      if (passive) {
+        const end = (e) => (e ? ENDS[e] : "not reached");
+        cells.push(h("td", {}, `lower: ${end(r.lower_end[j])}; upper: ${end(r.upper_end[j])}`));
+      }
+      cells.push(h("td", {}, `${deg(patient.rom_lower_deg[j])} to ${deg(patient.rom_upper_deg[j])}`));
+      cells.push(h("td", {}, `${deg(a.device_lower_deg[j])} to ${deg(a.device_upper_deg[j])}`));
+      if (editable) {
+        const lo = h("input", { type: "number", step: "1", value: String(a.proposed_lower_deg[j]), "aria-label": `${JOINTS[j]} lower (°)`, dataset: { joint: String(j), side: "lower" } });
+        const hi = h("input", { type: "number", step: "1", value: String(a.proposed_upper_deg[j]), "aria-label": `${JOINTS[j]} upper (°)`, dataset: { joint: String(j), side: "upper" } });
+        cells.push(h("td", {}, lo, " to ", hi));
+      }
+      return h("tr", {}, ...cells);
+    });
+    const head = ["Joint", "Measured", ...(passive ? ["Ended by"] : []), "Current range", "Device's range"];
+    if (editable) head.push("Proposed (edit if needed)");
+    return h(
+      "table",
+      { class: "assess" },
+      h("thead", {}, h("tr", {}, ...head.map((t) => h("th", {}, t)))),
+      h("tbody", {}, ...rows),
+    );
+  }
+
+  function strengthTable(a) {
+    const r = a.results;
+    const rows = a.joints.map((n) => {
+      const j = n - 1;
       return h(
         "tr",
         {},
         h("th", { scope: "row" }, JOINTS[j]),
-        h("td", {}, `${deg(a.results.lower_deg[j])} to ${deg(a.results.upper_deg[j])}`),
-        h("td", {}, `${deg(patient.rom_lower_deg[j])} to ${deg(patient.rom_upper_deg[j])}`),
-        h("td", {}, lo, " to ", hi),
+        h("td", { dataset: { dir: "up" } }, nm(r.up_nm[j])),
+        h("td", { dataset: { dir: "down" } }, nm(r.down_nm[j])),
+        h("td", {}, deg(r.pose_deg[j])),
       );
     });
+    return h(
+      "table",
+      { class: "assess" },
+      h("thead", {}, h("tr", {}, h("th", {}, "Joint"), h("th", {}, "Pushing up (+)"), h("th", {}, "Pushing down (−)"), h("th", {}, "Held at"))),
+      h("tbody", {}, ...rows),
+    );
+  }
+
+  function acceptButton(a) {
     const accept = h("button", { type: "button", id: "assess-accept" }, "Accept this range of motion");
     accept.addEventListener("click", async () => {
       const lower = [...patient.rom_lower_deg];
@@ -104,17 +267,36 @@ export async function render(main, params) {
         showError(e);
       }
     });
+    return accept;
+  }
+
+  // The results of `a`: a table and a plot; a range of motion not yet accepted can be
+  // edited and accepted.
+  function results(a) {
+    if (!isRom(a.kind)) {
+      return h("div", {}, h("h2", {}, `${KINDS[a.kind].name}: results`), strengthTable(a), strengthPlot(a), h("p", {}, "Strength is kept in the patient's assessments; it does not change their limits."));
+    }
+    const editable = Boolean(a.proposed_lower_deg) && !a.accepted_at;
     return h(
       "div",
       {},
-      h(
-        "table",
-        { class: "assess" },
-        h("thead", {}, h("tr", {}, h("th", {}, "Joint"), h("th", {}, "Measured"), h("th", {}, "Current range"), h("th", {}, "Proposed (edit if needed)"))),
-        h("tbody", {}, ...rows),
-      ),
-      h("div", { class: "actions" }, accept),
+      h("h2", {}, `${KINDS[a.kind].name}: results`),
+      romTable(a, editable),
+      romPlot(a, patient),
+      editable ? h("div", { class: "actions" }, acceptButton(a)) : null,
     );
+  }
+
+  function summary(a) {
+    if (!a.results) return "";
+    const r = a.results;
+    const parts = a.joints.map((n) => {
+      const j = n - 1;
+      return isRom(a.kind)
+        ? `${JOINT_WORDS[j]} ${deg(r.lower_deg[j])} to ${deg(r.upper_deg[j])}`
+        : `${JOINT_WORDS[j]} up ${nm(r.up_nm[j])}, down ${nm(r.down_nm[j])}`;
+    });
+    return ` (${parts.join("; ")})`;
   }
 
   async function refreshList() {
@@ -129,9 +311,10 @@ export async function render(main, params) {
             ...rows.map((a) =>
               h(
                 "li",
-                {},
-                `${new Date(a.created_at).toLocaleString()}: ${a.joints.map((n) => JOINTS[n - 1]).join(", ")} — `,
+                { dataset: { kind: a.kind } },
+                `${new Date(a.created_at).toLocaleString()}: ${(KINDS[a.kind] || { name: a.kind }).name}, ${a.joints.map((n) => JOINT_WORDS[n - 1]).join(", ")} — `,
                 a.accepted_at ? "accepted" : STATE_WORDS[a.state] || a.state,
+                summary(a),
               ),
             ),
           ),
@@ -145,7 +328,7 @@ export async function render(main, params) {
     if (a.fault) status.textContent += `: ${a.fault}`;
     bar.value = a.progress || 0;
     instruction.textContent = a.instruction || "";
-    if (a.results && a.proposed_lower_deg && !a.accepted_at) clear(result, table(a));
+    if (a.results && ENDED.has(a.state) && !a.accepted_at) clear(result, results(a));
   }
 
   async function poll(aid) {
@@ -170,7 +353,7 @@ export async function render(main, params) {
     startBtn.disabled = true;
     clear(result);
     try {
-      const a = await post(`/patients/${pid}/assessments`, { kind: "rom-active", joints: chosen, clock: clock.value });
+      const a = await post(`/patients/${pid}/assessments`, { kind: kind.value, joints: chosen, clock: clock.value });
       placeEstop(a.session_id); // STOP for this run, as on the live page
       show(a);
       poll(a.id);
