@@ -1,8 +1,9 @@
-"""Assessment with the robot: the guided protocol and the transparent mode.
+"""Assessment with the robot: the guided protocols and their modes.
 
 An assessment is a session of a special mode: a reference generator
 (:class:`~control.modes.ReferenceGenerator`) tracked by the same controller under the
-same safety layer as any therapy session. Here:
+same safety layer as any therapy session (:func:`assessment_mode` picks it by kind,
+:data:`ASSESSMENT_KINDS`). Here:
 
 - :func:`rom_protocol` — the guided protocol of an active range-of-motion assessment:
   per joint, "move as far as you can one way", then "the other way", then rest. Each
@@ -12,7 +13,16 @@ same safety layer as any therapy session. Here:
   dynamics (gravity, inertia, Coriolis, friction: the device model the controller
   knows) are compensated and the patient's torque, estimated from the actuators'
   torque, moves the reference (a joint-space admittance); every other joint holds
-  still. The measured range per joint is the result.
+  still. The measured range per joint is the result (``"rom-active"``);
+- :class:`PassiveRomMode` (``"rom-passive"``) — the robot moves the relaxed patient's
+  joint at :data:`PASSIVE_SPEED` toward each end until their resistance exceeds
+  :data:`PASSIVE_THRESHOLD`, or the wall, then brings it back;
+- :class:`IsometricMode` (``"strength"``) — the robot holds each joint at mid-range
+  while the patient pushes each way; the peak sustained torque per direction.
+
+Both are guided modes (:class:`GuidedMode`): the robot moves, phases end on a condition
+(met the patient, arrived) or their time, and ``τ̂p`` is taken with the patient's arm
+in the model (their record's estimate) and against its value at rest just before.
 
 The patient's torque on the arm, from eq 1 with ``τp`` the patient::
 
@@ -575,7 +585,8 @@ class IsometricMode(GuidedMode):
     push (the baseline: ``τ̂p`` in the rest just before, the arm relaxed at the same
     pose, which takes out its weight and the model's error there). The joint's
     largest movement from the pose during the pushes is reported too (an isometric
-    test holds it within a fraction of a degree).
+    test holds it within a fraction of a degree). The rests (``rest_s``, 3 s) let a
+    push die away before the next baseline is taken (their second half).
 
     Phases per joint: ``position``, ``rest``, ``push +1``, ``rest``, ``push −1``; a
     last ``rest``. ``dt`` [s] is the control period the window is counted in.
@@ -591,7 +602,7 @@ class IsometricMode(GuidedMode):
         window_s: float = STRENGTH_WINDOW_S,
         dt: float = 1e-3,
         speed: float = math.radians(20.0),
-        rest_s: float = 2.0,
+        rest_s: float = 3.0,
         **kw: float,
     ) -> None:
         super().__init__(robot, limits, joints, model, speed=speed, rest_s=rest_s, **kw)

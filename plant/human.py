@@ -432,19 +432,19 @@ class IsometricEffort:
     Told to push ``joint`` toward its upper (``+1``) or lower (``−1``) end, they push
     as hard as they can: the torque on that joint rises to their maximum
     ``max_torque[joint, 0 if −1 else 1]`` (:data:`ISOMETRIC_MAX_TORQUE`) with a first-
-    order rise of ``rise_s`` (a maximal voluntary contraction reaches its plateau in
-    about half a second [E]) and holds it; told to rest (``0``), it decays the same
-    way. Every other joint is relaxed; the tissues (:class:`TissueParams`) resist past
-    the passive range. The arm's own weight stays the robot's to carry (the push is
-    on top of it). :meth:`torque` is called once per plant step of ``dt`` [s] (the
-    plant holds the patient's torque over its step).
+    order rise of ``rise_s`` (0.3 s: the plateau within about a second, as isometric
+    protocols ask — build up to the maximum, no jerk [E]) and holds it; told to rest
+    (``0``), it decays the same way. Every other joint is relaxed; the tissues
+    (:class:`TissueParams`) resist past the passive range. The arm's own weight stays
+    the robot's to carry (the push is on top of it). :meth:`torque` is called once
+    per plant step of ``dt`` [s] (the plant holds the patient's torque over its step).
     """
 
     def __init__(
         self,
         max_torque: Vec,
         tissue: TissueParams,
-        rise_s: float = 0.15,
+        rise_s: float = 0.3,
         dt: float = 1e-3,
     ) -> None:
         mx = np.asarray(max_torque, float)

@@ -228,16 +228,17 @@ def test_a_passive_sweep_moves_one_joint_at_the_declared_speed() -> None:
 
 
 # ---------------------------------------------------------------- strength
-# Tolerance, stated before measuring: 10 % of the patient's maximum. The push reaches
-# its plateau in ~5 × 0.15 s, well inside the 4 s push; the 0.5 s window then averages
-# the plateau; what is left is the estimate's error with the joint held still (the arm
-# weight's error cancels against the rest just before, at the same pose).
+# Tolerance: 10 % of the patient's maximum (the issue's). The push reaches its plateau
+# in ~3 × 0.3 s, well inside the 4 s push; the 0.5 s window then averages the plateau;
+# what is left is the estimate's error with the joint held still (the arm weight's
+# error cancels against the rest just before, at the same pose; the 3 s rest lets the
+# last push die away first). Measured: within 0.4 % on all seven joints.
 
 
 def test_measured_strength_is_within_10_percent_of_the_true_maximum(patient_plant) -> None:
     effort = IsometricEffort.default()
-    plant = patient_plant(effort, profile=PatientProfile(mass_kg=90.0))
-    joints = [1, 3, 6]
+    plant = patient_plant(effort, profile=PatientProfile(mass_kg=90.0))  # 20 % heavier
+    joints = list(range(7))
     model = _arm_model(plant.robot, PatientProfile())
     mode, safety = _closed_loop(plant, lambda r, lim: IsometricMode(r, lim, joints, model))
     assert safety.ok, safety.fault
@@ -249,7 +250,15 @@ def test_measured_strength_is_within_10_percent_of_the_true_maximum(patient_plan
         assert r["moved_deg"][j] < 1.0, j  # isometric: the robot held the joint
         mid = 0.5 * (math.degrees(mode.limits.lower[j]) + math.degrees(mode.limits.upper[j]))
         assert r["pose_deg"][j] == pytest.approx(mid, abs=0.1)  # the declared test pose
-    assert r["up_nm"][0] is None
+
+
+def test_strength_not_assessed_is_not_reported() -> None:
+    robot = load_robot("ets-marse")
+    mode = IsometricMode(robot, Limits.for_patient(robot), [3])
+    tau = robot.inverse_dynamics(Q0, np.zeros(7), np.zeros(7))
+    mode.reset(JointState(0.0, Q0.copy(), np.zeros(7), tau))
+    r = mode.results()
+    assert r["up_nm"] == [None] * 7 and r["pose_deg"] == [None] * 7  # nothing pushed yet
 
 
 def test_a_weaker_patient_measures_weaker(patient_plant) -> None:

@@ -133,7 +133,7 @@ def test_an_isometric_push_rises_to_the_patients_maximum_and_rests() -> None:
     dt = 1e-3
     effort.instruct(Q0, 3, +1)
     assert not effort.relaxed
-    taus = [effort.torque(Q0, np.zeros(7), np.zeros(7)) for _ in range(2000)]
+    taus = [effort.torque(Q0, np.zeros(7), np.zeros(7)) for _ in range(4000)]
     assert taus[0][3] < 0.1 * effort.max_torque[3, 1]  # it rises, no step
     assert taus[-1][3] == pytest.approx(effort.max_torque[3, 1], rel=1e-3)  # the plateau
     assert max(t[3] for t in taus) <= effort.max_torque[3, 1] + 1e-12
@@ -141,13 +141,13 @@ def test_an_isometric_push_rises_to_the_patients_maximum_and_rests() -> None:
     k63 = next(
         k for k, t in enumerate(taus) if t[3] >= (1 - math.exp(-1)) * effort.max_torque[3, 1]
     )
-    assert k63 * dt == pytest.approx(0.15, abs=0.01)  # the declared rise time
+    assert k63 * dt == pytest.approx(0.3, abs=0.01)  # the declared rise time
     effort.instruct(Q0, 3, -1)
-    for _ in range(2000):
+    for _ in range(4000):
         tau = effort.torque(Q0, np.zeros(7), np.zeros(7))
     assert tau[3] == pytest.approx(-effort.max_torque[3, 0], rel=1e-3)  # the other way
     effort.relax()
-    for _ in range(2000):
+    for _ in range(4000):
         tau = effort.torque(Q0, np.zeros(7), np.zeros(7))
     assert abs(tau[3]) < 1e-3 and effort.relaxed
 

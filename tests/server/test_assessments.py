@@ -206,3 +206,35 @@ def test_migration_0006_goes_up_and_down(database_url) -> None:
     migrate.upgrade(database_url)
     assert "assessments" in inspect(engine).get_table_names()
     engine.dispose()
+
+
+@pytest.mark.parametrize(
+    ("phase", "words"),
+    [
+        (
+            {"joint": 3, "direction": 1, "action": "passive"},
+            "Relax your elbow: the robot moves it slowly up (+)",
+        ),
+        (
+            {"joint": 1, "direction": -1, "action": "passive"},
+            "Relax your shoulder: the robot moves it slowly down (−) (Shoulder flexion)",
+        ),
+        (
+            {"joint": 3, "direction": 1, "action": "return"},
+            "Relax your elbow: the robot brings it back",
+        ),
+        (
+            {"joint": 6, "direction": 0, "action": "position"},
+            "Relax your wrist: the robot moves it to the test position (Wrist flexion)",
+        ),
+        ({"joint": 3, "direction": 1, "action": "push"}, "Elbow: push up as hard as you can"),
+        ({"joint": 3, "direction": -1, "action": "push"}, "Elbow: push down as hard as you can"),
+        ({"joint": 3, "direction": 0, "action": "rest"}, "Elbow: rest"),
+        ({"joint": 3, "direction": 1}, "Elbow: move as far as you can, up (+)"),  # active ROM
+        ({"joint": 3, "direction": 0}, "Elbow: rest"),
+    ],
+)
+def test_each_phase_is_said_in_words(phase, words) -> None:
+    from app.server.routers.assessments import _instruction
+
+    assert _instruction(phase) == words

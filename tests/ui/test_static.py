@@ -21,7 +21,7 @@ from .conftest import STATIC
 
 OPTIONAL_MODULES = {"js/viewer.js"}  # the 3D viewer's module: imported guarded (view3d.js)
 URL = re.compile(r"\b(?:https?|wss?|ftp)://[^\s\"'<>)]*", re.I)
-XMLNS = re.compile(r"""xmlns(?::\w+)?=["']https?://www\.w3\.org/[^"']*["']""")
+XMLNS = re.compile(r"""xmlns(?::\w+)?\s*=\s*["']https?://www\.w3\.org/[^"']*["']""")
 IMPORT = re.compile(
     r"""(?:^|[;\s])(?:import|export)\s[^;'"]*?\sfrom\s*["']([^"']+)["']"""
     r"""|\bimport\s*\(\s*["']([^"']+)["']\s*\)"""

@@ -37,8 +37,10 @@ session row when it ends), 7 values per list (J1–J7, ``None`` where not assess
   torque (the largest 0.5 s mean) toward the upper and the lower end [N·m];
   ``pose_deg`` — the test pose; ``moved_deg`` — how far the joint moved from it.
 
-A completed run stores them; so does a run the therapist stopped (what was measured
-before the stop: a passive sweep stopped midway has no value at that end). A ROM
+A completed run stores them; so does a passive ROM or strength run the therapist
+stopped (what was measured before the stop: a passive sweep stopped midway has no
+value at that end); a stopped active ROM stores none (its extremes so far are no
+range). A ROM
 result proposes the patient's range of motion: the measured range on the assessed
 joints (both ends measured), rounded inward to whole degrees and inside the device's
 limits; every other joint keeps the patient's value. A strength result is stored and
@@ -184,12 +186,14 @@ def _instruction(phase: dict[str, Any] | None) -> str | None:
     j, d = int(phase["joint"]), int(phase["direction"])
     name, action = joint_word(j + 1), phase.get("action", "move")
     way = "up (+)" if d > 0 else "down (−)"
+    part = name.split()[0].lower()  # "elbow", "shoulder", "wrist"…: what to relax
+    which = "" if part == name.lower() else f" ({name})"
     if action == "passive":
-        return f"Relax your {name.lower()}: the robot moves it slowly {way}"
+        return f"Relax your {part}: the robot moves it slowly {way}{which}"
     if action == "return":
-        return f"Relax your {name.lower()}: the robot brings it back"
+        return f"Relax your {part}: the robot brings it back{which}"
     if action == "position":
-        return f"Relax your {name.lower()}: the robot moves it to the test position"
+        return f"Relax your {part}: the robot moves it to the test position{which}"
     if action == "push":
         return f"{name}: push {'up' if d > 0 else 'down'} as hard as you can"
     if action == "rest" or d == 0:
@@ -243,8 +247,9 @@ def _refresh(db: Any, a: Assessment, patient: Patient, rt: Any) -> AssessmentPub
         if out.state == "completed":
             found = live if live.get("done") else kept
             final = bool(found.get("done"))
-        else:
-            found, final = live or kept, True
+        else:  # stopped: a passive sweep or a push says which ends it measured; an
+            # active ROM's extremes so far are no range (the patient was midway)
+            found, final = live or kept, a.kind != "rom-active"
         if final and found.get("results") is not None:
             a.results = found["results"]
             if a.kind in ROM_KINDS:

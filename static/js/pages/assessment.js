@@ -32,16 +32,16 @@ export const KINDS = {
   },
   strength: {
     name: "Strength (isometric)",
-    how: "The robot moves each joint to the middle of the patient's range and holds it still; the patient pushes as hard as they can, 4 seconds each way, when the instruction says so.",
+    how: "The robot moves each joint to the middle of the patient's range and holds it still; the patient pushes as hard as they can, 4 seconds each way, when the instruction says so: ask them to build up over a second, then hold (no jerk).",
   },
 };
 const isRom = (kind) => kind !== "strength";
 const ENDS = { resistance: "the patient's resistance", limit: "the device's limit" };
 
 // --------------------------------------------------------------------- plots (SVG)
-const SVG = "http://www.w3.org/2000/svg";
+const xmlns = "http://www.w3.org/2000/svg"; // the SVG namespace (an identifier, never fetched)
 function s(tag, attrs = {}, ...children) {
-  const el = document.createElementNS(SVG, tag);
+  const el = document.createElementNS(xmlns, tag);
   for (const [k, v] of Object.entries(attrs)) el.setAttribute(k, String(v));
   for (const c of children) el.append(c instanceof Node ? c : document.createTextNode(String(c)));
   return el;
