@@ -31,7 +31,7 @@ def test_active_rom_assessment_then_accept(ui: Tab, api: Api) -> None:
     expect(
         page.get_by_role("heading", name=re.compile("Assessment with the robot"))
     ).to_be_visible()
-    expect(page.get_by_label("J4 elbow flexion/extension")).to_be_checked()
+    expect(page.get_by_label("Elbow", exact=True)).to_be_checked()
     page.locator("#assess-clock").select_option("fast")
     page.get_by_role("button", name="Start the assessment").click()
     # STOP is there for the run, as on the live page
@@ -40,9 +40,9 @@ def test_active_rom_assessment_then_accept(ui: Tab, api: Api) -> None:
     expect(table).to_be_visible(timeout=180_000)
     expect(page.locator("#assess-status")).to_have_text("Completed")
     row = table.locator("tbody tr").first
-    expect(row).to_contain_text("J4 elbow flexion/extension")
-    upper = float(row.get_by_label("J4 elbow flexion/extension upper (°)").input_value())
-    lower = float(row.get_by_label("J4 elbow flexion/extension lower (°)").input_value())
+    expect(row).to_contain_text("Elbow")
+    upper = float(row.get_by_label("Elbow upper (°)", exact=True).input_value())
+    lower = float(row.get_by_label("Elbow lower (°)", exact=True).input_value())
     assert abs(upper - TRUE_ROM_DEG[3][1]) < 5.0 and abs(lower - TRUE_ROM_DEG[3][0]) < 5.0
     table.scroll_into_view_if_needed()
     shot = ui.screenshot("assessment-1280x800")
@@ -80,8 +80,8 @@ def test_passive_rom_assessment_shows_the_range_against_the_device(ui: Tab, api:
     row = table.locator("tbody tr").first
     expect(row).to_contain_text("lower: the patient's resistance; upper: the patient's resistance")
     expect(row).to_contain_text("0° to 120°")  # the device's range beside it
-    upper = float(row.get_by_label("J4 elbow flexion/extension upper (°)").input_value())
-    lower = float(row.get_by_label("J4 elbow flexion/extension lower (°)").input_value())
+    upper = float(row.get_by_label("Elbow upper (°)", exact=True).input_value())
+    lower = float(row.get_by_label("Elbow lower (°)", exact=True).input_value())
     assert abs(upper - PASSIVE_ROM_DEG[3][1]) < 5.0 and abs(lower - PASSIVE_ROM_DEG[3][0]) < 5.0
     # the plot: the measured bar inside the device's track, for the elbow only
     plot = page.locator("#assess-plot")
@@ -111,7 +111,7 @@ def test_strength_assessment_shows_torques_per_direction(ui: Tab, api: Api) -> N
     expect(table).to_be_visible(timeout=180_000)
     expect(page.locator("#assess-result h2")).to_have_text("Strength (isometric): results")
     row = table.locator("tbody tr").first
-    expect(row).to_contain_text("J4 elbow flexion/extension")
+    expect(row).to_contain_text("Elbow")
     expect(row).to_contain_text("60°")  # held at the middle of the range (0–120°)
     up = float(row.locator("td[data-dir='up']").inner_text().split()[0])
     down = float(row.locator("td[data-dir='down']").inner_text().split()[0])

@@ -12,7 +12,8 @@
 // (app/server/routers/assessments.py: the results' shape is documented there).
 
 import { get, post } from "../api.js";
-import { clear, failure, h, JOINTS, pageTitle, STATE_WORDS } from "../dom.js";
+import { clear, failure, h, pageTitle, STATE_WORDS } from "../dom.js";
+import { dateTime } from "../dates.js";
 import { noteSession, noteState, placeEstop } from "../estop.js";
 import { JOINT_WORDS } from "../words.js";
 
@@ -147,7 +148,7 @@ export async function render(main, params) {
   kind.addEventListener("change", () => {
     how.textContent = KINDS[kind.value].how;
   });
-  const joints = JOINTS.map((name, j) =>
+  const joints = JOINT_WORDS.map((name, j) =>
     h(
       "label",
       { class: "check", style: { display: "inline-flex", alignItems: "center", gap: "0.4em", margin: "0.2em 1.5em 0.2em 0" } },
@@ -197,7 +198,7 @@ export async function render(main, params) {
       const j = n - 1;
       const r = a.results;
       const cells = [
-        h("th", { scope: "row" }, JOINTS[j]),
+        h("th", { scope: "row" }, JOINT_WORDS[j]),
         h("td", {}, `${deg(r.lower_deg[j])} to ${deg(r.upper_deg[j])}`),
       ];
       if (passive) {
@@ -207,8 +208,8 @@ export async function render(main, params) {
       cells.push(h("td", {}, `${deg(patient.rom_lower_deg[j])} to ${deg(patient.rom_upper_deg[j])}`));
       cells.push(h("td", {}, `${deg(a.device_lower_deg[j])} to ${deg(a.device_upper_deg[j])}`));
       if (editable) {
-        const lo = h("input", { type: "number", step: "1", value: String(a.proposed_lower_deg[j]), "aria-label": `${JOINTS[j]} lower (°)`, dataset: { joint: String(j), side: "lower" } });
-        const hi = h("input", { type: "number", step: "1", value: String(a.proposed_upper_deg[j]), "aria-label": `${JOINTS[j]} upper (°)`, dataset: { joint: String(j), side: "upper" } });
+        const lo = h("input", { type: "number", step: "1", value: String(a.proposed_lower_deg[j]), "aria-label": `${JOINT_WORDS[j]} lower (°)`, dataset: { joint: String(j), side: "lower" } });
+        const hi = h("input", { type: "number", step: "1", value: String(a.proposed_upper_deg[j]), "aria-label": `${JOINT_WORDS[j]} upper (°)`, dataset: { joint: String(j), side: "upper" } });
         cells.push(h("td", {}, lo, " to ", hi));
       }
       return h("tr", {}, ...cells);
@@ -230,7 +231,7 @@ export async function render(main, params) {
       return h(
         "tr",
         {},
-        h("th", { scope: "row" }, JOINTS[j]),
+        h("th", { scope: "row" }, JOINT_WORDS[j]),
         h("td", { dataset: { dir: "up" } }, nm(r.up_nm[j])),
         h("td", { dataset: { dir: "down" } }, nm(r.down_nm[j])),
         h("td", {}, deg(r.pose_deg[j])),
@@ -312,7 +313,7 @@ export async function render(main, params) {
               h(
                 "li",
                 { dataset: { kind: a.kind } },
-                `${new Date(a.created_at).toLocaleString()}: ${(KINDS[a.kind] || { name: a.kind }).name}, ${a.joints.map((n) => JOINT_WORDS[n - 1]).join(", ")} — `,
+                `${dateTime(a.created_at)}: ${(KINDS[a.kind] || { name: a.kind }).name}, ${a.joints.map((n) => JOINT_WORDS[n - 1]).join(", ")} — `,
                 a.accepted_at ? "accepted" : STATE_WORDS[a.state] || a.state,
                 summary(a),
               ),
