@@ -108,6 +108,7 @@ class TransparentMode(ReferenceGenerator):
         acceleration: float = math.radians(180.0),  # [rad/s²]
         max_lead: float = 0.1,  # [rad] leash to the measured arm
         wall_margin: float = math.radians(2.0),  # [rad] walls inside ``limits``
+        all_free: bool = False,  # teach and replay: every joint follows (_follow_all)
     ) -> None:
         n = robot.n
         if limits.n != n:
@@ -145,6 +146,7 @@ class TransparentMode(ReferenceGenerator):
         self.phase_index = -1
         self._t0 = 0.0
         self._elapsed = 0.0
+        self.all_free = bool(all_free)
 
     # ---------------------------------------------------------------- contract
     def reset(self, state: JointState) -> None:
@@ -208,6 +210,8 @@ class TransparentMode(ReferenceGenerator):
         if finite and j >= 0:
             self.seen_min[j] = min(self.seen_min[j], float(q_meas[j]))
             self.seen_max[j] = max(self.seen_max[j], float(q_meas[j]))
+        if self.all_free:
+            return self._follow_all(dt, q_meas, finite)
         w = self.qd.copy()  # the new reference velocity
         dv_max = self.a_max * dt
         # every joint but the free one brakes to rest
@@ -228,6 +232,31 @@ class TransparentMode(ReferenceGenerator):
             v = min(max(v, self.qd[j] - dv_max), self.qd[j] + dv_max)
             w[j] = v
         q_new = np.clip(self.q + dt * w, self.lower, self.upper)
+        w = (q_new - self.q) / dt
+        self.qdd[:] = (w - self.qd) / dt
+        self.qd[:] = w
+        self.q[:] = q_new
+        return RefSample(self.q.copy(), self.qd.copy(), self.qdd.copy())
+
+    def _follow_all(self, dt: float, q_meas: Vec, finite: bool) -> RefSample:
+        """Teach and replay (``all_free``): the admittance of :meth:`update` on every
+        joint at once, the protocol's phases only timing the run. The same dead band,
+        speed cap, braking toward the walls, leash and acceleration bound, per joint."""
+        f = self.tau_patient
+        f = np.sign(f) * np.maximum(np.abs(f) - self.deadband, 0.0)
+        m, b = self.mass, self.damping
+        v = (self.qd + dt * f / m) / (1.0 + dt * b / m)
+        np.clip(v, -self.max_speed, self.max_speed, out=v)
+        hi, lo = self.upper, self.lower
+        if finite:
+            hi = np.minimum(hi, q_meas + self.max_lead)
+            lo = np.maximum(lo, q_meas - self.max_lead)
+        ab = 0.5 * self.a_max
+        v = np.minimum(v, np.sqrt(2.0 * ab * np.maximum(hi - self.q, 0.0)))
+        v = np.maximum(v, -np.sqrt(2.0 * ab * np.maximum(self.q - lo, 0.0)))
+        dv_max = self.a_max * dt
+        v = np.clip(v, self.qd - dv_max, self.qd + dv_max)
+        q_new = np.clip(self.q + dt * v, self.lower, self.upper)
         w = (q_new - self.q) / dt
         self.qdd[:] = (w - self.qd) / dt
         self.qd[:] = w

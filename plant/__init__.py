@@ -16,6 +16,7 @@ from .errors import IKError, InvalidParameter, LifecycleError, PlantError, Unkno
 from .human import (
     HumanArm,
     PatientProfile,
+    TherapistHand,
     VoluntaryMotion,
     VoluntaryParams,
     human_loads,
@@ -54,6 +55,7 @@ __all__ = [
     "Sinusoid",
     "StaleSensor",
     "Step",
+    "TherapistHand",
     "TwoLinkClosedForm",
     "TwoLinkParams",
     "UnknownRobot",

@@ -12,6 +12,9 @@ table from height H and mass M), and (b) torques the simulated plant adds each s
   move one joint toward the end of the patient's true range with a bounded drive,
   hold the others and the arm's own weight, and a tissue resistance past that range.
 
+And the therapist (:class:`TherapistHand`, for teach and replay): a hand that guides the
+patient's arm along a demonstration path, holding the arm's weight as it does.
+
 The controller never sees any of this: only the plant does.
 """
 
@@ -30,10 +33,12 @@ from .urdf import cylinder_inertia, ets_segment_point
 
 __all__ = [
     "SPASTICITY_B",
+    "THERAPIST_MAX_TORQUE",
     "TRUE_ROM_DEG",
     "VOLUNTARY_MAX_TORQUE",
     "HumanArm",
     "PatientProfile",
+    "TherapistHand",
     "VoluntaryMotion",
     "VoluntaryParams",
     "human_loads",
@@ -307,3 +312,99 @@ class VoluntaryMotion:
             drive = np.clip(p.kp * (self._aim - q) - p.kd * qd, -p.max_torque, p.max_torque)
             tau += drive + own_gravity
         return tau
+
+
+THERAPIST_MAX_TORQUE = (30.0, 30.0, 15.0, 15.0, 5.0, 5.0, 5.0)
+"""The most torque per joint a therapist's hands put on the arm while guiding it [N·m]
+[E] (a firm guiding grip; under the device's 40/20/9 N·m)."""
+
+
+class TherapistHand:
+    """A simulated therapist guiding the arm along a demonstration path (teach and
+    replay). Joint torques (n,) [N·m] on the arm::
+
+        τ = G_p(q) + sat(kp (q_d(τ) − q) + kd (q̇_d(τ) − q̇), ±max_torque)
+
+    ``G_p``: the gravity torque of the patient's own segments (the therapist holds the
+    relaxed arm up, as they do); the path ``q_d`` is linear between its samples ``t``
+    (m,) [s] and ``q`` (m, n) [rad], its velocity the slope between them; before the
+    first sample it is the first one, after the last one the last one (the hand holds).
+    The path's time ``τ`` runs from :meth:`begin` (plant time), stands still from
+    :meth:`pause` to :meth:`resume`. Before :meth:`begin` the hand is off the arm (no
+    torque). ``kp``, ``kd`` [E]: a firm grip (at 200 N·m/rad, 3° of lag take 10 N·m).
+    """
+
+    def __init__(
+        self,
+        t: Vec,
+        q: Vec,
+        kp: float = 200.0,
+        kd: float = 10.0,
+        max_torque: Vec | None = None,
+    ) -> None:
+        ts = np.asarray(t, float).reshape(-1)
+        qs = np.asarray(q, float)
+        if ts.size < 2 or qs.ndim != 2 or qs.shape[0] != ts.size:
+            raise InvalidParameter("the path needs >= 2 samples: t (m,), q (m, n)")
+        if not (np.isfinite(ts).all() and np.isfinite(qs).all() and (np.diff(ts) > 0).all()):
+            raise InvalidParameter("the path's times must be finite and increase strictly")
+        self.n = qs.shape[1]
+        mx = np.asarray(THERAPIST_MAX_TORQUE[: self.n] if max_torque is None else max_torque)
+        if mx.shape != (self.n,) or not (np.isfinite(mx).all() and (mx >= 0).all()):
+            raise InvalidParameter(f"max_torque must be ({self.n},) finite values >= 0")
+        _check("kp", kp, 0.0, 1e5)
+        _check("kd", kd, 0.0, 1e4)
+        self.t, self.q = ts - ts[0], qs
+        self._v = np.vstack([np.diff(qs, axis=0) / np.diff(ts)[:, None], np.zeros(self.n)])
+        self.kp, self.kd, self.max_torque = kp, kd, mx.astype(float)
+        self.duration = float(self.t[-1])
+        self._t0: float | None = None
+        self._paused_at: float | None = None
+
+    def begin(self, t: float) -> None:
+        """Take the arm: the path starts now (plant time ``t`` [s])."""
+        self._t0, self._paused_at = float(t), None
+
+    def pause(self, t: float) -> None:
+        if self._t0 is not None and self._paused_at is None:
+            self._paused_at = float(t)
+
+    def resume(self, t: float) -> None:
+        if self._t0 is not None and self._paused_at is not None:
+            self._t0 += float(t) - self._paused_at
+            self._paused_at = None
+
+    @property
+    def begun(self) -> bool:
+        return self._t0 is not None
+
+    @property
+    def paused(self) -> bool:
+        return self._paused_at is not None
+
+    def elapsed(self, t: float) -> float:
+        """The path's own time at plant time ``t`` [s] (0 before :meth:`begin`)."""
+        if self._t0 is None:
+            return 0.0
+        return (self._paused_at if self._paused_at is not None else float(t)) - self._t0
+
+    def target(self, t: float) -> tuple[Vec, Vec]:
+        """``(q_d, q̇_d)`` (n,) each at plant time ``t``; at rest while paused."""
+        s = self.elapsed(t)
+        i = int(np.clip(np.searchsorted(self.t, s, side="right") - 1, 0, self.t.size - 2))
+        w = min(max((s - self.t[i]) / (self.t[i + 1] - self.t[i]), 0.0), 1.0)
+        qd = self.q[i] + w * (self.q[i + 1] - self.q[i])
+        moving = 0.0 <= s < self.duration and self._paused_at is None
+        return qd, (self._v[i] if moving else np.zeros(self.n))
+
+    def torque(self, t: float, q: Vec, qd: Vec, own_gravity: Vec) -> Vec:
+        """The hand's torque (n,) [N·m] at plant time ``t`` [s], ``q`` [rad], ``qd``
+        [rad/s]; ``own_gravity`` (n,) [N·m] is ``G_p(q)``."""
+        if self._t0 is None:
+            return np.zeros(self.n)
+        q_d, v_d = self.target(t)
+        push = np.clip(
+            self.kp * (q_d - q) + self.kd * (v_d - qd), -self.max_torque, self.max_torque
+        )
+        out: Vec = own_gravity + push
+        return out

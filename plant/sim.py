@@ -13,9 +13,10 @@ Integration (fixed step, default dt = 1 ms):
 Inside each stage: Pinocchio ABA on the robot *plus the patient's arm* (loads on links
 3, 5, 7), viscous + smooth-Coulomb friction, and the joint stops. Inputs sampled at
 the control rate — the command, scripted torque events, spasticity, tremor and the
-voluntary ``Jᵀ F`` and the voluntary motion (``plant.human.VoluntaryMotion``, off
-unless ``plant.human.motion`` is set) — are held over the step (zero-order hold), as
-a 1 kHz DAC does.
+voluntary ``Jᵀ F``, the voluntary motion (``plant.human.VoluntaryMotion``, off
+unless ``plant.human.motion`` is set) and a therapist's guiding hand
+(``plant.human.TherapistHand``, off unless :attr:`SimulatedPlant.therapist` is set) —
+are held over the step (zero-order hold), as a 1 kHz DAC does.
 
 Joint stops are one-sided spring-dampers outside ``[lower, upper]``: per joint,
 ``k = ω_s² I_i`` and ``c = 2 ω_s I_i``, with ``I_i = 1/(D⁻¹)_ii`` the effective
@@ -49,7 +50,7 @@ import pinocchio as pin
 from . import _kernels as _k
 from .disturbances import NaNSensor, SensorFault, StaleSensor, TorqueEvent
 from .errors import InvalidParameter, LifecycleError
-from .human import HumanArm, PatientProfile, human_loads
+from .human import HumanArm, PatientProfile, TherapistHand, human_loads
 from .params import EtsMarseParams
 from .robot import PinocchioDynamics, Robot
 from .types import JointCommand, JointState, Lifecycle
@@ -140,6 +141,7 @@ class SimulatedPlant:
         else:
             self.true_robot = robot
             self.human = None
+        self.therapist: TherapistHand | None = None  # a guiding hand (teach and replay)
         self._faults = _Faults()
         for d in disturbances:
             self.add_disturbance(d)
@@ -287,7 +289,7 @@ class SimulatedPlant:
         """τp this step into ``tau_disturbance``: scripted events + the patient's torque."""
         tau = self.tau_disturbance
         h = self.human
-        if not self._faults.torque and h is None:
+        if not self._faults.torque and h is None and self.therapist is None:
             return
         tau[:] = 0.0
         for ev in self._faults.torque:
@@ -309,6 +311,10 @@ class SimulatedPlant:
                     else self.true_robot.gravity(self.q) - self.robot.gravity(self.q)
                 )
                 tau += m.torque(self.q, self.qd, own)
+        hand = self.therapist
+        if hand is not None:
+            own = self.true_robot.gravity(self.q) - self.robot.gravity(self.q)
+            tau += hand.torque(self.t, self.q, self.qd, own)
 
     def _ode3(self) -> None:
         """Bogacki–Shampine, fixed step: c = (0, 1/2, 3/4), b = (2/9, 1/3, 4/9)."""

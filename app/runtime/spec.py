@@ -39,6 +39,11 @@ class SessionSpec:
     # mode "assessment" only: {"kind": "rom-active", "joints": [0-based...]}
     # (control.assessment; the plan is then empty)
     assessment: dict[str, Any] | None = None
+    # mode "teach" only (teach and replay: every joint transparent, the arm recorded):
+    # {"duration_s": s, "demonstration": {"exercise_id", "definition"} | None}; on the
+    # simulated plant a demonstration is played by a simulated therapist's hand
+    # (plant.human.TherapistHand); the plan is then empty
+    teach: dict[str, Any] | None = None
 
 
 def spec_to_dict(spec: SessionSpec) -> dict[str, Any]:

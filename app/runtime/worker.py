@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from control.assessment import TransparentMode, rom_protocol
+from control.assessment import Phase, TransparentMode, rom_protocol
 from control.base import RefSample
 from control.controllers import make_controller, pretrained_rbf, uses_rbf
 from control.gains import FtsmcGains, default_gains, with_overrides
@@ -60,6 +60,7 @@ from plant import (
     PatientProfile,
     SimConfig,
     SimulatedPlant,
+    TherapistHand,
     VoluntaryMotion,
     VoluntaryParams,
     load_robot,
@@ -69,7 +70,7 @@ from ..runner import ControlLoop, FastClock, RealtimeClock
 from ..safety import FaultCode, Safety, SafetyConfig
 from .cpu import pin
 from .plan import item_trajectory
-from .spec import SessionSpec
+from .spec import PlanItem, SessionSpec
 from .telemetry import FrameRing
 from .watch import Watchdog
 
@@ -81,6 +82,9 @@ CODE = {s: i for i, s in enumerate(STATES)}
 HOLD_S = 0.5  # [s] reference hold before torque off, on stop and on completion
 STATUS_EVERY_S = 0.05
 BRAKED_RECORD_S = 1.0  # [s] braked frames recorded after torque off (the stop is visible)
+TEACH_DEFAULT_S = 60.0  # [s] a teach run's length when neither it nor a demonstration says
+TEACH_TAIL_S = 1.5  # [s] a simulated demonstration's run: stillness after it
+TEACH_MAX_S = 600.0  # [s] the longest teach run (the longest custom exercise)
 
 
 class SessionReference:
@@ -88,6 +92,8 @@ class SessionReference:
 
     Implements the runner's ``RefSource``. Times are loop times [s] on the dt grid.
     """
+
+    teach_duration: float | None = None  # mode "teach": the run's length [s] (Worker)
 
     def __init__(self, spec: SessionSpec, robot: Any, limits: Limits, dt: float) -> None:
         self.spec, self.robot, self.limits, self.dt = spec, robot, limits, dt
@@ -116,6 +122,9 @@ class SessionReference:
         """Build the plan from the measured pose: approach, items, approaches between."""
         if self.spec.mode == "assessment":
             self._reset_assessment(state)
+            return
+        if self.spec.mode == "teach":
+            self._reset_teach(state)
             return
         parts: list[Trajectory] = []
         q = np.asarray(state.q, float)
@@ -151,6 +160,21 @@ class SessionReference:
         protocol = rom_protocol([int(j) for j in spec.get("joints", ())])
         self.mode = TransparentMode(self.robot, self.limits, protocol)
         self.duration = self.mode.duration
+        self.segments = [(0.0, self.duration, 0, self.duration)]
+        self.mode.reset(state)
+        if self._narrowed is not None:
+            self.mode.tighten(*self._narrowed)
+        self._t0 = float(state.t)
+        self._hold, self._paused_at, self._shift, self._tau = None, None, 0.0, 0.0
+
+    def _reset_teach(self, state: JointState) -> None:
+        """Mode ``teach``: every joint transparent (``TransparentMode(all_free=True)``)
+        for the run's duration (``teach_duration`` [s], set by the worker from the spec);
+        the arm goes where the therapist's hands take it, and the session's telemetry
+        records it. No plan."""
+        self.duration = float(self.teach_duration or TEACH_DEFAULT_S)
+        protocol = (Phase(0, 0, self.duration),)
+        self.mode = TransparentMode(self.robot, self.limits, protocol, all_free=True)
         self.segments = [(0.0, self.duration, 0, self.duration)]
         self.mode.reset(state)
         if self._narrowed is not None:
@@ -233,6 +257,8 @@ class Worker:
                 # follows the therapist's (plant.human.VoluntaryMotion)
                 self.plant.human.motion = VoluntaryMotion(VoluntaryParams.default(robot.n))
         self._instructed = -1  # the protocol phase last told to the simulated patient
+        self._demonstration: dict[str, float] | None = None  # teach: its session times
+        self._demo_path: tuple[float, float] | None = None  # teach: approach end, path end
         if spec.mode == "assessment":  # a bad protocol fails the arming, in words
             rom_protocol([int(j) for j in (spec.assessment or {}).get("joints", ())])
         gains = default_gains(spec.controller, robot.n)
@@ -265,6 +291,8 @@ class Worker:
         )
         self.clock: Any = link_clock or (FastClock() if spec.clock == "fast" else RealtimeClock())
         self.ref = SessionReference(spec, robot, self.limits, self.dt)
+        if spec.mode == "teach":
+            self._teach_setup()
         self.loop = ControlLoop(
             self.plant,
             self.controller,
@@ -381,6 +409,8 @@ class Worker:
             self.loop.cycle()
             if self.spec.mode == "assessment":
                 self._instruct()
+            elif self.spec.mode == "teach":
+                self._guide()
             s, t = self.loop.last_state, self.loop.t - self.dt
             assert s is not None
             ref = self.ref._last if self.ref._hold is None else self.ref._hold
@@ -459,6 +489,62 @@ class Worker:
             else:
                 human.motion.instruct(self.plant.q.copy(), ph.joint, ph.direction)
 
+    def _teach_setup(self) -> None:
+        """Mode ``teach`` on the simulated plant with a demonstration: the simulated
+        therapist's hand (``plant.human.TherapistHand``) takes the arm from where it
+        rests to the demonstration's start (the approach a session makes), plays it
+        once, and holds its end. The path is sampled every 10 ms (the hand interpolates
+        linearly). A bad demonstration fails the arming, in words."""
+        teach = self.spec.teach or {}
+        duration = teach.get("duration_s")
+        demo = teach.get("demonstration")
+        if demo and isinstance(self.plant, SimulatedPlant):
+            item = PlanItem(str(demo["exercise_id"]), 1, 1.0, demo.get("definition"))
+            traj = item_trajectory(item, self.robot)
+            move = approach(traj, self.plant.q.copy()).move
+            whole = Piecewise([move, traj])
+            ts = np.linspace(0.0, whole.duration, max(2, math.ceil(whole.duration / 0.01) + 1))
+            self.plant.therapist = TherapistHand(ts, whole.evaluate(ts)[0])
+            self._demo_path = (float(move.duration), float(whole.duration))
+            if duration is None:  # the demonstration, then TEACH_TAIL_S of stillness
+                duration = whole.duration + TEACH_TAIL_S
+        if duration is None:
+            duration = TEACH_DEFAULT_S
+        if not (isinstance(duration, int | float) and 0.0 < float(duration) <= TEACH_MAX_S):
+            raise ValueError(f"teach: duration_s must be in (0, {TEACH_MAX_S:g}] s: {duration!r}")
+        self.ref.teach_duration = float(duration)
+
+    def _guide(self) -> None:
+        """Teach mode: the simulated therapist's hand takes the arm in the first running
+        period, stands still while the session is paused (O(1) otherwise)."""
+        hand = getattr(self.plant, "therapist", None)
+        if hand is None or self._demo_path is None:
+            return
+        t = float(self.plant.t)
+        if not hand.begun:
+            hand.begin(t)
+            start = self.session_t
+            self._demonstration = {
+                "start_s": round(start + self._demo_path[0], 4),
+                "end_s": round(start + self._demo_path[1], 4),
+            }
+        elif self.state == "paused":
+            hand.pause(t)
+        elif hand.paused:
+            hand.resume(t)
+
+    def teach_status(self) -> dict[str, Any] | None:
+        """Mode ``teach`` only: ``{"duration_s", "demonstration": {"start_s", "end_s"} |
+        None}`` — on the simulated plant, when the simulated therapist's demonstration
+        starts and ends on the session's clock (as it was when the hand took the arm:
+        a pause moves it later)."""
+        if self.spec.mode != "teach":
+            return None
+        return {
+            "duration_s": self.ref.teach_duration,
+            "demonstration": self._demonstration,
+        }
+
     def assessment_status(self) -> dict[str, Any] | None:
         """The assessment's instruction in force and its results so far (mode
         ``assessment`` only): ``{"kind", "phase": {joint, direction} | None, "done",
@@ -488,6 +574,9 @@ class Worker:
         assessment = self.assessment_status()
         if m is not None and assessment is not None:
             m["assessment"] = assessment  # kept with the session's metrics when it ends
+        teach = self.teach_status()
+        if m is not None and teach is not None:
+            m["teach"] = teach  # kept with the session's metrics when it ends
         return {
             "type": "status",
             "state": self.state,
@@ -506,6 +595,7 @@ class Worker:
             "loop": self.loop.stats.health(self.dt, self.clock.now()),
             "metrics": m,
             "assessment": assessment,
+            "teach": teach,
             "limits": {
                 "seq": self.limits_seq,
                 "lower_deg": np.degrees(self.safety.config.lower).round(3).tolist(),
