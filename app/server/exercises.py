@@ -82,6 +82,7 @@ from control.references import (
     patient_model,
     validate_reference,
 )
+from control.smoothing import fit_into_limits
 from control.trajectories import (
     EXERCISES,
     CubicSpline,
@@ -729,57 +730,24 @@ def fit_waypoints(
     velocity: Vec,
     acceleration: Vec,
     margin: float = math.radians(FIT_MARGIN_DEG),
-    dt: float = VALIDATION_DT,
 ) -> Fitted:
     """Scale and shift the spline through ``(t, q)`` into ``[lower + margin, upper −
     margin]`` (n,) [rad], per joint, and slow it down until its peak speed and
-    acceleration are within ``velocity`` [rad/s] and ``acceleration`` [rad/s²] (n,).
-
-    Per joint ``j`` with range ``[a, b]`` on the spline (sampled every ``dt``) and room
-    ``[L, U]``: ``s = min(1, (U − L) / (b − a))``, and the centre moves the least that
-    puts ``[c' − s w/2, c' + s w/2]`` inside ``[L, U]``; a joint already inside is not
-    changed. The waypoints are mapped ``q' = c' + s (q − c)``: a cubic spline is linear
-    in its values and reproduces constants (for both boundary conditions, whose end
-    slopes or curvatures are zero), so the fitted spline *is* that map of the original
-    one — the same shape, exactly inside. Then times stretch by ``k = max(1, peak q̇ /
-    velocity, √(peak q̈ / acceleration))``, which scales q̇ by 1/k and q̈ by 1/k².
-    Raises ``TrajectoryError`` if some joint has no room (``U < L``)."""
-    room_lo, room_hi = lower + margin, upper - margin
-    if np.any(room_hi < room_lo):
-        j = int(np.flatnonzero(room_hi < room_lo)[0])
-        raise TrajectoryError(
-            f"J{j + 1}: the range of motion is narrower than twice the "
-            f"{math.degrees(margin):g}° margin: nothing fits"
-        )
-    spline = CubicSpline(t, q, bc=bc)
-    qs, qds, qdds = spline.evaluate(spline.grid(dt))
-    a, b = qs.min(axis=0), qs.max(axis=0)
-    width = b - a
-    scale = np.ones_like(a)
-    wide = width > room_hi - room_lo
-    scale[wide] = (room_hi - room_lo)[wide] / width[wide]
-    centre = 0.5 * (a + b)
-    half = 0.5 * scale * width
-    new_centre = np.clip(centre, room_lo + half, room_hi - half)
-    inside = (a >= room_lo) & (b <= room_hi)
-    scale[inside], new_centre[inside] = 1.0, centre[inside]
-    q_fit = new_centre + scale * (np.asarray(q, float) - centre)
-    peak_v = scale * np.abs(qds).max(axis=0)
-    peak_a = scale * np.abs(qdds).max(axis=0)
-    k = max(1.0, float(np.max(peak_v / velocity)), math.sqrt(float(np.max(peak_a / acceleration))))
+    acceleration are within ``velocity`` [rad/s] and ``acceleration`` [rad/s²] (n,):
+    ``control.smoothing.fit_into_limits`` (the same shape, exactly inside; the peaks
+    are the spline's exact ones, not samples), with each joint's fit in degrees.
+    Raises ``TrajectoryError`` if some joint has no room."""
+    f = fit_into_limits(t, q, bc, lower, upper, velocity, acceleration, margin)
     fits = tuple(
         JointFit(
             j + 1,
-            round(float(scale[j]), 6),
-            (round(math.degrees(a[j]), 3), round(math.degrees(b[j]), 3)),
-            (
-                round(math.degrees(new_centre[j] - half[j]), 3),
-                round(math.degrees(new_centre[j] + half[j]), 3),
-            ),
+            round(float(f.scale[j]), 6),
+            (round(math.degrees(f.a[j]), 3), round(math.degrees(f.b[j]), 3)),
+            (round(math.degrees(f.lo[j]), 3), round(math.degrees(f.hi[j]), 3)),
         )
-        for j in range(q_fit.shape[1])
+        for j in range(f.q.shape[1])
     )
-    return Fitted(np.asarray(t, float) * k, q_fit, bc, fits, k)
+    return Fitted(f.t, f.q, bc, fits, f.time_scale)
 
 
 def fit_for_patient(entry: Entry, patient: Patient) -> Fitted:

@@ -437,14 +437,18 @@ FAMILIES: dict[str, tuple[str, int, list[str]]] = {
 
 
 def _fast_assessment(case: Any) -> None:
-    """An assessment on the fast clock (a body that is an object only). Real-time runs
-    pile up past the control computer's capacity (``EXOREHAB_MAX_REALTIME_SESSIONS``),
-    whose documented answer is a 503: a run found that for ``POST
-    /patients/{id}/assessments``, whose clock defaults to real time."""
-    if case.operation.label == f"POST {P}/patients/{{patient_id}}/assessments" and isinstance(
-        case.body, dict
-    ):
+    """An assessment or a teach run on the fast clock (a body that is an object only).
+    Real-time runs pile up past the control computer's capacity
+    (``EXOREHAB_MAX_REALTIME_SESSIONS``), whose documented answer is a 503: a run found
+    that for ``POST /patients/{id}/assessments``, whose clock defaults to real time. A
+    teach run records for 2 s (its default is a minute)."""
+    if not isinstance(case.body, dict):
+        return
+    if case.operation.label == f"POST {P}/patients/{{patient_id}}/assessments":
         case.body["clock"] = "fast"
+    elif case.operation.label == f"POST {P}/patients/{{patient_id}}/teach":
+        case.body["clock"] = "fast"
+        case.body["duration_s"] = 2.0
 
 
 def _bounded(case: Any) -> None:

@@ -6,7 +6,6 @@ validates for the patient; bad trims are 422s in words. Waits are bounded."""
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -58,9 +57,7 @@ def _recording(client, headers, sid: int) -> dict:
         time.sleep(0.2)
 
 
-def test_a_demonstrated_elbow_flexion_is_recorded_trimmed_smoothed_and_saved(
-    client, team
-) -> None:
+def test_a_demonstrated_elbow_flexion_is_recorded_trimmed_smoothed_and_saved(client, team) -> None:
     alice = team.alice
     patient = client.post("/api/v1/patients", json=patient_body("P-TEACH"), headers=alice.headers)
     pid = patient.json()["id"]
@@ -93,9 +90,7 @@ def test_a_demonstrated_elbow_flexion_is_recorded_trimmed_smoothed_and_saved(
     # the elbow really moved: 10° to 100° or so
     assert np.degrees(q[:, 3].max() - q[:, 3].min()) > 60.0
     # the exercise is a plan like any other: a session of it validates
-    r = client.post(
-        f"/api/v1/exercises/{x['id']}/validate?patient_id={pid}", headers=alice.headers
-    )
+    r = client.post(f"/api/v1/exercises/{x['id']}/validate?patient_id={pid}", headers=alice.headers)
     assert r.status_code == 200 and r.json()["ok"], r.text
     audit = client.get("/api/v1/audit?limit=200", headers=team.admin.headers).json()
     items = audit["items"] if isinstance(audit, dict) else audit
