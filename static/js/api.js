@@ -195,7 +195,9 @@ export function parseError(status, body, retryAfter = null) {
       lines.length === 1
         ? `Please check the form: ${lines[0]}.`
         : `Please check the form (${lines.length} problems).`;
-    return new ApiError(status, message, fields, retryAfter);
+    const err = new ApiError(status, message, fields, retryAfter);
+    err.detail = detail; // the raw list: loc and ctx (the exercise editor places a problem in its cell)
+    return err;
   }
   if (typeof detail === "string" && detail) {
     const text = detail.charAt(0).toUpperCase() + detail.slice(1);

@@ -6,6 +6,8 @@
 //   #/patients/{id}/progress   trends and two sessions side by side
 //   #/patients/{id}/report     the printable course report (?from=&to=)
 //   #/exercises                library       #/exercises/{id}                  detail
+//   #/exercises/new            the exercise editor (?from={id}: start from that one)
+//   #/teach                    teach and replay: record a guided movement (?patient={id})
 //   #/sessions/new             set up a session
 //   #/sessions/{id}            the live view (STOP, Start/Pause/Resume/Stop, plots)
 //   #/history                  past sessions #/history/{id}, #/history/{id}/report
@@ -30,7 +32,9 @@ const ROUTES = [
   [/^\/patients\/(\d+)\/progress$/, "patients", () => import("./pages/progress.js"), ["id"]],
   [/^\/patients\/(\d+)\/report$/, "report", () => import("./pages/report.js"), ["patient"]],
   [/^\/exercises$/, "exercises", () => import("./pages/exercises.js"), []],
+  [/^\/exercises\/new$/, "exercises", () => import("./pages/exercise_editor.js"), []],
   [/^\/exercises\/([a-z0-9][a-z0-9-]*)$/, "exercises", () => import("./pages/exercise.js"), ["id"]],
+  [/^\/teach$/, "exercises", () => import("./pages/teach.js"), []],
   [/^\/sessions\/new$/, "sessions", () => import("./pages/session_new.js"), []],
   [/^\/sessions\/(\d+)$/, "live", () => import("./pages/session_live.js"), ["id"]],
   [/^\/history$/, "history", () => import("./pages/history.js"), []],

@@ -2,6 +2,9 @@
 
 - ``GET ""``: the clinical library (built-ins, served from code, everyone sees them)
   first, then custom exercises: a therapist's own, or everyone's for an admin.
+- ``GET /limits?patient_id=``: the device's limits per joint (position, speed,
+  acceleration: what a custom exercise is checked against) and the patient's range of
+  motion, for the exercise editor's plot.
 - ``GET /{id}``: one exercise with a preview of its reference (``t``, ``q`` [rad]).
 - ``POST ""`` (JSON waypoints) and ``POST /upload`` (a CSV file, multipart): a custom
   exercise, stored only if it passes every check against the device limits
@@ -25,6 +28,7 @@ Audited: ``exercise.create`` (with ``fitted_from`` for a fitted one) and ``exerc
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Annotated, Any
 
 import numpy as np
@@ -34,8 +38,9 @@ from sqlalchemy import false, func, select
 from sqlalchemy.orm import Session
 
 from control.trajectories import TrajectoryError
-from plant import IKError
+from plant import IKError, load_robot
 
+from ...runtime.plan import reference_speed_limit
 from .. import audit
 from .. import exercises as service
 from ..models import Exercise, Patient, User
@@ -54,6 +59,7 @@ from ..schemas_exercises import (
     Units,
 )
 from ..security import CurrentUser, SessionDep
+from ..validation import DEVICE, JOINT_NAMES, JOINT_WORDS, device_limits
 
 router = APIRouter(prefix="/exercises", tags=["exercises"])
 
@@ -206,6 +212,60 @@ def upload_exercise(
         units=units,
         bc=bc,
         source="csv",
+    )
+
+
+class JointLimits(BaseModel):
+    joint: int = Field(description="1-based: 4 is J4, the elbow")
+    name: str = Field(description='as clinicians name it: "J4 elbow flexion/extension"')
+    words: str = Field(description='in plain words: "Elbow"')
+    lower_deg: float = Field(description="the device's lower position limit [deg]")
+    upper_deg: float
+    speed_deg_s: float = Field(description="the fastest an exercise may move it [deg/s]")
+    acceleration_deg_s2: float = Field(description="an exercise's acceleration cap [deg/s²]")
+    patient_lower_deg: float | None = Field(description="the patient's range, if asked")
+    patient_upper_deg: float | None
+
+
+class ExerciseLimits(BaseModel):
+    """What a custom exercise must respect: the device's limits per joint and, with
+    ``patient_id``, that patient's range of motion (the exercise editor draws them)."""
+
+    patient_id: int | None
+    joints: list[JointLimits]
+
+
+@router.get("/limits", responses={404: {"description": "the patient is not found, or not yours"}})
+def exercise_limits(
+    user: CurrentUser,
+    session: SessionDep,
+    patient_id: Annotated[
+        int | None, Query(ge=1, le=MAX_ID, description="also this patient's range of motion")
+    ] = None,
+) -> ExerciseLimits:
+    """The device's position limits, speed limit and acceleration cap per joint (what
+    ``POST /exercises`` checks), and the patient's range of motion if asked."""
+    patient = _patient(session, user, patient_id) if patient_id is not None else None
+    lim = device_limits()
+    robot = load_robot(DEVICE)
+    speed = np.degrees(reference_speed_limit(robot))
+    accel = math.degrees(service.DEVICE_ACCELERATION)
+    return ExerciseLimits(
+        patient_id=patient_id,
+        joints=[
+            JointLimits(
+                joint=j + 1,
+                name=JOINT_NAMES[j],
+                words=JOINT_WORDS[j],
+                lower_deg=lim.lower_deg[j],
+                upper_deg=lim.upper_deg[j],
+                speed_deg_s=round(float(speed[j]), 3),
+                acceleration_deg_s2=round(accel, 3),
+                patient_lower_deg=None if patient is None else patient.rom_lower_deg[j],
+                patient_upper_deg=None if patient is None else patient.rom_upper_deg[j],
+            )
+            for j in range(lim.n)
+        ],
     )
 
 

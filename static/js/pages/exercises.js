@@ -5,7 +5,21 @@ import { clear, failure, h, num, pageTitle } from "../dom.js";
 
 export async function render(main) {
   pageTitle("Exercises");
-  clear(main, h("h1", {}, "Exercises"), h("p", { class: "loading" }, "Loading the library…"));
+  clear(
+    main,
+    h(
+      "div",
+      { class: "page-head" },
+      h("h1", {}, "Exercises"),
+      h(
+        "div",
+        { class: "actions" },
+        h("a", { class: "button", href: "#/exercises/new", id: "new-exercise" }, "New exercise"),
+        h("a", { class: "button secondary", href: "#/teach", id: "teach-link" }, "Record a movement"),
+      ),
+    ),
+    h("p", { class: "loading" }, "Loading the library…"),
+  );
   let items;
   try {
     items = await getAll("/exercises", { limit: 500 });
