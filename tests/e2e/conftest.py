@@ -576,3 +576,12 @@ def box(tab: Tab, selector: str) -> FloatRect:
     b = tab.page.locator(selector).bounding_box()
     assert b is not None, f"{selector} is not displayed"
     return b
+
+
+def from_the_library(tab: Tab, link: str, heading: str) -> None:
+    """Sign in, open the exercise library, follow its ``link`` (by name) and wait for
+    the page's ``heading``."""
+    login(tab)
+    tab.goto("#/exercises")
+    tab.page.get_by_role("link", name=link).click()
+    expect(tab.page.get_by_role("heading", name=heading)).to_be_visible()

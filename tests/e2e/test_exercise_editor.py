@@ -9,7 +9,7 @@ import re
 
 import pytest
 
-from .conftest import Api, Tab, expect, hook, login, new_code
+from .conftest import Api, Tab, expect, from_the_library, hook, new_code
 
 pytestmark = pytest.mark.e2e
 
@@ -21,10 +21,7 @@ def _named(api: Api, name: str) -> list[dict]:
 def test_edit_a_waypoint_see_the_plot_save_and_see_a_limit_refused(ui: Tab, api: Api) -> None:
     patient = api.patient(new_code("EDIT"))
     page = ui.page
-    login(ui)
-    ui.goto("#/exercises")
-    page.get_by_role("link", name="New exercise").click()
-    expect(page.get_by_role("heading", name="Exercise editor")).to_be_visible()
+    from_the_library(ui, "New exercise", "Exercise editor")
     plot = page.locator("#editor-plot")
     expect(plot).to_have_attribute("data-joint", "3")  # the elbow, by default
     expect(plot).to_have_attribute("data-peak", "90.0")
@@ -52,8 +49,9 @@ def test_edit_a_waypoint_see_the_plot_save_and_see_a_limit_refused(ui: Tab, api:
     expect(page.locator("#editor-alert")).to_contain_text("Not saved")
     cell = elbow.locator("xpath=..")
     expect(cell.locator(".field-error")).to_contain_text(
-        re.compile(r"Elbow: 150° is past the device's limit of \d+°")
+        re.compile(r"^Elbow: 150° is past the device's limit of \d+°\.$")
     )
     expect(elbow).to_have_attribute("aria-invalid", "true")
+    ui.screenshot("editor-1280x800")  # into the artifacts, to look at
     assert len(_named(api, "Elbow to 100°")) == 1  # nothing more was stored
     assert not ui.page_errors and not ui.outside_urls()

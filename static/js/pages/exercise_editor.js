@@ -338,9 +338,11 @@ export async function render(main, _params, query) {
       const loc = (d.loc || []).filter((p) => p !== "body");
       const msg = capitalise(d.msg || "");
       if (loc[0] === "waypoints" && Number.isInteger(loc[1]) && tbody.rows[loc[1]]) {
+        // the cell says which waypoint: "waypoints[1] (t = 3 s): " is left out there
+        const said = capitalise(String(d.msg || "").replace(/^waypoints\[\d+\]( \(t = [^)]*\))?: /, ""));
         const col = d.ctx && Number.isInteger(d.ctx.joint) ? d.ctx.joint : 0;
         const cell = tbody.rows[loc[1]].cells[col];
-        cell.querySelector(".field-error").textContent = msg;
+        cell.querySelector(".field-error").textContent = said;
         const input = cell.querySelector("input");
         input.setAttribute("aria-invalid", "true");
         first ||= input;
