@@ -77,6 +77,11 @@ from .test_exercises import _reach
 
 MAX_EXAMPLES = 25  # per operation; with shrinking on failure only
 REQUEST_TIMEOUT_S = 10.0  # a request that hangs fails the test instead of stalling it
+LAUNCH_TIMEOUT_S = 120.0
+"""An operation that answers once a control process runs (an assessment, a teach run)
+waits up to the runtime's own bound on arming (``RuntimeManager.launch``): measured
+here at load 10–15, one took 4–13 s to start (spawn and imports)."""
+LAUNCHING = ("/assessments", "/teach")
 
 
 @pytest.fixture
@@ -101,11 +106,12 @@ schema = schemathesis.openapi.from_dict(create_app(Settings.model_construct()).o
 )
 def test_no_input_gives_a_server_error(case, client, admin_headers):
     _fast_assessment(case)
+    launches = case.method == "POST" and case.operation.path.endswith(LAUNCHING)
     response = case.call(
         base_url="http://testserver",
         session=ASGIClient(client.app),
         headers=admin_headers,
-        timeout=REQUEST_TIMEOUT_S,
+        timeout=LAUNCH_TIMEOUT_S if launches else REQUEST_TIMEOUT_S,
     )
     case.validate_response(response, checks=[not_a_server_error])
 
