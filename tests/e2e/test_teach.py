@@ -45,4 +45,10 @@ def test_record_trim_smooth_and_save_a_demonstrated_movement(ui: Tab, api: Api) 
     page.locator("#teach-open").click()
     expect(page.get_by_role("heading", name="Elbow, demonstrated", exact=True)).to_be_visible()
     expect(page.locator("#preview-plot canvas")).to_have_count(1)
+    # the editor opens a copy of it: its waypoints (one every 0.1 s) and its name
+    page.get_by_role("link", name="Edit a copy").click()
+    expect(page.get_by_role("heading", name="Exercise editor")).to_be_visible()
+    expect(page.get_by_label("Name", exact=True)).to_have_value("Elbow, demonstrated (edited)")
+    assert page.locator("#editor-waypoints tbody tr").count() > 50
+    expect(page.locator("#editor-plot")).to_have_attribute("data-drawn", "path")
     assert not ui.page_errors and not ui.outside_urls()

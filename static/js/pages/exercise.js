@@ -68,6 +68,9 @@ export async function render(main, params) {
       "div",
       { class: "page-head" },
       h("h1", {}, x.name),
+      x.kind === "custom"
+        ? h("a", { class: "button secondary", href: `#/exercises/new?from=${encodeURIComponent(x.id)}`, id: "edit-copy" }, "Edit a copy")
+        : null,
       h("a", { class: "button secondary", href: "#/exercises" }, "Back to the library"),
     ),
     h("p", { class: "lede" }, x.description),
