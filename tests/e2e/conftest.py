@@ -588,3 +588,12 @@ def inside(b: FloatRect | None, width: int, height: int | None = None) -> bool:
     if height is not None:
         ok = ok and b["y"] >= -0.5 and b["y"] + b["height"] <= height + 0.5
     return ok
+
+
+def from_the_library(tab: Tab, link: str, heading: str) -> None:
+    """Sign in, open the exercise library, follow its ``link`` (by name) and wait for
+    the page's ``heading``."""
+    login(tab)
+    tab.goto("#/exercises")
+    tab.page.get_by_role("link", name=link).click()
+    expect(tab.page.get_by_role("heading", name=heading)).to_be_visible()
