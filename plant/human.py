@@ -11,10 +11,16 @@ table from height H and mass M), and (b) torques the simulated plant adds each s
 - voluntary *motion* (:class:`VoluntaryMotion`, for assessments): joint torques that
   move one joint toward the end of the patient's true range with a bounded drive,
   hold the others and the arm's own weight, and a tissue resistance past that range;
-- *following an exercise* (:class:`ExerciseFollowing`, for therapy sessions): a handle
-  force toward the exercise's next pose, as far as the patient's ``capability`` and
-  true range allow (the handle's sensor measures it, as the active and assistive modes
-  need).
+  for the passive and strength assessments, :class:`RelaxedPatient` (no voluntary
+  torque; :class:`TissueParams`, the resistance past the true *passive* range) and
+  :class:`IsometricEffort` (a maximal push on one joint, :data:`ISOMETRIC_MAX_TORQUE`).
+
+And *following an exercise* (:class:`ExerciseFollowing`, for therapy sessions): a handle
+force toward the exercise's next pose, as far as the patient's ``capability`` and true
+range allow (the handle's sensor measures it, as the active and assistive modes need).
+
+And the therapist (:class:`TherapistHand`, for teach and replay): a hand that guides the
+patient's arm along a demonstration path, holding the arm's weight as it does.
 
 The controller never sees any of this: only the plant does.
 """
@@ -24,6 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -34,12 +41,19 @@ from .robot import BodyLoad
 from .urdf import cylinder_inertia, ets_segment_point
 
 __all__ = [
+    "ISOMETRIC_MAX_TORQUE",
+    "PASSIVE_ROM_DEG",
     "SPASTICITY_B",
+    "THERAPIST_MAX_TORQUE",
     "TRUE_ROM_DEG",
     "VOLUNTARY_MAX_TORQUE",
     "ExerciseFollowing",
     "HumanArm",
+    "IsometricEffort",
     "PatientProfile",
+    "RelaxedPatient",
+    "TherapistHand",
+    "TissueParams",
     "VoluntaryMotion",
     "VoluntaryParams",
     "human_loads",
@@ -134,6 +148,17 @@ def human_loads(params: EtsMarseParams, p: PatientProfile) -> list[BodyLoad]:
     return loads
 
 
+class MotionModel(Protocol):
+    """What the plant asks of a patient's joint-torque model (``HumanArm.motion``):
+    :class:`VoluntaryMotion`, :class:`RelaxedPatient`, :class:`IsometricEffort`."""
+
+    relaxed: bool
+
+    def instruct(self, q: Vec, joint: int | None, direction: int) -> None: ...
+
+    def torque(self, q: Vec, qd: Vec, own_gravity: Vec) -> Vec: ...
+
+
 class HumanArm:
     """Spasticity, tremor and voluntary handle force as joint torques (n=7); and, when
     :attr:`motion` is set, the voluntary motion of :class:`VoluntaryMotion`."""
@@ -151,7 +176,7 @@ class HumanArm:
         self.gain = 150.0  # [N/m] voluntary stiffness toward the target [E]
         self.max_force = 30.0  # [N] voluntary force ceiling [E]
         self.active = bool(self._b.any() or self._tremor.any())
-        self.motion: VoluntaryMotion | None = None  # voluntary joint motion (assessments)
+        self.motion: MotionModel | None = None  # voluntary joint motion (assessments)
         self.follow: ExerciseFollowing | None = None  # doing the exercise (sessions)
 
     def set_force(self, force: Vec | None) -> None:
@@ -318,6 +343,258 @@ class VoluntaryMotion:
             drive = np.clip(p.kp * (self._aim - q) - p.kd * qd, -p.max_torque, p.max_torque)
             tau += drive + own_gravity
         return tau
+
+
+PASSIVE_ROM_DEG = (
+    (-38.0, 110.0),
+    (-25.0, 130.0),
+    (-72.0, 65.0),
+    (5.0, 112.0),
+    (-78.0, 78.0),
+    (-25.0, 15.0),
+    (-45.0, 55.0),
+)
+"""The simulated patient's default *true passive* range per joint, J1–J7 [deg] [E]:
+:data:`TRUE_ROM_DEG` widened by 0–12° on each end (a passive range is at least the
+active one), every end at least 4° inside the device's limits, so a passive
+assessment's sweep meets the patient before the device."""
+ISOMETRIC_MAX_TORQUE = (
+    (10.0, 12.0),
+    (9.0, 14.0),
+    (6.0, 7.0),
+    (8.0, 12.0),
+    (2.0, 2.5),
+    (2.5, 2.5),
+    (3.0, 4.0),
+)
+"""The simulated patient's maximum voluntary isometric torque per joint, J1–J7, as
+(toward the lower end, toward the upper end) [N·m] [E]: a hemiparetic adult, about a
+fifth of a healthy adult's (elbow flexion ≈ 60 N·m healthy [E]), flexion stronger than
+extension; each with the arm's own weight under the device's torque limits (40/40/20/
+20/9/9/9 N·m), so the robot can hold the joint still against it. Larger than
+:data:`VOLUNTARY_MAX_TORQUE`, the effort the patient puts into *moving*."""
+
+
+@dataclass(frozen=True)
+class TissueParams:
+    """The passive tissues of a relaxed arm (all [E]); arrays (n,) per joint.
+
+    ``lower``, ``upper`` [rad]: the true passive range — the angles where the slack of
+    the tissues (capsule, ligaments, stretched antagonists) is taken up; ``k``
+    [N·m/rad]: the stiffness past them; ``c`` [N·m·s/rad]: the damping there.
+    """
+
+    lower: Vec
+    upper: Vec
+    k: Vec
+    c: float = 1.0
+
+    @classmethod
+    def default(cls, n: int = 7) -> TissueParams:
+        """:data:`PASSIVE_ROM_DEG`, with the end feel of :class:`VoluntaryParams`
+        (``tissue_k``: the joint's moving effort reached 1.5° past the end)."""
+        rom = np.radians(np.array(PASSIVE_ROM_DEG[:n], dtype=float))
+        return cls(rom[:, 0].copy(), rom[:, 1].copy(), VoluntaryParams.default(n).tissue_k)
+
+    def __post_init__(self) -> None:
+        lo, hi, k = (np.asarray(v, float) for v in (self.lower, self.upper, self.k))
+        if not (lo.shape == hi.shape == k.shape and lo.ndim == 1):
+            raise InvalidParameter("lower, upper and k must be (n,) arrays")
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all() and (lo < hi).all()):
+            raise InvalidParameter("the passive range needs finite lower < upper on every joint")
+        if not (np.isfinite(k).all() and (k > 0).all()):
+            raise InvalidParameter("k must be finite and > 0")
+        _check("c", self.c, 0.0, 1e4)
+        object.__setattr__(self, "lower", lo)
+        object.__setattr__(self, "upper", hi)
+        object.__setattr__(self, "k", k)
+
+    def torque(self, q: Vec, qd: Vec) -> Vec:
+        """The tissues' resistance (n,) [N·m]: zero inside the passive range, a spring
+        and damper past it, always against the stretch."""
+        over = np.maximum(q - self.upper, 0.0)
+        under = np.maximum(self.lower - q, 0.0)
+        out: Vec = self.k * (under - over) - self.c * qd * ((over > 0) | (under > 0))
+        return out
+
+
+class RelaxedPatient:
+    """A relaxed patient for a passive range-of-motion assessment (``plant.human.
+    HumanArm.motion``): no voluntary torque at all, whatever the instruction (the
+    instruction of a passive assessment *is* "relax"); only the passive tissues
+    (:class:`TissueParams`) resist past the true passive range. The arm's weight is the
+    plant's (the robot carries it)."""
+
+    relaxed = True
+
+    def __init__(self, tissue: TissueParams) -> None:
+        self.tissue = tissue
+        self.n = tissue.lower.size
+
+    def instruct(self, q: Vec, joint: int | None, direction: int) -> None:
+        """Told anything, a relaxed patient stays relaxed."""
+
+    def relax(self) -> None:
+        """Already relaxed."""
+
+    def torque(self, q: Vec, qd: Vec, own_gravity: Vec) -> Vec:
+        """The tissues' torque (n,) [N·m] (``own_gravity`` unused)."""
+        return self.tissue.torque(q, qd)
+
+
+class IsometricEffort:
+    """The simulated patient of an isometric strength assessment (``HumanArm.motion``).
+
+    Told to push ``joint`` toward its upper (``+1``) or lower (``−1``) end, they push
+    as hard as they can: the torque on that joint rises to their maximum
+    ``max_torque[joint, 0 if −1 else 1]`` (:data:`ISOMETRIC_MAX_TORQUE`) with a first-
+    order rise of ``rise_s`` (0.3 s: the plateau within about a second, as isometric
+    protocols ask — build up to the maximum, no jerk [E]) and holds it; told to rest
+    (``0``), it decays the same way. Every other joint is relaxed; the tissues
+    (:class:`TissueParams`) resist past the passive range. The arm's own weight stays
+    the robot's to carry (the push is on top of it). :meth:`torque` is called once
+    per plant step of ``dt`` [s] (the plant holds the patient's torque over its step).
+    """
+
+    def __init__(
+        self,
+        max_torque: Vec,
+        tissue: TissueParams,
+        rise_s: float = 0.3,
+        dt: float = 1e-3,
+    ) -> None:
+        mx = np.asarray(max_torque, float)
+        if mx.shape != (tissue.lower.size, 2) or not (np.isfinite(mx).all() and (mx >= 0).all()):
+            raise InvalidParameter("max_torque must be (n, 2) finite values >= 0")
+        _check("rise_s", rise_s, 1e-3, 5.0)
+        _check("dt", dt, 1e-5, 0.1)
+        self.max_torque, self.tissue = mx, tissue
+        self.n = tissue.lower.size
+        self._alpha = dt / (rise_s + dt)
+        self._aim = np.zeros(self.n)  # [N·m] the effort asked for
+        self._drive = np.zeros(self.n)  # [N·m] the effort produced (rising toward the aim)
+        self.relaxed = True
+
+    @classmethod
+    def default(cls, n: int = 7) -> IsometricEffort:
+        """:data:`ISOMETRIC_MAX_TORQUE` with :meth:`TissueParams.default`."""
+        return cls(np.array(ISOMETRIC_MAX_TORQUE[:n], dtype=float), TissueParams.default(n))
+
+    def instruct(self, q: Vec, joint: int | None, direction: int) -> None:
+        """Push ``joint`` as hard as they can toward its upper (``+1``) or lower
+        (``−1``) end, or rest (``0``, or ``joint`` ``None``)."""
+        if direction not in (-1, 0, 1):
+            raise InvalidParameter(f"direction must be -1, 0 or +1, not {direction!r}")
+        if joint is not None and not 0 <= joint < self.n:
+            raise InvalidParameter(f"joint must be 0..{self.n - 1}, not {joint!r}")
+        self._aim[:] = 0.0
+        if joint is not None and direction:
+            self._aim[joint] = direction * self.max_torque[joint, 0 if direction < 0 else 1]
+        self.relaxed = not self._aim.any()
+
+    def relax(self) -> None:
+        self.instruct(np.zeros(self.n), None, 0)
+
+    def torque(self, q: Vec, qd: Vec, own_gravity: Vec) -> Vec:
+        """The push plus the tissues (n,) [N·m] this step (``own_gravity`` unused)."""
+        self._drive += self._alpha * (self._aim - self._drive)
+        return self._drive + self.tissue.torque(q, qd)
+
+
+THERAPIST_MAX_TORQUE = (30.0, 30.0, 15.0, 15.0, 5.0, 5.0, 5.0)
+"""The most torque per joint a therapist's hands put on the arm while guiding it [N·m]
+[E] (a firm guiding grip; under the device's 40/20/9 N·m)."""
+
+
+class TherapistHand:
+    """A simulated therapist guiding the arm along a demonstration path (teach and
+    replay). Joint torques (n,) [N·m] on the arm::
+
+        τ = G_p(q) + sat(kp (q_d(τ) − q) + kd (q̇_d(τ) − q̇), ±max_torque)
+
+    ``G_p``: the gravity torque of the patient's own segments (the therapist holds the
+    relaxed arm up, as they do); the path ``q_d`` is linear between its samples ``t``
+    (m,) [s] and ``q`` (m, n) [rad], its velocity the slope between them; before the
+    first sample it is the first one, after the last one the last one (the hand holds).
+    The path's time ``τ`` runs from :meth:`begin` (plant time), stands still from
+    :meth:`pause` to :meth:`resume`. Before :meth:`begin` the hand is off the arm (no
+    torque). ``kp``, ``kd`` [E]: a firm grip (at 200 N·m/rad, 3° of lag take 10 N·m).
+    """
+
+    def __init__(
+        self,
+        t: Vec,
+        q: Vec,
+        kp: float = 200.0,
+        kd: float = 10.0,
+        max_torque: Vec | None = None,
+    ) -> None:
+        ts = np.asarray(t, float).reshape(-1)
+        qs = np.asarray(q, float)
+        if ts.size < 2 or qs.ndim != 2 or qs.shape[0] != ts.size:
+            raise InvalidParameter("the path needs >= 2 samples: t (m,), q (m, n)")
+        if not (np.isfinite(ts).all() and np.isfinite(qs).all() and (np.diff(ts) > 0).all()):
+            raise InvalidParameter("the path's times must be finite and increase strictly")
+        self.n = qs.shape[1]
+        mx = np.asarray(THERAPIST_MAX_TORQUE[: self.n] if max_torque is None else max_torque)
+        if mx.shape != (self.n,) or not (np.isfinite(mx).all() and (mx >= 0).all()):
+            raise InvalidParameter(f"max_torque must be ({self.n},) finite values >= 0")
+        _check("kp", kp, 0.0, 1e5)
+        _check("kd", kd, 0.0, 1e4)
+        self.t, self.q = ts - ts[0], qs
+        self._v = np.vstack([np.diff(qs, axis=0) / np.diff(ts)[:, None], np.zeros(self.n)])
+        self.kp, self.kd, self.max_torque = kp, kd, mx.astype(float)
+        self.duration = float(self.t[-1])
+        self._t0: float | None = None
+        self._paused_at: float | None = None
+
+    def begin(self, t: float) -> None:
+        """Take the arm: the path starts now (plant time ``t`` [s])."""
+        self._t0, self._paused_at = float(t), None
+
+    def pause(self, t: float) -> None:
+        if self._t0 is not None and self._paused_at is None:
+            self._paused_at = float(t)
+
+    def resume(self, t: float) -> None:
+        if self._t0 is not None and self._paused_at is not None:
+            self._t0 += float(t) - self._paused_at
+            self._paused_at = None
+
+    @property
+    def begun(self) -> bool:
+        return self._t0 is not None
+
+    @property
+    def paused(self) -> bool:
+        return self._paused_at is not None
+
+    def elapsed(self, t: float) -> float:
+        """The path's own time at plant time ``t`` [s] (0 before :meth:`begin`)."""
+        if self._t0 is None:
+            return 0.0
+        return (self._paused_at if self._paused_at is not None else float(t)) - self._t0
+
+    def target(self, t: float) -> tuple[Vec, Vec]:
+        """``(q_d, q̇_d)`` (n,) each at plant time ``t``; at rest while paused."""
+        s = self.elapsed(t)
+        i = int(np.clip(np.searchsorted(self.t, s, side="right") - 1, 0, self.t.size - 2))
+        w = min(max((s - self.t[i]) / (self.t[i + 1] - self.t[i]), 0.0), 1.0)
+        qd = self.q[i] + w * (self.q[i + 1] - self.q[i])
+        moving = 0.0 <= s < self.duration and self._paused_at is None
+        return qd, (self._v[i] if moving else np.zeros(self.n))
+
+    def torque(self, t: float, q: Vec, qd: Vec, own_gravity: Vec) -> Vec:
+        """The hand's torque (n,) [N·m] at plant time ``t`` [s], ``q`` [rad], ``qd``
+        [rad/s]; ``own_gravity`` (n,) [N·m] is ``G_p(q)``."""
+        if self._t0 is None:
+            return np.zeros(self.n)
+        q_d, v_d = self.target(t)
+        push = np.clip(
+            self.kp * (q_d - q) + self.kd * (v_d - qd), -self.max_torque, self.max_torque
+        )
+        out: Vec = own_gravity + push
+        return out
 
 
 class ExerciseFollowing:

@@ -84,7 +84,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from control.assessment import TransparentMode, rom_protocol
+from control.assessment import GuidedMode, Phase, TransparentMode, assessment_mode
 from control.base import RefSample
 from control.controllers import make_controller, pretrained_rbf, uses_rbf
 from control.gains import FtsmcGains, default_gains, with_overrides
@@ -96,14 +96,20 @@ from control.progress import ItemPath, RepetitionCounter
 from control.references import Limits, approach
 from control.trajectories import Piecewise, Trajectory
 from plant import (
+    EtsMarseParams,
     ExerciseFollowing,
+    IsometricEffort,
     JointState,
     Lifecycle,
     PatientProfile,
+    RelaxedPatient,
     SimConfig,
     SimulatedPlant,
+    TherapistHand,
+    TissueParams,
     VoluntaryMotion,
     VoluntaryParams,
+    human_loads,
     load_robot,
 )
 
@@ -111,7 +117,7 @@ from ..runner import ControlLoop, FastClock, RealtimeClock
 from ..safety import FaultCode, Safety, SafetyConfig
 from .cpu import pin
 from .plan import item_cycle, item_rests, item_trajectory
-from .spec import SessionSpec
+from .spec import PlanItem, SessionSpec
 from .telemetry import FrameRing
 from .watch import Watchdog
 
@@ -123,8 +129,12 @@ CODE = {s: i for i, s in enumerate(STATES)}
 HOLD_S = 0.5  # [s] reference hold before torque off, on stop and on completion
 STATUS_EVERY_S = 0.05
 BRAKED_RECORD_S = 1.0  # [s] braked frames recorded after torque off (the stop is visible)
+TEACH_DEFAULT_S = 60.0  # [s] a teach run's length when neither it nor a demonstration says
+TEACH_TAIL_S = 1.5  # [s] a simulated demonstration's run: stillness after it
+TEACH_MAX_S = 600.0  # [s] the longest teach run (the longest custom exercise)
 ALLOWANCE_FACTOR = 2.0  # the time a patient-led session may take: twice the plan's …
 ALLOWANCE_EXTRA_S = 10.0  # … nominal time, and 10 s more [s]
+THERAPY_MODES = ("passive", "active", "assistive")  # a plan, its repetitions, participation
 
 
 def plan_paths(spec: SessionSpec, robot: Any) -> list[ItemPath]:
@@ -137,6 +147,9 @@ class SessionReference:
 
     Implements the runner's ``RefSource``. Times are loop times [s] on the dt grid.
     """
+
+    patient_model: Any = None  # assessments: the device with the patient's arm estimate
+    teach_duration: float | None = None  # mode "teach": the run's length [s] (Worker)
 
     def __init__(self, spec: SessionSpec, robot: Any, limits: Limits, dt: float) -> None:
         self.spec, self.robot, self.limits, self.dt = spec, robot, limits, dt
@@ -183,6 +196,9 @@ class SessionReference:
         if self.spec.mode == "assessment":
             self._reset_assessment(state)
             return
+        if self.spec.mode == "teach":
+            self._reset_teach(state)
+            return
         parts: list[Trajectory] = []
         q = np.asarray(state.q, float)
         t = 0.0
@@ -224,9 +240,24 @@ class SessionReference:
     def _reset_assessment(self, state: JointState) -> None:
         """Mode ``assessment``: the guided protocol (``control.assessment``), no plan."""
         spec = self.spec.assessment or {}
-        protocol = rom_protocol([int(j) for j in spec.get("joints", ())])
-        self.mode = TransparentMode(self.robot, self.limits, protocol)
+        kind, joints = str(spec.get("kind", "rom-active")), spec.get("joints", ())
+        self.mode = assessment_mode(kind, self.robot, self.limits, joints, self.patient_model)
+        self.mode.reset(state)  # a guided mode plans from the pose
         self.duration = self.mode.duration
+        self.segments = [(0.0, self.duration, 0, self.duration)]
+        if self._narrowed is not None:
+            self.mode.tighten(*self._narrowed)
+        self._t0 = float(state.t)
+        self._hold, self._paused_at, self._shift, self._tau = None, None, 0.0, 0.0
+
+    def _reset_teach(self, state: JointState) -> None:
+        """Mode ``teach``: every joint transparent (``TransparentMode(all_free=True)``)
+        for the run's duration (``teach_duration`` [s], set by the worker from the spec);
+        the arm goes where the therapist's hands take it, and the session's telemetry
+        records it. No plan."""
+        self.duration = float(self.teach_duration or TEACH_DEFAULT_S)
+        protocol = (Phase(0, 0, self.duration),)
+        self.mode = TransparentMode(self.robot, self.limits, protocol, all_free=True)
         self.segments = [(0.0, self.duration, 0, self.duration)]
         self.mode.reset(state)
         if self._narrowed is not None:
@@ -294,6 +325,10 @@ class SessionReference:
     def done(self) -> bool:
         """Whether the session's movement is over (the module docstring says when)."""
         sm = self.spec.mode
+        if isinstance(self.mode, GuidedMode):
+            # a guided assessment's phases end when their condition is met: its
+            # duration is known only at the end
+            return bool(self.mode.done)
         if sm == "assistive":
             counted = self.counter is not None and self.counter.finished
             rest = self.mode is not None and self.mode.sd < 0.05  # the movement came to rest
@@ -342,7 +377,7 @@ class SessionReference:
         """``(share of the plan's movement covered, exercise index, repetitions done in
         it)`` (0-based index), from the measured arm (``control.progress``)."""
         c = self.counter
-        if c is not None and self.spec.mode != "assessment":
+        if c is not None and self.spec.mode in THERAPY_MODES:
             idx = min(c.item, len(c.items) - 1)
             return c.progress, idx, c.done[idx]
         frac = min(1.0, self._tau / self.duration) if self.duration > 0 else 0.0
@@ -352,6 +387,17 @@ class SessionReference:
                 idx = i
                 rep = int((min(self._tau, end - 1e-9) - start) // cycle)  # cycle > 0
         return frac, idx, max(0, rep)
+
+
+def simulated_patient(spec: SessionSpec, n: int) -> Any:
+    """The simulated patient of an assessment (``plant.human``): moving on instruction
+    (active ROM), relaxed (passive ROM) or pushing as hard as they can (strength)."""
+    kind = (spec.assessment or {}).get("kind", "rom-active")
+    if kind == "rom-passive":
+        return RelaxedPatient(TissueParams.default(n))
+    if kind == "strength":
+        return IsometricEffort.default(n)
+    return VoluntaryMotion(VoluntaryParams.default(n))
 
 
 class Worker:
@@ -385,14 +431,25 @@ class Worker:
             link_clock = None
             if spec.mode == "assessment" and self.plant.human is not None:
                 # the simulated patient follows the protocol's instructions as a patient
-                # follows the therapist's (plant.human.VoluntaryMotion)
-                self.plant.human.motion = VoluntaryMotion(VoluntaryParams.default(robot.n))
+                # follows the therapist's (plant.human)
+                self.plant.human.motion = simulated_patient(spec, robot.n)
             capability = spec.plant.get("patient_capability")
-            if capability is not None and spec.mode != "assessment" and self.plant.human:
+            if capability is not None and spec.mode in THERAPY_MODES and self.plant.human:
                 self.plant.human.follow = self._follower(float(capability))
         self._instructed = -1  # the protocol phase last told to the simulated patient
+        patient_model = None
+        self._demonstration: dict[str, float] | None = None  # teach: its session times
+        self._demo_path: tuple[float, float] | None = None  # teach: approach end, path end
         if spec.mode == "assessment":  # a bad protocol fails the arming, in words
-            rom_protocol([int(j) for j in (spec.assessment or {}).get("joints", ())])
+            a = spec.assessment or {}
+            # the patient's arm as their record estimates it (Winter's table): a guided
+            # assessment tells the arm's weight from the patient's resistance or push
+            params = robot.meta["params"]
+            assert isinstance(params, EtsMarseParams)
+            patient_model = robot.with_loads(human_loads(params, patient))
+            assessment_mode(
+                str(a.get("kind", "rom-active")), robot, self.limits, a.get("joints", ())
+            )
         gains = default_gains(spec.controller, robot.n)
         if spec.gains:
             gains = with_overrides(gains, **spec.gains)
@@ -423,6 +480,9 @@ class Worker:
         )
         self.clock: Any = link_clock or (FastClock() if spec.clock == "fast" else RealtimeClock())
         self.ref = SessionReference(spec, robot, self.limits, self.dt)
+        self.ref.patient_model = patient_model
+        if spec.mode == "teach":
+            self._teach_setup()
         self.loop = ControlLoop(
             self.plant,
             self.controller,
@@ -564,6 +624,8 @@ class Worker:
             self.loop.cycle()
             if self.spec.mode == "assessment":
                 self._instruct()
+            elif self.spec.mode == "teach":
+                self._guide()
             s, t = self.loop.last_state, self.loop.t - self.dt
             assert s is not None
             ref = self.ref._last if self.ref._hold is None else self.ref._hold
@@ -591,7 +653,7 @@ class Worker:
                     self.metrics.add(t - self._rested, s.q - ref.q, self.loop.last_tau, phi)
                     np.minimum(self.q_min, s.q, out=self.q_min)
                     np.maximum(self.q_max, s.q, out=self.q_max)
-                    if st == "running" and self.spec.mode != "assessment":
+                    if st == "running" and self.spec.mode in THERAPY_MODES:
                         p_patient, p_robot = powers(
                             self.robot, s.q, s.qd, self.loop.last_tau, s.handle_force
                         )
@@ -645,7 +707,8 @@ class Worker:
         """Tell the simulated patient a new protocol phase, once per phase (O(1) else)."""
         mode = self.ref.mode
         human = getattr(self.plant, "human", None)
-        if not isinstance(mode, TransparentMode) or human is None or human.motion is None:
+        guided = isinstance(mode, (TransparentMode, GuidedMode))
+        if not guided or human is None or human.motion is None:
             return
         if mode.phase_index != self._instructed:
             self._instructed = mode.phase_index
@@ -655,18 +718,79 @@ class Worker:
             else:
                 human.motion.instruct(self.plant.q.copy(), ph.joint, ph.direction)
 
+    def _teach_setup(self) -> None:
+        """Mode ``teach`` on the simulated plant with a demonstration: the simulated
+        therapist's hand (``plant.human.TherapistHand``) takes the arm from where it
+        rests to the demonstration's start (the approach a session makes), plays it
+        once, and holds its end. The path is sampled every 10 ms (the hand interpolates
+        linearly). A bad demonstration fails the arming, in words."""
+        teach = self.spec.teach or {}
+        duration = teach.get("duration_s")
+        demo = teach.get("demonstration")
+        if demo and isinstance(self.plant, SimulatedPlant):
+            item = PlanItem(str(demo["exercise_id"]), 1, 1.0, demo.get("definition"))
+            traj = item_trajectory(item, self.robot)
+            move = approach(traj, self.plant.q.copy()).move
+            whole = Piecewise([move, traj])
+            ts = np.linspace(0.0, whole.duration, max(2, math.ceil(whole.duration / 0.01) + 1))
+            self.plant.therapist = TherapistHand(ts, whole.evaluate(ts)[0])
+            self._demo_path = (float(move.duration), float(whole.duration))
+            if duration is None:  # the demonstration, then TEACH_TAIL_S of stillness
+                duration = whole.duration + TEACH_TAIL_S
+        if duration is None:
+            duration = TEACH_DEFAULT_S
+        if not (isinstance(duration, int | float) and 0.0 < float(duration) <= TEACH_MAX_S):
+            raise ValueError(f"teach: duration_s must be in (0, {TEACH_MAX_S:g}] s: {duration!r}")
+        self.ref.teach_duration = float(duration)
+
+    def _guide(self) -> None:
+        """Teach mode: the simulated therapist's hand takes the arm in the first running
+        period, stands still while the session is paused (O(1) otherwise)."""
+        hand = getattr(self.plant, "therapist", None)
+        if hand is None or self._demo_path is None:
+            return
+        t = float(self.plant.t)
+        if not hand.begun:
+            hand.begin(t)
+            start = self.session_t
+            self._demonstration = {
+                "start_s": round(start + self._demo_path[0], 4),
+                "end_s": round(start + self._demo_path[1], 4),
+            }
+        elif self.state == "paused":
+            hand.pause(t)
+        elif hand.paused:
+            hand.resume(t)
+
+    def teach_status(self) -> dict[str, Any] | None:
+        """Mode ``teach`` only: ``{"duration_s", "demonstration": {"start_s", "end_s"} |
+        None}`` — on the simulated plant, when the simulated therapist's demonstration
+        starts and ends on the session's clock (as it was when the hand took the arm:
+        a pause moves it later)."""
+        if self.spec.mode != "teach":
+            return None
+        return {
+            "duration_s": self.ref.teach_duration,
+            "demonstration": self._demonstration,
+        }
+
     def assessment_status(self) -> dict[str, Any] | None:
         """The assessment's instruction in force and its results so far (mode
-        ``assessment`` only): ``{"kind", "phase": {joint, direction} | None, "done",
-        "results"}``."""
+        ``assessment`` only): ``{"kind", "phase": {joint, direction, action} | None,
+        "done", "progress", "results"}``."""
         mode = self.ref.mode
-        if self.spec.mode != "assessment" or not isinstance(mode, TransparentMode):
+        guided = isinstance(mode, (TransparentMode, GuidedMode))
+        if self.spec.mode != "assessment" or not guided:
             return None
         ph = mode.phase
+        phase = None
+        if ph is not None:
+            phase = {"joint": ph.joint, "direction": ph.direction, "action": ph.action}
         return {
             "kind": (self.spec.assessment or {}).get("kind"),
-            "phase": None if ph is None else {"joint": ph.joint, "direction": ph.direction},
+            "phase": phase,
             "done": mode.done,  # the protocol played to its end: the results are final
+            "progress": round(mode.progress, 4),
             "results": mode.results(),
         }
 
@@ -684,9 +808,12 @@ class Worker:
         assessment = self.assessment_status()
         if m is not None and assessment is not None:
             m["assessment"] = assessment  # kept with the session's metrics when it ends
+        teach = self.teach_status()
+        if m is not None and teach is not None:
+            m["teach"] = teach  # kept with the session's metrics when it ends
         reps = self.ref.repetitions()
         end_reason = self.ref.end_reason() if self.state == "completed" else None
-        work = self.participation.as_dict() if self.spec.mode != "assessment" else None
+        work = self.participation.as_dict() if self.spec.mode in THERAPY_MODES else None
         if m is not None and work is not None:
             # fresh at every status: the record is the live view's last word
             m["repetitions"] = reps
@@ -721,6 +848,7 @@ class Worker:
             "loop": self.loop.stats.health(self.dt, self.clock.now()),
             "metrics": m,
             "assessment": assessment,
+            "teach": teach,
             "limits": {
                 "seq": self.limits_seq,
                 "lower_deg": np.degrees(self.safety.config.lower).round(3).tolist(),
