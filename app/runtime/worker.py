@@ -374,12 +374,14 @@ class SessionReference:
         }
 
     def progress(self) -> tuple[float, int, int]:
-        """``(share of the plan's movement covered, exercise index, repetitions done in
-        it)`` (0-based index), from the measured arm (``control.progress``)."""
+        """``(share of the plan's movement covered, exercise index, repetition in
+        progress)`` (0-based; the repetition is the count done in the exercise, at most
+        its last), from the measured arm (``control.progress``). The status's
+        ``repetitions`` has the counts."""
         c = self.counter
         if c is not None and self.spec.mode in THERAPY_MODES:
             idx = min(c.item, len(c.items) - 1)
-            return c.progress, idx, c.done[idx]
+            return c.progress, idx, min(c.done[idx], max(0, c.planned[idx] - 1))
         frac = min(1.0, self._tau / self.duration) if self.duration > 0 else 0.0
         idx, rep = 0, 0
         for start, end, i, cycle in self.segments:

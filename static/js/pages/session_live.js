@@ -371,10 +371,16 @@ export async function render(main, params) {
     const item = session.exercises[Math.min(view.exerciseIndex || 0, session.exercises.length - 1)];
     const itemName = item ? names.get(item.exercise_id) || item.exercise_id : "";
     setText(el.percent, `${(frac * 100).toFixed(0)} %`);
-    // counted from what the measured arm did (the runtime's turning points), never the clock
+    // counted from what the measured arm did (the runtime's turning points), never the
+    // clock: the plan's items are done in order, so this one's count is the total less
+    // the earlier items' repetitions
+    const before = session.exercises
+      .slice(0, Math.min(view.exerciseIndex || 0, session.exercises.length - 1))
+      .reduce((n, x) => n + x.repetitions, 0);
+    const doneHere = Math.max(0, (view.repetitionsDone || 0) - before);
     setText(el.progressText, `Exercise ${
       (view.exerciseIndex || 0) + 1
-    } of ${session.exercises.length} (${itemName}): ${view.repetition || 0} of ${
+    } of ${session.exercises.length} (${itemName}): ${Math.min(doneHere, item ? item.repetitions : 1)} of ${
       item ? item.repetitions : 1
     } repetitions done`);
     therapy.show(st);
