@@ -323,7 +323,7 @@ class ProgressSession(BaseModel):
     ended_at: datetime | None
     state: str
     mode: str
-    assistance: float | None  # 0..1, the assistive mode's level when the session was set up
+    assistance: float | None  # 0..1, the assistive mode's level last set (live changes too)
     controller: str
     exercises: list[ProgressExercise]
     duration_s: float | None

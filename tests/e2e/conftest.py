@@ -597,3 +597,15 @@ def from_the_library(tab: Tab, link: str, heading: str) -> None:
     tab.goto("#/exercises")
     tab.page.get_by_role("link", name=link).click()
     expect(tab.page.get_by_role("heading", name=heading)).to_be_visible()
+
+
+def choose(page: Any, label: str, pattern: str) -> None:
+    """Choose the first option of the select labelled ``label`` whose text matches
+    ``pattern`` (a regular expression, case-insensitive)."""
+    sel = page.get_by_label(label, exact=True)
+    expect(sel.locator("option", has_text=re.compile(pattern, re.I)).first).to_be_attached()
+    texts = sel.locator("option").all_inner_texts()
+    values = sel.locator("option").evaluate_all("(os) => os.map((o) => o.value)")
+    matches = [v for t, v in zip(texts, values, strict=True) if re.search(pattern, t, re.I)]
+    assert matches, f"{label}: no option matches {pattern!r} in {texts}"
+    sel.select_option(value=matches[0])

@@ -27,6 +27,7 @@ from .conftest import (
     Api,
     Tab,
     arm_nodes,
+    choose,
     dismiss_viewer_notices,
     expect,
     live_running,
@@ -41,17 +42,6 @@ pytestmark = pytest.mark.e2e
 
 JOINTS = 7
 TAU = [f"tau_J{j}_Nm" for j in range(1, JOINTS + 1)]
-
-
-def _select(page: Any, label: str, pattern: str) -> None:
-    """Choose the first option of the select labelled ``label`` whose text matches."""
-    sel = page.get_by_label(label, exact=True)
-    expect(sel.locator("option", has_text=re.compile(pattern, re.I)).first).to_be_attached()
-    texts = sel.locator("option").all_inner_texts()
-    values = sel.locator("option").evaluate_all("(os) => os.map((o) => o.value)")
-    matches = [v for t, v in zip(texts, values, strict=True) if re.search(pattern, t, re.I)]
-    assert matches, f"{label}: no option matches {pattern!r} in {texts}"
-    sel.select_option(value=matches[0])
 
 
 def _fill_patient(page: Any, code: str) -> None:
@@ -77,11 +67,11 @@ def create_session(tab: Tab, code: str, clock: str = "fast", reps: int = REPETIT
     page = tab.page
     page.get_by_role("link", name="New session", exact=True).click()
     expect(page).to_have_url(re.compile(r"#/sessions/new$"))
-    _select(page, "Patient", re.escape(code))
-    _select(page, "Mode", "passive")
-    _select(page, "Controller", r"^adaptive \(paper\)$")  # words.js: rbf-ftsmc-pp
-    _select(page, "Clock", clock)
-    _select(page, "Exercise", "elbow")
+    choose(page, "Patient", re.escape(code))
+    choose(page, "Mode", "passive")
+    choose(page, "Controller", r"^adaptive \(paper\)$")  # words.js: rbf-ftsmc-pp
+    choose(page, "Clock", clock)
+    choose(page, "Exercise", "elbow")
     page.get_by_label("Repetitions", exact=True).fill(str(reps))
     page.get_by_label("Speed", exact=True).fill("1")
     page.get_by_role("button", name="Create session", exact=True).click()

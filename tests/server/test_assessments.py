@@ -83,6 +83,9 @@ def test_active_rom_assessment_measures_proposes_and_is_accepted(client, team) -
     # the list
     rows = client.get(URL.format(pid=pid), headers=alice.headers).json()
     assert [x["id"] for x in rows] == [aid] and rows[0]["accepted_at"]
+    # its run is no therapy session: the course of therapy does not list it
+    prog = client.get(f"/api/v1/patients/{pid}/progress", headers=alice.headers).json()
+    assert prog["sessions"] == []
 
 
 def test_bad_requests_are_refused_in_words(client, team) -> None:

@@ -432,9 +432,11 @@ def patient_progress(
         date | None, Query(alias="to", description="last day, included (YYYY-MM-DD)")
     ] = None,
 ) -> Progress:
-    """The patient's course of therapy: every session that started, oldest first, with
-    what it did and the clinician's scores. ``from``/``to`` are days of the clinic's
-    calendar (``EXOREHAB_CLINIC_TZ``), both included; each session's ``date`` too."""
+    """The patient's course of therapy: every therapy session that started, oldest
+    first, with what it did and the clinician's scores (an assessment's run or a teach
+    run has no plan: it is not a therapy session, and the assessments list it).
+    ``from``/``to`` are days of the clinic's calendar (``EXOREHAB_CLINIC_TZ``), both
+    included; each session's ``date`` too."""
     for name, day in (("from", date_from), ("to", date_to)):
         if day is not None and not FIRST_DAY <= day <= LAST_DAY:
             raise InputInvalid.one(name, f"{day} is not a day of a course of therapy")
@@ -452,7 +454,11 @@ def patient_progress(
     if date_to is not None:
         end = datetime.combine(date_to + timedelta(days=1), time(), zone).astimezone(UTC)
         query = query.where(TherapySession.started_at < end)
-    rows = list(session.scalars(query.order_by(TherapySession.started_at, TherapySession.id)))
+    rows = [
+        r
+        for r in session.scalars(query.order_by(TherapySession.started_at, TherapySession.id))
+        if r.exercises
+    ]
     names = _exercise_names(session, user, rows)
     return Progress(
         patient_id=patient.id,

@@ -17,6 +17,7 @@ import {
 } from "../dom.js";
 import { linesOptions, makePlot } from "../plots.js";
 import { mount3d } from "../view3d.js";
+import { JOINT_WORDS } from "../words.js";
 
 export async function render(main, params) {
   pageTitle("Exercise");
@@ -119,6 +120,46 @@ export async function render(main, params) {
   };
 }
 
+// What a fitted copy changed, in words: the joints whose range was scaled and how
+// much slower it plays ("Elbow: 10° to 100° becomes 11° to 94°").
+function fitWords(fit) {
+  const changed = fit.joints.filter((f) => f.scale < 0.9995 || f.from_deg[0] !== f.to_deg[0]);
+  const parts = changed.map(
+    (f) =>
+      `${JOINT_WORDS[f.joint - 1]}: ${num(f.from_deg[0], 0)}° to ${num(f.from_deg[1], 0)}° becomes ${num(
+        f.to_deg[0],
+        0,
+      )}° to ${num(f.to_deg[1], 0)}°`,
+  );
+  if (fit.time_scale > 1.0005) parts.push(`it plays ${num(fit.time_scale, 2)} times slower`);
+  return parts.length ? `${parts.join("; ")}.` : "Nothing needed changing.";
+}
+
+// After a failed check: make a copy scaled into the patient's range (POST …/fit), the
+// original untouched, and open it.
+function fitButton(x, patientId, out) {
+  const button = h("button", { type: "button", id: "fit-exercise" }, "Make a copy that fits this patient");
+  button.addEventListener("click", async () => {
+    button.disabled = true;
+    try {
+      const r = await post(`/exercises/${encodeURIComponent(x.id)}/fit?patient_id=${encodeURIComponent(patientId)}`);
+      clear(
+        out,
+        h(
+          "p",
+          { class: r.validation.ok ? "ok" : "alert", id: "fit-result" },
+          `Saved “${r.exercise.name}”. ${fitWords(r)} `,
+          r.validation.ok ? "It fits this patient. " : "It still does not fit this patient. ",
+          h("a", { href: `#/exercises/${encodeURIComponent(r.exercise.id)}`, id: "fit-open" }, "Open it"),
+        ),
+      );
+    } catch (e) {
+      clear(out, h("p", { class: "alert" }, e.message));
+    }
+  });
+  return h("div", { class: "actions" }, button);
+}
+
 function checkForm(x) {
   const patient = h("select", { name: "patient" });
   const speed = h("input", { name: "speed", type: "text", inputmode: "decimal", value: "1" });
@@ -184,6 +225,7 @@ function checkForm(x) {
             : `Does not fit this patient (${r.violations.length} problem${r.violations.length === 1 ? "" : "s"}):`,
         ),
         r.ok ? null : h("ul", {}, r.violations.map((v) => h("li", {}, v.message))),
+        r.ok ? null : fitButton(x, patient.value, out),
       );
     } catch (e) {
       clear(out, h("p", { class: "alert" }, e.message));

@@ -129,7 +129,9 @@ function recordForm(session) {
     before.value = s.pain_before ?? "";
     after.value = s.pain_after ?? "";
     fatigue.value = s.fatigue === null || s.fatigue === undefined ? "" : String(s.fatigue);
-    const ended = ENDED.has(s.state) && !s.live;
+    // as the server has it (PATCH /sessions/{id}): stopped is ended, even while its
+    // braked control process lingers (a re-arm is still possible until the sign-off)
+    const ended = ENDED.has(s.state);
     const final = Boolean(s.signed_off_at);
     for (const el of [notes, before]) el.disabled = final;
     for (const el of [after, fatigue]) el.disabled = final || !ended;

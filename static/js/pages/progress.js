@@ -178,6 +178,8 @@ export function sessionsTable(sessions, { notes = false } = {}) {
     "Mode",
     ...moved.map((j) => `${JOINT_WORDS[j]}: range (°)`),
     ...moved.map((j) => `${JOINT_WORDS[j]}: tracking error (°)`),
+    "Repetitions done",
+    "Participation",
     "Pain before",
     "Pain after",
     "Fatigue",
@@ -205,6 +207,8 @@ export function sessionsTable(sessions, { notes = false } = {}) {
             h("td", {}, modeText(s)),
             moved.map((j) => h("td", { class: "num" }, romText(s, j))),
             moved.map((j) => h("td", { class: "num" }, s.tracking_error_rms_deg ? num(s.tracking_error_rms_deg[j], 2) : "—")),
+            h("td", { class: "num reps" }, `${s.repetitions_done} of ${s.exercises.reduce((n, x) => n + x.repetitions, 0)}`),
+            h("td", { class: "num participation" }, participationWords(s.participation)),
             h("td", { class: "num" }, painWords(s.pain_before)),
             h("td", { class: "num" }, painWords(s.pain_after)),
             h("td", {}, fatigueWords(s.fatigue)),
@@ -215,6 +219,12 @@ export function sessionsTable(sessions, { notes = false } = {}) {
       ),
     ),
   );
+}
+
+// The patient's share of the movement's work (control.participation), or "—" where
+// it was not measured (a passive session, or too little movement).
+function participationWords(p) {
+  return p === null || p === undefined ? "—" : `${Math.round(p * 100)} %`;
 }
 
 function durationText(seconds) {
