@@ -55,6 +55,7 @@ __all__ = [
     "CLOCKS",
     "EVENT_KINDS",
     "EXERCISE_KINDS",
+    "LANGUAGES",
     "MODES",
     "NAMING",
     "ROLES",
@@ -74,6 +75,7 @@ __all__ = [
 ]
 
 ROLES = ("admin", "therapist")
+LANGUAGES = ("en", "fr")  # the dashboard's (static/js/i18n.js) and the server's messages
 ARM_SIDES = ("right", "left")
 AFFECTED_SIDES = ("left", "right", "both")
 """The side the condition affects (``Patient.affected_side``), not the arm in the robot."""
@@ -165,10 +167,17 @@ class User(Base):
     account. ``token_version`` is in every token made for the user; bumping it (sign-out,
     password change or reset, role change, deactivation, an idle timeout) refuses every
     earlier token. ``last_seen_at`` is the last authenticated request, written at most
-    every minute or so (``app.server.security.Activity``)."""
+    every minute or so (``app.server.security.Activity``). ``language`` is the one the
+    user reads the dashboard in (``LANGUAGES``; ``None``: the clinic's default)."""
 
     __tablename__ = "users"
-    __table_args__ = (one_of("role", ROLES),)
+    __table_args__ = (
+        one_of("role", ROLES),
+        CheckConstraint(
+            "language IS NULL OR language IN ({})".format(", ".join(f"'{v}'" for v in LANGUAGES)),
+            name="language",
+        ),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     username: Mapped[str] = mapped_column(String(64), unique=True)
@@ -179,6 +188,7 @@ class User(Base):
     token_version: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     last_seen_at: Mapped[datetime | None] = mapped_column()
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    language: Mapped[str | None] = mapped_column(String(8))  # None: the clinic's (0008)
 
     @validates("username")
     def _key(self, _name: str, value: str) -> str:

@@ -47,7 +47,9 @@ __all__ = [
     "AuditPublic",
     "Code",
     "IdPath",
+    "Language",
     "LimitQuery",
+    "MyUpdate",
     "OffsetQuery",
     "Page",
     "PatientCreate",
@@ -114,6 +116,7 @@ class StrictBody(BaseModel):
 
 
 Role = Literal["admin", "therapist"]
+Language = Literal["en", "fr"]  # models.LANGUAGES
 Username = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.@-]{2,63}$")]
 Code = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_-]{1,31}$")]
 """A pseudonymous patient code (letters, digits, ``_``, ``-``): never a name."""
@@ -150,16 +153,21 @@ class UserCreate(StrictBody):
     username: Username
     password: Password
     role: Role = "therapist"
+    language: Language | None = None  # None: the clinic's (GET /clinic "language")
 
 
 class UserUpdate(StrictBody):
+    """An admin's change to an account (``language`` may be set to ``null``: the
+    clinic's default again)."""
+
     role: Role | None = None
     active: bool | None = None
     password: Password | None = None
+    language: Language | None = None
 
     @model_validator(mode="after")
     def _no_nulls(self) -> UserUpdate:
-        _refuse_nulls(self, self.model_fields_set)
+        _refuse_nulls(self, self.model_fields_set - {"language"})
         return self
 
 
@@ -171,6 +179,13 @@ class UserPublic(BaseModel):
     role: Role
     active: bool
     created_at: datetime
+    language: Language | None = None  # None: the clinic's default
+
+
+class MyUpdate(StrictBody):
+    """What a user changes of their own account (``PATCH /users/me``)."""
+
+    language: Language | None  # null: the clinic's default
 
 
 # -- patients ------------------------------------------------------------------------

@@ -269,6 +269,12 @@ class Settings(BaseSettings):
         "shows every date and time in it, and the progress report's from/to dates are days "
         "of its calendar. The API itself always speaks ISO-8601 UTC.",
     )
+    clinic_language: Literal["en", "fr"] = Field(
+        default="en",
+        description="The dashboard's language for accounts that have not chosen one "
+        "(each user can choose English or French; the API's own messages follow the "
+        "request's Accept-Language).",
+    )
     hardware_networks: Annotated[list[str], NoDecode] = Field(
         default_factory=lambda: list(_default_hardware_networks()),
         description="Networks a hardware session's host may be in, comma-separated "

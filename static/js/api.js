@@ -2,6 +2,8 @@
 // errors turned into plain words (FastAPI 422 lists, 409/404 strings, 401/429); the
 // token refreshed before it expires while the page is in use (POST /auth/refresh).
 
+import { language, t } from "./i18n.js";
+
 export const API = "/api/v1";
 const TOKEN_KEY = "exorehab.token";
 const TOKEN_AT_KEY = "exorehab.token_at"; // when this page received it (this clock, ms)
@@ -153,28 +155,31 @@ export class ApiError extends Error {
   }
 }
 
+// pydantic's error types in words (lang: "error.field.*"); other types keep the
+// server's message, which it writes in the language the request asks for.
 const PLAIN = {
-  missing: "is required",
-  float_parsing: "must be a number",
-  float_type: "must be a number",
-  int_parsing: "must be a whole number",
-  int_type: "must be a whole number",
-  int_from_float: "must be a whole number",
-  finite_number: "must be a finite number",
-  bool_parsing: "must be yes or no",
-  literal_error: "is not one of the choices",
-  extra_forbidden: "is not a field of this form",
+  missing: "missing",
+  float_parsing: "number",
+  float_type: "number",
+  int_parsing: "whole",
+  int_type: "whole",
+  int_from_float: "whole",
+  finite_number: "finite",
+  bool_parsing: "bool",
+  literal_error: "choice",
+  extra_forbidden: "extra",
+  string_pattern_mismatch: "pattern",
 };
 
 // One pydantic error in plain words ("Input should be greater than 0" → "must be greater than 0").
 export function plainMessage(err) {
-  if (PLAIN[err.type]) return PLAIN[err.type];
-  let msg = String(err.msg || "is not valid");
+  if (PLAIN[err.type]) return t(`error.field.${PLAIN[err.type]}`);
+  if (!err.msg) return t("error.field.invalid");
+  let msg = String(err.msg);
   msg = msg.replace(/^Value error, /, "");
   msg = msg.replace(/^Input should be /, "must be ");
   msg = msg.replace(/^String should have /, "must have ");
   msg = msg.replace(/^List should have /, "must have ");
-  if (err.type === "string_pattern_mismatch") msg = "has characters that are not allowed";
   return msg;
 }
 
@@ -193,8 +198,8 @@ export function parseError(status, body, retryAfter = null) {
     }
     const message =
       lines.length === 1
-        ? `Please check the form: ${lines[0]}.`
-        : `Please check the form (${lines.length} problems).`;
+        ? t("error.checkOne", { problem: lines[0] })
+        : t("error.checkMany", { n: lines.length });
     const err = new ApiError(status, message, fields, retryAfter);
     err.detail = detail; // the raw list: loc and ctx (the exercise editor places a problem in its cell)
     return err;
@@ -203,18 +208,11 @@ export function parseError(status, body, retryAfter = null) {
     const text = detail.charAt(0).toUpperCase() + detail.slice(1);
     return new ApiError(status, /[.!?]$/.test(text) ? text : `${text}.`, {}, retryAfter);
   }
-  const generic = {
-    400: "The request was not understood.",
-    401: "Please sign in again.",
-    403: "You are not allowed to do that.",
-    404: "Not found.",
-    409: "That is not possible right now.",
-    413: "The file is too large.",
-    422: "Please check the form.",
-    429: "Too many attempts: please wait and try again.",
-    503: "The server is not ready (the control runtime is unavailable).",
-  };
-  return new ApiError(status, generic[status] || `The server answered with an error (${status}).`);
+  const known = [400, 401, 403, 404, 409, 413, 422, 429, 503];
+  return new ApiError(
+    status,
+    known.includes(status) ? t(`error.status.${status}`) : t("error.status.other", { status }),
+  );
 }
 
 async function readBody(response) {
@@ -238,7 +236,8 @@ export async function request(
   path,
   { body, raw = false, auth = true, signal, use = true } = {},
 ) {
-  const headers = { Accept: "application/json" };
+  // the server writes its messages in the language asked for (the user's choice)
+  const headers = { Accept: "application/json", "Accept-Language": language() };
   const tok = token();
   if (auth && tok) headers.Authorization = `Bearer ${tok}`;
   if (auth && use) noteUse();
@@ -254,7 +253,7 @@ export async function request(
     response = await fetch(API + path, { method, headers, body: payload, signal });
   } catch (e) {
     if (e && e.name === "AbortError") throw e;
-    throw new ApiError(0, "The server cannot be reached: check the network and try again.");
+    throw new ApiError(0, t("error.unreachable"));
   }
   if (!response.ok) {
     const retry = response.headers.get("retry-after");

@@ -16,9 +16,10 @@
 // Each page module exports render(main, params, query) and may return a cleanup
 // function, called when the user leaves the page (it closes streams and timers).
 
-import { clearSession, currentUser, logout, setUnauthorizedHandler, token } from "./api.js";
-import { clear, failure, h, pageTitle } from "./dom.js";
+import { clearSession, currentUser, logout, patch, setSession, setUnauthorizedHandler, token } from "./api.js";
+import { clear, failure, h, options, pageTitle } from "./dom.js";
 import { installEstop, placeEstop } from "./estop.js";
+import { language, LANGUAGES, onLanguage, remembered, setLanguage, t } from "./i18n.js";
 
 // The end-to-end tests' hook: frames received from live streams, plot redraws.
 window.exorehab = { frames: 0, plotUpdates: 0 };
@@ -64,7 +65,11 @@ function signedIn() {
 function frame(on, section) {
   document.getElementById("top").hidden = !on;
   const user = currentUser();
-  document.getElementById("who").textContent = user ? `${user.username} (${user.role})` : "";
+  document.getElementById("who").textContent = user
+    ? t("app.who", { user: user.username, role: t(`role.${user.role}`) })
+    : "";
+  if (user && user.language && user.language !== language()) setLanguage(user.language);
+  languagePicker.value = language();
   document.getElementById("nav-users").hidden = !(user && user.role === "admin"); // the API refuses others too
   for (const a of document.querySelectorAll("[data-nav]")) {
     if (a.dataset.nav === section) a.setAttribute("aria-current", "page");
@@ -99,8 +104,8 @@ async function route() {
   if (!found) {
     frame(signedIn(), "");
     placeEstop(null);
-    pageTitle("Not found");
-    clear(main, h("h1", {}, "Page not found"), h("p", {}, h("a", { href: "#/patients" }, "Go to the start page")));
+    pageTitle(t("app.notFound"));
+    clear(main, h("h1", {}, t("app.pageNotFound")), h("p", {}, h("a", { href: "#/patients" }, t("app.goStart"))));
     return;
   }
   const [re, section, load, names] = found;
@@ -141,14 +146,43 @@ function signOut(message) {
 // password or role change: "Signed out after 30 minutes without activity: …").
 setUnauthorizedHandler((err) => {
   if (!signedIn()) return;
-  const said = err && /^Signed out/.test(err.message) ? err.message : "";
-  signOut(said || "Your sign-in has expired: please sign in again.");
+  const said = err && /^(Signed out|Déconnecté)/i.test(err.message) ? err.message : "";
+  signOut(said || t("app.expired"));
 });
 
 document.getElementById("sign-out").addEventListener("click", async () => {
   await logout();
   signOut("");
 });
+setLanguage(currentUser()?.language || remembered());
+
+// The language: the account's (kept by the server, PATCH /users/me), else what this
+// browser used last. Choosing another one in the frame keeps it for the account and
+// shows the page again in it.
+const languagePicker = options(
+  h("select", { id: "language", "aria-label": t("app.language") }),
+  LANGUAGES,
+  language(),
+);
+document.getElementById("language-slot").replaceChildren(languagePicker);
+languagePicker.addEventListener("change", async () => {
+  const code = languagePicker.value;
+  const user = currentUser();
+  if (user && token()) setSession(token(), { ...user, language: code }); // before the page is shown again
+  setLanguage(code);
+  if (!user || !token()) return;
+  try {
+    const me = await patch("/users/me", { language: code });
+    setSession(token(), me);
+  } catch (e) {
+    console.error(e); // shown in this language all the same; kept at the next choice
+  }
+});
+onLanguage(() => {
+  languagePicker.setAttribute("aria-label", t("app.language"));
+  route(); // the page again, in the new language
+});
+
 installEstop();
 window.addEventListener("hashchange", route);
 route();

@@ -8,9 +8,7 @@
 //   timeEl(iso, withTime)    a <time datetime="…"> element holding one of the above
 
 import { get } from "./api.js";
-
-// One place for the language of dates (the UI's strings are English for now).
-export const DATE_LOCALE = "en-GB";
+import { locale } from "./i18n.js";
 
 let zone = null;
 let loading = null;
@@ -36,7 +34,7 @@ export async function loadClinicZone() {
 }
 
 function formatter(options) {
-  return new Intl.DateTimeFormat(DATE_LOCALE, { timeZone: clinicZone(), ...options });
+  return new Intl.DateTimeFormat(locale(), { timeZone: clinicZone(), ...options });
 }
 
 function parse(iso) {
@@ -81,7 +79,7 @@ export function day(text) {
   const m = /^(\d{4})-(\d{2})-(\d{2})$/.exec(text || "");
   if (!m) return "—";
   const d = new Date(Date.UTC(Number(m[1]), Number(m[2]) - 1, Number(m[3]), 12));
-  return new Intl.DateTimeFormat(DATE_LOCALE, {
+  return new Intl.DateTimeFormat(locale(), {
     timeZone: "UTC",
     day: "numeric",
     month: "short",

@@ -1,3 +1,5 @@
+import { formatNumber, t, tList, tMap } from "./i18n.js";
+
 // Small DOM helpers. Text always goes in as text (never as HTML): patient data and
 // server messages cannot inject markup.
 
@@ -96,7 +98,7 @@ export function showErrors(form, alertBox, err, { labels = {} } = {}) {
   }
   let text;
   if (marked) {
-    text = `Please correct the ${marked === 1 ? "marked field" : `${marked} marked fields`}.`;
+    text = t("error.correct", { n: marked });
     if (unplaced.length) text += ` ${unplaced.join(" ")}`;
   } else if (unplaced.length > 1) {
     text = `${err.message} ${unplaced.map((u) => capitalise(u)).join(" ")}`;
@@ -123,34 +125,16 @@ export function capitalise(text) {
   return s.charAt(0).toUpperCase() + s.slice(1) + (/[.!?]$/.test(s) ? "" : ".");
 }
 
-// Numbers with a fixed number of decimals ("—" when missing).
-export function num(value, digits = 2) {
-  if (value === null || value === undefined || Number.isNaN(value)) return "—";
-  return Number(value).toFixed(digits);
-}
+// Numbers for reading, with a fixed number of decimals, as the language writes them
+// ("2,50" in French; "—" when missing). Never an <input>'s value: that is String(v).
+export const num = formatNumber;
 
 export const DEG = 180 / Math.PI;
 
-export const JOINTS = [
-  "J1 shoulder horizontal abduction/adduction",
-  "J2 shoulder flexion/extension",
-  "J3 shoulder internal/external rotation",
-  "J4 elbow flexion/extension",
-  "J5 forearm pronation/supination",
-  "J6 wrist radial/ulnar deviation",
-  "J7 wrist flexion/extension",
-];
+export const JOINTS = tList("joint.name", 7);
 export const JOINT_SHORT = ["J1", "J2", "J3", "J4", "J5", "J6", "J7"];
 // Plot titles (they must fit a small plot's width).
-export const JOINT_TITLES = [
-  "J1 shoulder horizontal",
-  "J2 shoulder flexion",
-  "J3 shoulder rotation",
-  "J4 elbow flexion",
-  "J5 forearm pronation",
-  "J6 wrist deviation",
-  "J7 wrist flexion",
-];
+export const JOINT_TITLES = tList("joint.title", 7);
 export const JOINT_COLOURS = [
   "#1f5fbf",
   "#c2410c",
@@ -161,16 +145,16 @@ export const JOINT_COLOURS = [
   "#a16207",
 ];
 
-export const STATE_WORDS = {
-  idle: "Planned, not started",
-  armed: "Armed: ready to start, holding still",
-  running: "Running",
-  paused: "Paused: holding the arm",
-  completed: "Completed",
-  stopped: "Stopped",
-  faulted: "Stopped by a safety fault",
-  aborted: "Aborted (the server restarted during the session)",
-};
+export const STATE_WORDS = tMap("state", [
+  "idle",
+  "armed",
+  "running",
+  "paused",
+  "completed",
+  "stopped",
+  "faulted",
+  "aborted",
+]);
 
 export function pageTitle(text) {
   document.title = text ? `${text} · exorehab` : "exorehab";

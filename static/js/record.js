@@ -7,7 +7,8 @@ import { clear, DEG, failure, h, JOINT_COLOURS, JOINT_SHORT, num, pageTitle } fr
 import { bandOptions, linesOptions, makePlot } from "./plots.js";
 import { participationWords } from "./therapy.js";
 import { eventMarks, loadEvents, safetySummary } from "./timeline.js";
-import { controllerDetail, controllerWords, details, jointTitle, JOINT_WORDS, METRICS, modeWords, planItem, WORDS } from "./words.js";
+import { controllerDetail, controllerWords, details, jointTitle, JOINT_WORDS, METRIC_KEYS, modeWords, planItem, WORDS } from "./words.js";
+import { t } from "./i18n.js";
 
 const MAX_POINTS = 20000;
 
@@ -99,7 +100,7 @@ export function metricsTable(metrics) {
   };
   const rom = (i) =>
     m.rom_min_deg && m.rom_max_deg ? `${num(m.rom_min_deg[i], 1)} … ${num(m.rom_max_deg[i], 1)}` : "—";
-  const head = ["Joint", ...METRICS.map(([, plain]) => plain), "Range reached (°)"];
+  const head = ["Joint", ...METRIC_KEYS.map(([key]) => t(`metric.${key}`)), "Range reached (°)"];
   return h(
     "div",
     { class: "table-wrap" },
@@ -116,14 +117,14 @@ export function metricsTable(metrics) {
             "tr",
             {},
             h("th", { scope: "row" }, `${name} (J${i + 1})`),
-            METRICS.map(([key, , , kind, digits]) => h("td", { class: "num" }, shown(key, kind, digits, i))),
+            METRIC_KEYS.map(([key, kind, digits]) => h("td", { class: "num" }, shown(key, kind, digits, i))),
             h("td", { class: "num" }, rom(i)),
           ),
         ),
       ),
     ),
     details(
-      METRICS.map(([, plain, eng]) => `${plain.replace(/ \(.*\)$/, "")}: ${eng}. `),
+      METRIC_KEYS.map(([key]) => `${t(`metric.${key}`).replace(/ \(.*\)$/, "")}: ${t(`metric.${key}.detail`)}. `),
       `${m.samples} samples.`,
     ),
   );

@@ -123,7 +123,9 @@ def test_signing_out_returns_to_the_login_and_forgets_the_token(ui: Tab) -> None
     page = ui.page
     login(ui)
     assert page.evaluate(JWT_IN_STORAGE), "no bearer token kept in sessionStorage"
-    assert page.evaluate("() => localStorage.length") == 0, "data left in localStorage"
+    # nothing but the language this browser shows before anyone signs in
+    kept = page.evaluate("() => Object.fromEntries(Object.entries(localStorage))")
+    assert kept == {"exorehab.language": "en"}, "data left in localStorage"
     token = page.evaluate("() => sessionStorage.getItem('exorehab.token')")
     me = f"{ui.server.api}/users/me"
     assert httpx.get(me, headers={"Authorization": f"Bearer {token}"}).status_code == 200

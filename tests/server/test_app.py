@@ -19,7 +19,7 @@ def test_healthz_and_readyz(client):
     assert r.json() == {
         "ready": True,
         "database": "ok",
-        "migrations": "0007 (head 0007)",
+        "migrations": "0008 (head 0008)",
         "runtime": "ready",  # the default app carries the control runtime
     }
 

@@ -44,7 +44,7 @@ def test_migrations_go_up_down_and_up_again(database_url):
     assert _tables(database_url) == TABLES
     engine = make_engine(database_url)
     with engine.connect() as conn:
-        assert migrate.current(conn) == migrate.head() == "0007"
+        assert migrate.current(conn) == migrate.head() == "0008"
     engine.dispose()
 
 

@@ -5,14 +5,12 @@ joint) for scripts; the pages' clinical names are the server's."""
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 from app.server.validation import JOINT_WORDS, apart, device_limits, limit_message
 
 from .conftest import patient_body
 
 PATIENTS = "/api/v1/patients"
-WORDS_JS = Path(__file__).resolve().parents[2] / "static" / "js" / "words.js"
 DEVICE_UPPER = list(device_limits().upper_deg)  # the device's own, in degrees
 
 
@@ -76,7 +74,9 @@ def test_close_values_are_never_written_the_same():
 
 
 def test_the_pages_name_the_joints_as_the_servers_messages_do():
-    source = WORDS_JS.read_text(encoding="utf-8")
-    m = re.search(r"export const JOINT_WORDS = \[(.*?)\];", source, re.S)
-    assert m is not None, "static/js/words.js has no JOINT_WORDS"
-    assert re.findall(r'"([^"]*)"', m[1]) == list(JOINT_WORDS)
+    """The pages' joint words (static/js/lang/en.js ``joint.word.*``, which words.js
+    JOINT_WORDS reads) are the server's (validation.JOINT_WORDS)."""
+    from tests.ui.test_i18n import catalogue
+
+    en = catalogue("en")
+    assert [en[f"joint.word.{j}"] for j in range(len(JOINT_WORDS))] == list(JOINT_WORDS)

@@ -166,3 +166,38 @@ def test_one_changes_their_own_password(client, team, app):
         ("user.password_failed", {"address": "testclient"}),  # the client address
     ]
     assert PASSWORD not in repr(actions) and new not in repr(actions)
+
+
+def test_each_user_chooses_the_dashboards_language_and_it_is_kept(client, team):
+    me = client.get(f"{USERS}/me", headers=team.alice.headers).json()
+    assert me["language"] is None  # the clinic's until chosen
+    clinic = client.get("/api/v1/clinic", headers=team.alice.headers).json()
+    assert clinic["language"] == "en" and clinic["languages"] == ["en", "fr"]
+    r = client.patch(f"{USERS}/me", json={"language": "fr"}, headers=team.alice.headers)
+    assert r.status_code == 200 and r.json()["language"] == "fr"
+    assert client.get(f"{USERS}/me", headers=team.alice.headers).json()["language"] == "fr"
+    # one user's choice is theirs alone
+    assert client.get(f"{USERS}/me", headers=team.bob.headers).json()["language"] is None
+    entries = client.get("/api/v1/audit", headers=team.admin.headers).json()["items"]
+    assert any(
+        e["action"] == "user.update" and e["detail"] == {"language": [None, "fr"]} for e in entries
+    )
+    for bad in ({"language": "de"}, {"language": "fr", "role": "admin"}, {}):
+        r = client.patch(f"{USERS}/me", json=bad, headers=team.alice.headers)
+        assert r.status_code == 422, bad
+    assert client.get(f"{USERS}/me", headers=team.alice.headers).json()["language"] == "fr"
+    r = client.patch(f"{USERS}/me", json={"language": None}, headers=team.alice.headers)
+    assert r.json()["language"] is None
+
+
+def test_an_admin_sets_a_new_accounts_language(client, team):
+    body = {"username": "elise", "password": "a long enough password", "language": "fr"}
+    r = client.post(USERS, json=body, headers=team.admin.headers)
+    assert r.status_code == 201 and r.json()["language"] == "fr"
+    uid = r.json()["id"]
+    r = client.patch(f"{USERS}/{uid}", json={"language": "en"}, headers=team.admin.headers)
+    assert r.json()["language"] == "en"
+    r = client.patch(f"{USERS}/{uid}", json={"language": None}, headers=team.admin.headers)
+    assert r.json()["language"] is None
+    r = client.patch(f"{USERS}/{uid}", json={"role": None}, headers=team.admin.headers)
+    assert r.status_code == 422  # only the language may be cleared

@@ -204,7 +204,7 @@ def test_the_end_to_end_contract_is_in_the_pages():
     assert re.search(r'<button id="estop"[^>]*aria-keyshortcuts="Escape"[^>]*>STOP</button>', html)
     assert html.index('id="estop"') < html.index('class="skip"') < html.index("<nav")
     for nav in ("Patients", "Exercises", "New session", "History"):
-        assert re.search(rf'<a href="#/[a-z/]+" data-nav="[a-z]+">{nav}</a>', html), nav
+        assert re.search(rf'<a href="#/[a-z/]+" data-nav="[a-z]+"[^>]*>{nav}</a>', html), nav
     assert re.search(r'<button type="button" id="sign-out"[^>]*>Sign out</button>', html)
     for literal in (
         '"Username"',
@@ -232,7 +232,17 @@ def test_the_end_to_end_contract_is_in_the_pages():
         "<noscript>",
     ):
         assert literal in text, literal
-    assert "sessionStorage" in text and "localStorage" not in text
+    # the token lives in sessionStorage (gone with the tab); the one thing a browser
+    # keeps is the language it last showed (i18n.js), before anyone signs in
+    assert "sessionStorage" in text
+    for module in _modules():
+        if module.name != "i18n.js":
+            assert "localStorage" not in module.read_text(encoding="utf-8"), module
+    i18n = (STATIC / "js" / "i18n.js").read_text(encoding="utf-8")
+    assert re.findall(r"localStorage\?\.(\w+)Item\((\w+)", i18n) == [
+        ("get", "STORE_KEY"),
+        ("set", "STORE_KEY"),
+    ]
 
 
 def _js_string_array(source: str, name: str) -> list[str]:
@@ -245,12 +255,15 @@ def _js_string_array(source: str, name: str) -> list[str]:
 def test_the_pages_name_the_joints_as_the_api_does():
     """The joint names are written twice, once for the API's messages
     (``app.server.validation.JOINT_NAMES``) and once for the pages
-    (``static/js/dom.js`` ``JOINTS``), and must stay the same; the short names are
-    their first word."""
+    (``static/js/lang/en.js`` ``joint.name.*``), and must stay the same; the short
+    names are their first word."""
     from app.server.validation import JOINT_NAMES
 
+    from .test_i18n import catalogue
+
+    en = catalogue("en")
+    assert [en[f"joint.name.{j}"] for j in range(len(JOINT_NAMES))] == list(JOINT_NAMES)
     dom = (STATIC / "js" / "dom.js").read_text(encoding="utf-8")
-    assert _js_string_array(dom, "JOINTS") == list(JOINT_NAMES)
     assert _js_string_array(dom, "JOINT_SHORT") == [n.split()[0] for n in JOINT_NAMES]
 
 

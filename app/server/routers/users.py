@@ -34,6 +34,7 @@ from ..models import User, normalise_username
 from ..schemas import (
     IdPath,
     LimitQuery,
+    MyUpdate,
     OffsetQuery,
     Page,
     Password,
@@ -74,6 +75,19 @@ def read_me(user: CurrentUser) -> UserPublic:
     return UserPublic.model_validate(user)
 
 
+@router.patch("/me")
+def update_me(body: MyUpdate, user: CurrentUser, session: SessionDep) -> UserPublic:
+    """Change one's own preferences: the dashboard's ``language`` ("en", "fr", or
+    ``null`` for the clinic's default)."""
+    if body.language != user.language:
+        before, user.language = user.language, body.language
+        audit.record(
+            session, user, "user.update", f"user:{user.id}", {"language": [before, body.language]}
+        )
+        session.commit()
+    return UserPublic.model_validate(user)
+
+
 @router.get("")
 def list_users(
     _admin: AdminUser, session: SessionDep, limit: LimitQuery = 100, offset: OffsetQuery = 0
@@ -92,7 +106,12 @@ def create_user(body: UserCreate, admin: AdminUser, session: SessionDep) -> User
     key = normalise_username(body.username)
     if session.scalars(select(User.id).where(User.username_key == key)).first():
         raise taken
-    user = User(username=body.username, password_hash=hash_password(body.password), role=body.role)
+    user = User(
+        username=body.username,
+        password_hash=hash_password(body.password),
+        role=body.role,
+        language=body.language,
+    )
     session.add(user)
     try:
         session.flush()
@@ -135,6 +154,9 @@ def update_user(
     if body.active is not None and body.active != user.active:
         changes["active"] = [user.active, body.active]
         user.active = body.active
+    if "language" in body.model_fields_set and body.language != user.language:
+        changes["language"] = [user.language, body.language]
+        user.language = body.language
     if body.password is not None:
         changes["password"] = "changed"
     if {"password", "role"} & changes.keys() or changes.get("active") == [True, False]:

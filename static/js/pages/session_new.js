@@ -4,9 +4,10 @@
 
 import { ApiError, getAll, post } from "../api.js";
 import { clear, clearErrors, failure, field, h, num, options, pageTitle, showErrors } from "../dom.js";
-import { CONTROLLERS, controllerDetail, MODE_WORDS, modeWords } from "../words.js";
+import { CONTROLLER_IDS, controllerDetail, controllerWords, MODE_IDS, modeWords } from "../words.js";
+import { t } from "../i18n.js";
 
-const MODES = Object.keys(MODE_WORDS).map((id) => [id, id.charAt(0).toUpperCase() + id.slice(1)]);
+const modes = () => MODE_IDS.map((id) => [id, t(`mode.name.${id}`)]);
 
 export async function render(main, _params, query) {
   pageTitle("New session");
@@ -26,7 +27,7 @@ export async function render(main, _params, query) {
     [["", "Choose a patient…"], ...patients.map((p) => [String(p.id), p.code])],
     query.get("patient") || (patients.length === 1 ? String(patients[0].id) : ""),
   );
-  const mode = options(h("select", { name: "mode" }), MODES, "passive");
+  const mode = options(h("select", { name: "mode" }), modes(), "passive");
   const assistance = h("input", {
     name: "assistance",
     type: "text",
@@ -39,7 +40,7 @@ export async function render(main, _params, query) {
   });
   const controller = options(
     h("select", { name: "controller" }),
-    CONTROLLERS.map(([id, plain]) => [id, plain.charAt(0).toUpperCase() + plain.slice(1)]),
+    CONTROLLER_IDS.map((id) => [id, controllerWords(id).charAt(0).toUpperCase() + controllerWords(id).slice(1)]),
     "rbf-ftsmc-pp",
   );
   const clock = options(

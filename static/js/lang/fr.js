@@ -1,0 +1,170 @@
+// Français : chaque texte du tableau de bord, clé → texte (règles dans ../i18n.js :
+// {nom} est un paramètre, {one, other} un pluriel choisi par params.n). Les mêmes clés
+// que en.js, dans les mêmes sections ; tests/ui/test_i18n.py les garde en accord.
+
+export default {
+  // -- common: words many pages use -----------------------------------------------------
+  "common.save": "Enregistrer",
+  "common.cancel": "Annuler",
+  "common.close": "Fermer",
+  "common.delete": "Supprimer",
+  "common.edit": "Modifier",
+  "common.back": "Retour",
+  "common.yes": "oui",
+  "common.no": "non",
+  "common.none": "aucun",
+  "common.loading": "Chargement…",
+  "common.details": "détails",
+  "common.degrees": "degrés",
+  "common.print": "Imprimer",
+  "common.download": "Télécharger",
+  "common.search": "Rechercher",
+  "common.notRecorded": "non noté",
+
+  // -- app: the frame, navigation, sign-out (index.html, app.js) ------------------------
+  "app.title": "exorehab",
+  "app.skip": "Aller au contenu",
+  "app.nav": "Principal",
+  "app.nav.patients": "Patients",
+  "app.nav.exercises": "Exercices",
+  "app.nav.sessions": "Nouvelle séance",
+  "app.nav.history": "Historique",
+  "app.nav.users": "Utilisateurs",
+  "app.signOut": "Se déconnecter",
+  "app.language": "Langue",
+  "app.who": "{user} ({role})",
+  "app.notFound": "Introuvable",
+  "app.pageNotFound": "Page introuvable",
+  "app.goStart": "Aller à la page d'accueil",
+  "app.expired": "Votre connexion a expiré : veuillez vous reconnecter.",
+  "role.admin": "administrateur",
+  "role.therapist": "thérapeute",
+  "estop.button": "ARRÊT",
+  "estop.help": "Arrêt d'urgence : couple coupé immédiatement (Échap)",
+  "estop.latchedBar": "Arrêt d'urgence verrouillé : le couple est coupé. Réarmez avant de redémarrer.",
+
+  // -- errors: the API's answers in words (api.js, dom.js) ------------------------------
+  "error.field.missing": "est obligatoire",
+  "error.field.number": "doit être un nombre",
+  "error.field.whole": "doit être un nombre entier",
+  "error.field.finite": "doit être un nombre fini",
+  "error.field.bool": "doit être oui ou non",
+  "error.field.choice": "ne fait pas partie des choix",
+  "error.field.extra": "n'est pas un champ de ce formulaire",
+  "error.field.pattern": "contient des caractères non autorisés",
+  "error.field.invalid": "n'est pas valide",
+  "error.checkOne": "Veuillez vérifier le formulaire : {problem}.",
+  "error.checkMany": "Veuillez vérifier le formulaire ({n} problèmes).",
+  "error.correct": { one: "Veuillez corriger le champ signalé.", other: "Veuillez corriger les {n} champs signalés." },
+  "error.status.400": "La requête n'a pas été comprise.",
+  "error.status.401": "Veuillez vous reconnecter.",
+  "error.status.403": "Vous n'êtes pas autorisé à faire cela.",
+  "error.status.404": "Introuvable.",
+  "error.status.409": "Ce n'est pas possible pour le moment.",
+  "error.status.413": "Le fichier est trop volumineux.",
+  "error.status.422": "Veuillez vérifier le formulaire.",
+  "error.status.429": "Trop de tentatives : veuillez patienter et réessayer.",
+  "error.status.503": "Le serveur n'est pas prêt (le système de commande est indisponible).",
+  "error.status.other": "Le serveur a répondu par une erreur ({status}).",
+  "error.unreachable": "Le serveur est injoignable : vérifiez le réseau et réessayez.",
+
+  // -- words: the clinical vocabulary (words.js, dom.js) --------------------------------
+  "joint.word.0": "Abduction de l'épaule",
+  "joint.word.1": "Flexion de l'épaule",
+  "joint.word.2": "Rotation de l'épaule",
+  "joint.word.3": "Coude",
+  "joint.word.4": "Rotation de l'avant-bras",
+  "joint.word.5": "Déviation du poignet",
+  "joint.word.6": "Flexion du poignet",
+  "joint.name.0": "J1 abduction/adduction horizontale de l'épaule",
+  "joint.name.1": "J2 flexion/extension de l'épaule",
+  "joint.name.2": "J3 rotation interne/externe de l'épaule",
+  "joint.name.3": "J4 flexion/extension du coude",
+  "joint.name.4": "J5 pronation/supination de l'avant-bras",
+  "joint.name.5": "J6 déviation radiale/ulnaire du poignet",
+  "joint.name.6": "J7 flexion/extension du poignet",
+  "joint.title.0": "J1 épaule horizontale",
+  "joint.title.1": "J2 flexion épaule",
+  "joint.title.2": "J3 rotation épaule",
+  "joint.title.3": "J4 flexion coude",
+  "joint.title.4": "J5 pronation avant-bras",
+  "joint.title.5": "J6 déviation poignet",
+  "joint.title.6": "J7 flexion poignet",
+  "joint.withNumber": "{word} (J{n})",
+  "state.idle": "Prévue, pas commencée",
+  "state.armed": "Armée : prête à démarrer, immobile",
+  "state.running": "En cours",
+  "state.paused": "En pause : le bras est maintenu",
+  "state.completed": "Terminée",
+  "state.stopped": "Arrêtée",
+  "state.faulted": "Arrêtée par un défaut de sécurité",
+  "state.aborted": "Interrompue (le serveur a redémarré pendant la séance)",
+  "controller.rbf-ftsmc-pp": "adaptatif (article)",
+  "controller.rbf-ftsmc-pp.detail": "RBF-FTSMC à performance prescrite : la loi de l'article source (éq. 37)",
+  "controller.rbf-ftsmc-pp-hardened": "adaptatif, renforcé",
+  "controller.rbf-ftsmc-pp-hardened.detail": "RBF-FTSMC à performance prescrite, renforcée contre le retard des actionneurs et le bruit",
+  "controller.ftsmc-pp": "mode glissant dans une bande",
+  "controller.ftsmc-pp.detail": "FTSMC à performance prescrite, sans RBF",
+  "controller.ftsmc": "mode glissant",
+  "controller.ftsmc.detail": "mode glissant à temps fixe (FTSMC)",
+  "controller.nftsmc": "mode glissant, comparaison 1",
+  "controller.nftsmc.detail": "FTSMC non singulier (le contrôleur 1 de l'article)",
+  "controller.fxtsmc": "mode glissant, comparaison 2",
+  "controller.fxtsmc.detail": "SMC à temps fixe (le contrôleur 2 de l'article)",
+  "controller.pd-gravity": "simple (PD avec gravité)",
+  "controller.pd-gravity.detail": "PD avec compensation de la gravité",
+  "controller.computed-torque": "à modèle",
+  "controller.computed-torque.detail": "couple calculé",
+  "controller.computed-torque-dob": "à modèle, avec estimation de la charge",
+  "controller.computed-torque-dob.detail": "couple calculé avec observateur de perturbation",
+  "mode.passive": "passif (le robot bouge le bras)",
+  "mode.active": "actif (le patient bouge, le robot suit)",
+  "mode.assistive": "assisté (le robot aide au besoin)",
+  "mode.name.passive": "Passif",
+  "mode.name.active": "Actif",
+  "mode.name.assistive": "Assisté",
+  "metric.max_abs_error": "Plus grande erreur de suivi (°)",
+  "metric.max_abs_error.detail": "max |e| = max |q − q_ref| (°)",
+  "metric.iae": "Erreur de suivi dans le temps (°·s)",
+  "metric.iae.detail": "IAE : intégrale de |e| (°·s)",
+  "metric.time_outside_band": "Temps hors de la bande (s)",
+  "metric.time_outside_band.detail": "temps où |e| ≥ φ(t) (s)",
+  "metric.tau_rms": "Effort typique (N·m)",
+  "metric.tau_rms.detail": "τ efficace (rms, N·m)",
+  "metric.tau_max": "Effort maximal (N·m)",
+  "metric.tau_max.detail": "τ max (N·m)",
+  "metric.chattering": "Fluidité (plus bas, plus fluide)",
+  "metric.chattering.detail": "broutement (chattering) : variation totale du couple par seconde (N·m/s)",
+  "words.trackingError": "Erreur de suivi",
+  "words.trackingErrorDetail": "e = q − q_ref en degrés, dans la bande de performance ±φ(t)",
+  "words.torques": "Effort des moteurs (N·m)",
+  "words.torquesDetail": "couples articulaires τ (N·m)",
+  "words.smoothness": "Fluidité",
+  "plan.item": "{name} × {n} à {pace}{rest}",
+  "plan.paceSame": "vitesse 1 (telle que conçue)",
+  "plan.paceSlower": "vitesse {speed} (plus lente)",
+  "plan.paceFaster": "vitesse {speed} (plus rapide)",
+  "plan.rest": ", {s} s de repos entre chacune",
+
+  // -- live: the session form, the live view, STOP, plots, the 3D view ------------------
+  // (pages/session_new.js, pages/session_live.js, estop.js, plots.js, timeline.js,
+  //  therapy.js, viewer.js, view3d.js)
+
+  // -- patient screen: the patient's own window -----------------------------------------
+  // (pages/patient_screen.js, patient_words.js, patient_link.js, patient.html)
+
+  // -- patients: list, form, assessment, progress, course report ------------------------
+  // (pages/patients.js, pages/patient_form.js, pages/assessment.js, pages/progress.js,
+  //  pages/report.js)
+
+  // -- history: past sessions and their record -------------------------------------------
+  // (pages/history.js, pages/history_session.js, record.js, clinical.js)
+
+  // -- exercises: library, detail, editor, teach and replay -----------------------------
+  // (pages/exercises.js, pages/exercise.js, pages/exercise_editor.js, pages/teach.js)
+
+  // -- users and sign-in -----------------------------------------------------------------
+  // (pages/users.js, pages/login.js)
+
+  // -- end --------------------------------------------------------------------------------
+};
