@@ -145,16 +145,7 @@ export const JOINT_COLOURS = [
   "#a16207",
 ];
 
-export const STATE_WORDS = tMap("state", [
-  "idle",
-  "armed",
-  "running",
-  "paused",
-  "completed",
-  "stopped",
-  "faulted",
-  "aborted",
-]);
+export const STATE_WORDS = tMap("state");
 
 export function pageTitle(text) {
   document.title = text ? `${text} · exorehab` : "exorehab";

@@ -163,7 +163,18 @@ export function tList(prefix, n) {
   });
 }
 
-export function tMap(prefix, keys) {
+// The names under a prefix, in the catalogue's order: keysOf("state") → ["idle", …]
+// (the keys "state.<name>", not "state.<name>.<more>").
+export function keysOf(prefix) {
+  const start = `${prefix}.`;
+  return Object.keys(CATALOGUES.en)
+    .filter((k) => k.startsWith(start) && !k.slice(start.length).includes("."))
+    .map((k) => k.slice(start.length));
+}
+
+// A table of the names under a prefix: tMap("state").running is t("state.running").
+export function tMap(prefix) {
+  const keys = keysOf(prefix);
   return new Proxy(Object.fromEntries(keys.map((k) => [k, k])), {
     get(target, prop) {
       return typeof prop === "string" && keys.includes(prop) ? t(`${prefix}.${prop}`) : undefined;

@@ -9,7 +9,7 @@
 // keeps the two equal.
 
 import { h } from "./dom.js";
-import { t, tList, tMap } from "./i18n.js";
+import { keysOf, t, tList, tMap } from "./i18n.js";
 
 // The joints in plain words, in the current language (JOINT_WORDS[3] is "Elbow").
 export const JOINT_WORDS = tList("joint.word", 7);
@@ -22,17 +22,7 @@ export function jointTitle(j) {
 // The server's controller names (control.controllers.CONTROLLER_NAMES): the API has no
 // list of them. t("controller.<id>") is what a therapist reads; ".detail" the
 // engineering name.
-export const CONTROLLER_IDS = [
-  "rbf-ftsmc-pp",
-  "rbf-ftsmc-pp-hardened",
-  "ftsmc-pp",
-  "ftsmc",
-  "nftsmc",
-  "fxtsmc",
-  "pd-gravity",
-  "computed-torque",
-  "computed-torque-dob",
-];
+export const CONTROLLER_IDS = keysOf("controller");
 
 // "controller: adaptive (paper)": the plain name of a controller id (the id itself if
 // unknown), and its engineering description.
@@ -44,8 +34,8 @@ export function controllerDetail(id) {
   return CONTROLLER_IDS.includes(id) ? `${id}: ${t(`controller.${id}.detail`)}` : id;
 }
 
-export const MODE_IDS = ["passive", "active", "assistive"];
-export const MODE_WORDS = tMap("mode", MODE_IDS);
+export const MODE_IDS = keysOf("mode");
+export const MODE_WORDS = tMap("mode");
 
 export function modeWords(mode) {
   return MODE_WORDS[mode] || mode;
@@ -64,13 +54,7 @@ export const METRIC_KEYS = [
   ["chattering", "raw", 1],
 ];
 
-export const WORDS = tMap("words", [
-  "trackingError",
-  "trackingErrorDetail",
-  "torques",
-  "torquesDetail",
-  "smoothness",
-]);
+export const WORDS = tMap("words");
 
 // A <details> fold with the engineering names: the plain text stays in view, the
 // engineering one a click away ("details").
