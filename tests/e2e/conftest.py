@@ -467,7 +467,39 @@ def login(tab: Tab, username: str = USERNAME, password: str = PASSWORD) -> None:
     page.get_by_label("Username", exact=True).fill(username)
     page.get_by_label("Password", exact=True).fill(password)
     page.get_by_role("button", name="Sign in", exact=True).click()
-    expect(page.get_by_role("button", name="Sign out", exact=True)).to_be_visible()
+    expect(page.locator("#sign-out")).to_be_visible()  # "Sign out", or in the user's language
+
+
+# Words a French page must not show: common English words of the dashboard's sentences
+# (none is also French). english_in(page) lists those it finds in the visible text.
+ENGLISH = re.compile(
+    r"\b(the|and|with|from|this|that|your|please|session|sessions|exercise|exercises|"
+    r"start|stop|save|cancel|range|error|joint|joints|speed|repetitions?|notes?|"
+    r"progress|history|pain|done|not|none|new|of|to|is|are|at|on|in|by|for|or|no|yes)\b",
+    re.IGNORECASE,
+)
+
+
+def english_in(page: Any, data: tuple[str, ...] = ()) -> list[str]:
+    """The English words (``ENGLISH``) in ``page``'s visible text, once each, less the
+    strings ``data`` (a test's own patient codes, exercise names)."""
+    text = page.evaluate("() => document.body.innerText")
+    for d in data:
+        text = text.replace(d, " ")
+    return sorted({m.lower() for m in ENGLISH.findall(text)})
+
+
+@pytest.fixture
+def french(ui: Tab, api: Api) -> Iterator[Tab]:
+    """``ui`` signed in as the therapist whose account reads French (PATCH /users/me),
+    back to the clinic's language afterwards (the e2e server is shared)."""
+    api.ok("PATCH", "/users/me", json={"language": "fr"})
+    try:
+        login(ui)
+        expect(ui.page.locator("html")).to_have_attribute("lang", "fr")
+        yield ui
+    finally:
+        api.ok("PATCH", "/users/me", json={"language": None})
 
 
 def state(tab: Tab) -> Any:
