@@ -11,6 +11,7 @@ import statistics
 import sys
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -102,6 +103,7 @@ def bench_control() -> dict[str, object]:
         rtfs.append(traj.duration / (time.perf_counter() - t0))
     rtf = statistics.median(rtfs)
     return {
+        "transparent_update_us": _bench_transparent(robot),
         "update_us": {k: round(v["median_us"], 2) for k, v in upd.items()},
         "update_p99_us": {k: round(v["p99_us"], 2) for k, v in upd.items()},
         "rbf_scaling_us": {
@@ -110,6 +112,34 @@ def bench_control() -> dict[str, object]:
         "closed_loop_rtf": round(rtf, 2),
         "closed_loop_step_us": round(1e3 / rtf, 2),
     }
+
+
+def _bench_transparent(robot: Any) -> dict[str, float]:
+    """``TransparentMode.update`` (the reference of active ROM and of teach and replay:
+    τ̂p by inverse dynamics, then the admittance) per 1 kHz tick, the patient pushing
+    every joint: one joint free (an assessment) and every joint (teach)."""
+    import numpy as np
+
+    from control.assessment import Phase, TransparentMode
+    from control.references import Limits
+    from plant import JointState
+
+    limits = Limits.for_patient(robot)
+    q = 0.5 * (limits.lower + limits.upper)
+    out = {}
+    for name, all_free in (("one joint", False), ("all joints (teach)", True)):
+        mode = TransparentMode(robot, limits, (Phase(3, 1, 1e9),), all_free=all_free)
+        mode.reset(JointState(0.0, q.copy(), np.zeros(robot.n), np.zeros(robot.n)))
+        state = JointState(0.0, q.copy(), np.zeros(robot.n), np.full(robot.n, -2.0))
+        clock = iter(range(1, 10**9))
+
+        def tick(
+            mode: TransparentMode = mode, state: JointState = state, clock: Any = clock
+        ) -> None:
+            mode.update(next(clock) * 1e-3, 1e-3, state)
+
+        out[name] = round(median_us(tick), 2)
+    return out
 
 
 def _bench_runtime() -> dict[str, object]:

@@ -159,7 +159,7 @@ class TransparentMode(_Protocol):
         acceleration: float = math.radians(180.0),  # [rad/s²]
         max_lead: float = 0.1,  # [rad] leash to the measured arm
         wall_margin: float = math.radians(2.0),  # [rad] walls inside ``limits``
-        all_free: bool = False,  # teach and replay: every joint follows (_follow_all)
+        all_free: bool = False,  # teach and replay: every joint follows (_follow)
     ) -> None:
         n = robot.n
         if limits.n != n:
@@ -198,6 +198,9 @@ class TransparentMode(_Protocol):
         self._t0 = 0.0
         self._elapsed = 0.0
         self.all_free = bool(all_free)
+        # the same, as Python floats for _follow's scalar arithmetic (the walls are not:
+        # a live edit narrows them, set_limits)
+        self._mass, self._damping = self.mass.tolist(), self.damping.tolist()
 
     # ---------------------------------------------------------------- contract
     def reset(self, state: JointState) -> None:
@@ -249,27 +252,16 @@ class TransparentMode(_Protocol):
         if finite and j >= 0:
             self.seen_min[j] = min(self.seen_min[j], float(q_meas[j]))
             self.seen_max[j] = max(self.seen_max[j], float(q_meas[j]))
-        if self.all_free:
-            return self._follow_all(dt, q_meas, finite)
         w = self.qd.copy()  # the new reference velocity
         dv_max = self.a_max * dt
-        # every joint but the free one brakes to rest
-        w -= np.clip(w, -dv_max, dv_max)
-        if j >= 0:
-            f = self.tau_patient[j]
-            f = math.copysign(max(abs(f) - self.deadband, 0.0), f)
-            m, b = self.mass[j], self.damping[j]
-            v = (self.qd[j] + dt * f / m) / (1.0 + dt * b / m)
-            v = min(max(v, -self.max_speed), self.max_speed)
-            hi, lo = self.upper[j], self.lower[j]
-            if finite:
-                hi = min(hi, float(q_meas[j]) + self.max_lead)
-                lo = max(lo, float(q_meas[j]) - self.max_lead)
-            ab = 0.5 * self.a_max
-            v = min(v, math.sqrt(2.0 * ab * max(hi - self.q[j], 0.0)))
-            v = max(v, -math.sqrt(2.0 * ab * max(self.q[j] - lo, 0.0)))
-            v = min(max(v, self.qd[j] - dv_max), self.qd[j] + dv_max)
-            w[j] = v
+        w -= np.clip(w, -dv_max, dv_max)  # a held joint brakes to rest
+        joints = range(self.n) if self.all_free else (j,) if j >= 0 else ()
+        if joints:  # Python floats: numpy's per-element indexing costs more than the arithmetic
+            now = (self.tau_patient.tolist(), self.qd.tolist(), self.q.tolist())
+            walls = (self.lower.tolist(), self.upper.tolist())
+            qm = q_meas.tolist() if finite else None
+            for k in joints:
+                w[k] = self._follow(k, dt, *now, walls, qm)
         q_new = np.clip(self.q + dt * w, self.lower, self.upper)
         w = (q_new - self.q) / dt
         self.qdd[:] = (w - self.qd) / dt
@@ -277,30 +269,38 @@ class TransparentMode(_Protocol):
         self.q[:] = q_new
         return RefSample(self.q.copy(), self.qd.copy(), self.qdd.copy())
 
-    def _follow_all(self, dt: float, q_meas: Vec, finite: bool) -> RefSample:
-        """Teach and replay (``all_free``): the admittance of :meth:`update` on every
-        joint at once, the protocol's phases only timing the run. The same dead band,
-        speed cap, braking toward the walls, leash and acceleration bound, per joint."""
-        f = self.tau_patient
-        f = np.sign(f) * np.maximum(np.abs(f) - self.deadband, 0.0)
-        m, b = self.mass, self.damping
-        v = (self.qd + dt * f / m) / (1.0 + dt * b / m)
-        np.clip(v, -self.max_speed, self.max_speed, out=v)
-        hi, lo = self.upper, self.lower
-        if finite:
-            hi = np.minimum(hi, q_meas + self.max_lead)
-            lo = np.maximum(lo, q_meas - self.max_lead)
+    def _follow(
+        self,
+        j: int,
+        dt: float,
+        tau_p: list[float],
+        qd: list[float],
+        q: list[float],
+        walls: tuple[list[float], list[float]],
+        q_meas: list[float] | None,
+    ) -> float:
+        """The new reference velocity [rad/s] of joint ``j`` following the patient: an
+        admittance m·v̇ = f − b·v (implicit Euler) of the filtered τ̂p past the dead
+        band, the speed capped, braking so as to stop at the walls and (``q_meas``: the
+        measured arm, ``None`` when not finite) within ``max_lead`` of the arm, the
+        change of speed bounded by ``acceleration``. ``tau_p``, ``qd``, ``q``: this
+        tick's τ̂p [N·m], reference velocity and position, (n,) lists; ``walls``: the
+        lower and upper walls [rad]. Active ROM frees
+        the protocol's current joint; teach and replay (``all_free``) every joint."""
+        f = tau_p[j]
+        f = math.copysign(max(abs(f) - self.deadband, 0.0), f)
+        m, b = self._mass[j], self._damping[j]
+        v = (qd[j] + dt * f / m) / (1.0 + dt * b / m)
+        v = min(max(v, -self.max_speed), self.max_speed)
+        lo, hi = walls[0][j], walls[1][j]
+        if q_meas is not None:
+            hi = min(hi, q_meas[j] + self.max_lead)
+            lo = max(lo, q_meas[j] - self.max_lead)
         ab = 0.5 * self.a_max
-        v = np.minimum(v, np.sqrt(2.0 * ab * np.maximum(hi - self.q, 0.0)))
-        v = np.maximum(v, -np.sqrt(2.0 * ab * np.maximum(self.q - lo, 0.0)))
+        v = min(v, math.sqrt(2.0 * ab * max(hi - q[j], 0.0)))
+        v = max(v, -math.sqrt(2.0 * ab * max(q[j] - lo, 0.0)))
         dv_max = self.a_max * dt
-        v = np.clip(v, self.qd - dv_max, self.qd + dv_max)
-        q_new = np.clip(self.q + dt * v, self.lower, self.upper)
-        w = (q_new - self.q) / dt
-        self.qdd[:] = (w - self.qd) / dt
-        self.qd[:] = w
-        self.q[:] = q_new
-        return RefSample(self.q.copy(), self.qd.copy(), self.qdd.copy())
+        return min(max(v, qd[j] - dv_max), qd[j] + dv_max)
 
 
 PASSIVE_SPEED = math.radians(10.0)

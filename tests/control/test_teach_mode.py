@@ -81,3 +81,29 @@ def test_the_therapists_hand_follows_its_path_and_stands_still_while_paused() ->
     tau = hand.torque(20.25, here, still, gravity)
     assert tau[3] == pytest.approx(0.5 + 15.0)  # its grip is bounded (15 N·m at the elbow)
     assert tau[0] == pytest.approx(0.5)  # holds the arm's weight
+
+
+def test_a_range_narrowed_while_teaching_is_a_wall_at_once() -> None:
+    """``tighten`` (a live ROM edit) moves the walls every joint's admittance brakes for,
+    in teach mode as in an assessment's: the elbow, pushed hard, slows down to stop at
+    the new wall, its reference never changing speed faster than ``acceleration`` (the
+    last-resort clip at the wall alone would stop it dead: a step in velocity)."""
+    robot = load_robot("ets-marse")
+    limits = Limits.for_patient(robot)
+    mode = TransparentMode(robot, limits, (Phase(0, 0, 10.0),), all_free=True)
+    upper = limits.upper.copy()
+    upper[3] = POSE[3] + math.radians(10.0)  # the elbow: 10° above where it starts
+    mode.tighten(limits.lower.copy(), upper)
+    push = np.zeros(7)
+    push[3] = 9.0  # hard toward it
+    dt, q, qd = 1e-3, POSE.copy(), np.zeros(7)
+    mode.reset(JointState(0.0, q.copy(), qd.copy(), np.zeros(7), np.zeros(3), 0))
+    worst = 0.0
+    for k in range(1, 3001):
+        tau = robot.inverse_dynamics(q, qd, mode.qdd) - push
+        ref = mode.update(k * dt, dt, JointState(k * dt, q.copy(), qd.copy(), tau, np.zeros(3), k))
+        q, qd = ref.q.copy(), ref.qd.copy()
+        worst = max(worst, abs(ref.qdd[3]))
+    assert q[3] <= upper[3] + 1e-12
+    assert q[3] > upper[3] - math.radians(1.0)  # it got there: the push was free to move it
+    assert worst <= mode.a_max * (1 + 1e-9)
