@@ -147,6 +147,7 @@ class SessionProcess:
         self.lock = threading.RLock()  # serialises actions on this session
         self.pending: dict[str, Any] = {}  # who asked for the transition under way
         self.ended = False
+        self.end_recorded = threading.Event()  # set with ``ended``: its last status is in
         self.proc.start()
         child.close()
         self.thread = threading.Thread(target=self._supervise, name=f"sup-{self.id}", daemon=True)
@@ -220,6 +221,7 @@ class SessionProcess:
         finally:
             self.file.close()
             self.ended = True
+            self.end_recorded.set()
             with self._changed:
                 self._changed.notify_all()
             self.sup.on_ended(self)
@@ -687,8 +689,8 @@ class Supervisor:
             proc = self.live(session_id)
             if proc is None:
                 ended = self.sessions.get(session_id)
-                if ended is not None and not ended.ended:
-                    ended.thread.join(1.0)  # it is recording its end (the last status)
+                if ended is not None:
+                    ended.end_recorded.wait(1.0)  # (bounded) it is recording its end
                 if ended is not None and ended.ended and ended.state not in ACTIONS[action]:
                     # its process ended just now (completed, say), which the web side
                     # hears a moment later: refused for that state, not "unavailable"

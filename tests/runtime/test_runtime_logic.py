@@ -547,7 +547,8 @@ def test_a_command_or_an_edit_that_meets_an_ended_process_is_answered_ended(capp
     what has completed is illegal for that state, a range edit has nothing to narrow."""
     gone = RtProc("stopped", sid=3)
     gone.ended, gone.alive = True, False
-    gone.thread = threading.Thread(target=lambda: None)  # its supervising thread, done
+    gone.end_recorded = threading.Event()
+    gone.end_recorded.set()  # its supervising thread has recorded the end
     capped.sessions = {3: gone}
     with pytest.raises(RuntimeError_) as err:
         capped.command(3, "rearm")
@@ -559,3 +560,29 @@ def test_a_command_or_an_edit_that_meets_an_ended_process_is_answered_ended(capp
         capped.limits(3, [-10.0] * 7, [10.0] * 7)
     assert err.value.code == "ended"
     assert gone.sent == []
+
+
+class _Recording:
+    """An ``end_recorded`` whose wait is when the supervising thread records the end."""
+
+    def __init__(self, proc: RtProc, state: str) -> None:
+        self.proc, self.state, self.waited = proc, state, 0
+
+    def wait(self, timeout: float) -> bool:
+        assert 0 < timeout <= 1.0  # bounded
+        self.waited += 1
+        self.proc.state, self.proc.ended = self.state, True
+        return True
+
+
+def test_a_command_waits_for_a_process_recording_its_end_then_answers_for_that_end(capped):
+    """The process has just exited; its supervising thread has not yet recorded the
+    last status. A stop waits for that record (bounded), then answers for the state
+    the session really ended in: illegal for a completed one, not "unavailable"."""
+    ending = RtProc("running", sid=4)
+    ending.alive = False
+    ending.end_recorded = _Recording(ending, "completed")
+    capped.sessions = {4: ending}
+    with pytest.raises(RuntimeError_) as err:
+        capped.command(4, "pause")
+    assert err.value.code == "illegal" and ending.end_recorded.waited == 1
