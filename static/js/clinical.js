@@ -5,36 +5,55 @@
 
 import { dateTime } from "./dates.js";
 import { h, num } from "./dom.js";
+import { has, t } from "./i18n.js";
 
-// Borg CR10: 0–10 in half steps, with its verbal anchors.
+// Borg CR10: 0–10 in half steps, with its verbal anchors: [value, the anchor's key
+// (history.borg.<key>) or null].
 export const BORG_CR10 = [
-  [0, "Nothing at all"],
-  [0.5, "Extremely weak (just noticeable)"],
-  [1, "Very weak"],
-  [1.5, ""],
-  [2, "Weak (light)"],
-  [2.5, ""],
-  [3, "Moderate"],
-  [3.5, ""],
-  [4, ""],
-  [4.5, ""],
-  [5, "Strong (heavy)"],
-  [5.5, ""],
-  [6, ""],
-  [6.5, ""],
-  [7, "Very strong"],
-  [7.5, ""],
-  [8, ""],
-  [8.5, ""],
-  [9, ""],
-  [9.5, ""],
-  [10, "Extremely strong (maximal)"],
+  [0, "nothing"],
+  [0.5, "justNoticeable"],
+  [1, "veryWeak"],
+  [1.5, null],
+  [2, "weak"],
+  [2.5, null],
+  [3, "moderate"],
+  [3.5, null],
+  [4, null],
+  [4.5, null],
+  [5, "strong"],
+  [5.5, null],
+  [6, null],
+  [6.5, null],
+  [7, "veryStrong"],
+  [7.5, null],
+  [8, null],
+  [8.5, null],
+  [9, null],
+  [9.5, null],
+  [10, "maximal"],
 ];
+
+function anchor(value) {
+  const found = BORG_CR10.find(([v]) => v === value);
+  return found && found[1] ? t(`history.borg.${found[1]}`) : null;
+}
+
+// The form's choice: "3: Moderate" ("3,5" where there is no anchor; "0,5: …" in French).
+export function borgOption(value) {
+  const words = anchor(value);
+  return words ? t("history.borgOption", { v: value, words }) : num(value, value % 1 ? 1 : 0);
+}
 
 export function fatigueWords(value) {
   if (value === null || value === undefined) return "—";
-  const found = BORG_CR10.find(([v]) => v === value);
-  return found && found[1] ? `${value} (${found[1].toLowerCase()})` : String(value);
+  const words = anchor(value);
+  return words ? t("history.fatigueWords", { v: value, words: words.toLowerCase() }) : num(value, value % 1 ? 1 : 0);
+}
+
+// A session's state in one word ("completed"); the server's value itself if the
+// catalogue does not know it.
+export function stateWord(state) {
+  return has(`history.state.${state}`) ? t(`history.state.${state}`) : state;
 }
 
 export function painWords(value) {
@@ -43,16 +62,16 @@ export function painWords(value) {
 
 export function signedOffWords(session) {
   return session.signed_off_at
-    ? `Signed off by ${session.signed_off_by} on ${dateTime(session.signed_off_at)}`
-    : "Not signed off";
+    ? t("history.signedOffOn", { user: session.signed_off_by, when: dateTime(session.signed_off_at) })
+    : t("history.notSigned");
 }
 
 // When: planned, started, ended (each "—" when it has not happened).
 export function datesList(session) {
   const items = [
-    ["Planned", session.created_at],
-    ["Started", session.started_at],
-    ["Ended", session.ended_at],
+    [t("history.date.planned"), session.created_at],
+    [t("history.date.started"), session.started_at],
+    [t("history.date.ended"), session.ended_at],
   ];
   return h(
     "dl",
@@ -66,10 +85,10 @@ export function datesList(session) {
 // The scores and sign-off, read only (the printed report).
 export function scoresList(session) {
   const items = [
-    ["Pain before (VAS)", painWords(session.pain_before)],
-    ["Pain after (VAS)", painWords(session.pain_after)],
-    ["Fatigue (Borg CR10)", fatigueWords(session.fatigue)],
-    ["Sign-off", signedOffWords(session)],
+    [t("patients.progress.painBeforeVas"), painWords(session.pain_before)],
+    [t("patients.progress.painAfterVas"), painWords(session.pain_after)],
+    [t("patients.progress.fatigueBorg"), fatigueWords(session.fatigue)],
+    [t("history.label.signOff"), signedOffWords(session)],
   ];
   return h(
     "dl",

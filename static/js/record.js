@@ -5,10 +5,11 @@
 import { get, request } from "./api.js";
 import { clear, DEG, failure, h, JOINT_COLOURS, JOINT_SHORT, num, pageTitle } from "./dom.js";
 import { bandOptions, linesOptions, makePlot } from "./plots.js";
+import { stateWord } from "./clinical.js";
 import { participationWords } from "./therapy.js";
 import { eventMarks, loadEvents, safetySummary } from "./timeline.js";
 import { controllerDetail, controllerWords, details, jointTitle, JOINT_WORDS, METRIC_KEYS, modeWords, planItem, WORDS } from "./words.js";
-import { t } from "./i18n.js";
+import { has, t } from "./i18n.js";
 
 const MAX_POINTS = 20000;
 
@@ -19,7 +20,7 @@ const MAX_POINTS = 20000;
 // if it does not (then null).
 export async function recordPage(main, id, title) {
   pageTitle(title);
-  clear(main, h("p", { class: "loading" }, "Loading the record…"));
+  clear(main, h("p", { class: "loading" }, t("history.loadingRecord")));
   try {
     return await loadRecord(id);
   } catch (e) {
@@ -86,13 +87,13 @@ function columnName(raw) {
 export function describePlan(session, names) {
   return session.exercises
     .map((x) => planItem(names.get(x.exercise_id) || x.exercise_id, x.repetitions, x.speed, x.rest_s))
-    .join(", then ");
+    .join(t("history.then"));
 }
 
 // The metrics per joint, headed in plain words; the engineering names in a fold below.
 export function metricsTable(metrics) {
   const m = metrics && metrics.control;
-  if (!m) return h("p", { class: "empty" }, "No control metrics: the session never ran.");
+  if (!m) return h("p", { class: "empty" }, t("history.noMetrics"));
   const shown = (key, kind, digits, i) => {
     const arr = m[key];
     if (!arr) return "—";
@@ -100,23 +101,23 @@ export function metricsTable(metrics) {
   };
   const rom = (i) =>
     m.rom_min_deg && m.rom_max_deg ? `${num(m.rom_min_deg[i], 1)} … ${num(m.rom_max_deg[i], 1)}` : "—";
-  const head = ["Joint", ...METRIC_KEYS.map(([key]) => t(`metric.${key}`)), "Range reached (°)"];
+  const head = [t("patients.form.joint"), ...METRIC_KEYS.map(([key]) => t(`metric.${key}`)), t("history.rangeReached")];
   return h(
     "div",
     { class: "table-wrap" },
     h(
       "table",
       { class: "figures metrics" },
-      h("caption", {}, `How well the arm followed the exercise, over ${num(m.duration, 1)} s`),
-      h("thead", {}, h("tr", {}, head.map((t, i) => h("th", { scope: "col", class: i ? "num" : "" }, t)))),
+      h("caption", {}, t("history.metricsCaption", { s: num(m.duration, 1) })),
+      h("thead", {}, h("tr", {}, head.map((text, i) => h("th", { scope: "col", class: i ? "num" : "" }, text)))),
       h(
         "tbody",
         {},
-        JOINT_WORDS.map((name, i) =>
+        JOINT_WORDS.map((_, i) =>
           h(
             "tr",
             {},
-            h("th", { scope: "row" }, `${name} (J${i + 1})`),
+            h("th", { scope: "row" }, jointTitle(i)),
             METRIC_KEYS.map(([key, kind, digits]) => h("td", { class: "num" }, shown(key, kind, digits, i))),
             h("td", { class: "num" }, rom(i)),
           ),
@@ -124,8 +125,10 @@ export function metricsTable(metrics) {
       ),
     ),
     details(
-      METRIC_KEYS.map(([key]) => `${t(`metric.${key}`).replace(/ \(.*\)$/, "")}: ${t(`metric.${key}.detail`)}. `),
-      `${m.samples} samples.`,
+      METRIC_KEYS.map(([key]) =>
+        t("history.metricDetail", { name: t(`metric.${key}`).replace(/ \(.*\)$/, ""), detail: t(`metric.${key}.detail`) }),
+      ),
+      t("history.samplesCount", { n: m.samples }),
     ),
   );
 }
@@ -133,19 +136,27 @@ export function metricsTable(metrics) {
 export function summary(record) {
   const { session, metrics, events } = record;
   const items = [
-    ["State", session.state],
-    ["Mode", modeWords(session.mode)],
-    ["Controller", [controllerWords(session.controller), details(controllerDetail(session.controller))]],
-    ["Clock", session.clock],
-    ["Plant", session.plant.kind === "hardware" ? `robot ${session.plant.host}:${session.plant.port}` : "simulated arm"],
-    ["Duration", metrics && metrics.duration_s != null ? `${num(metrics.duration_s, 1)} s` : "—"],
+    [t("history.col.state"), stateWord(session.state)],
+    [t("patients.progress.col.mode"), modeWords(session.mode)],
+    [t("history.col.controller"), [controllerWords(session.controller), details(controllerDetail(session.controller))]],
+    [t("patients.assess.clock"), has(`history.clock.${session.clock}`) ? t(`history.clock.${session.clock}`) : session.clock],
+    [
+      t("history.plant"),
+      session.plant.kind === "hardware"
+        ? t("history.plantRobot", { host: session.plant.host, port: String(session.plant.port) })
+        : t("history.plantSim"),
+    ],
+    [t("patients.progress.duration"), metrics && metrics.duration_s != null ? `${num(metrics.duration_s, 1)} s` : "—"],
     // counted from the measured arm; the patient's share of the work (therapy.js)
-    ["Repetitions done", metrics ? `${metrics.repetitions_done} of ${metrics.repetitions_planned ?? "—"}` : "—"],
-    ["Participation", metrics ? participationWords(metrics.participation) : "—"],
-    ...(metrics && metrics.end_reason ? [["Ended", metrics.end_reason]] : []),
+    [
+      t("patients.progress.col.reps"),
+      metrics ? t("patients.progress.repsOf", { done: metrics.repetitions_done, planned: metrics.repetitions_planned ?? "—" }) : "—",
+    ],
+    [t("patients.progress.col.participation"), metrics ? participationWords(metrics.participation) : "—"],
+    ...(metrics && metrics.end_reason ? [[t("history.date.ended"), metrics.end_reason]] : []),
     // the latest fault of the whole session: a re-arm since does not erase it
-    ["Last fault", session.last_fault || session.fault || "none"],
-    ["Safety stops during the session", safetySummary(events)],
+    [t("history.lastFault"), session.last_fault || session.fault || t("common.none")],
+    [t("history.safetyStops"), safetySummary(events)],
   ];
   return h(
     "dl",
@@ -160,12 +171,12 @@ export function recordPlots(box, telemetry, { width = null, height = 150, events
   if (!telemetry) return () => {};
   const marked = eventMarks(events);
   const marks = () => marked;
-  const t = telemetry.col("t");
+  const time = telemetry.col("t");
   const charts = [];
   const grid = h("div", { class: "error-plots record-plots" });
   const torque = h("div", { class: "plot-box plot-torque" });
   box.append(
-    h("h3", {}, `${WORDS.trackingError} (degrees)`),
+    h("h3", {}, t("history.errorHeading", { name: WORDS.trackingError })),
     details(WORDS.trackingErrorDetail),
     grid,
     h("h3", {}, WORDS.torques),
@@ -180,7 +191,7 @@ export function recordPlots(box, telemetry, { width = null, height = 150, events
     const p = telemetry.col(`phi${j + 1}`).map((v) => (v === null ? null : v * DEG));
     charts.push(
       makePlot(b, bandOptions({ title: jointTitle(j), colour: JOINT_COLOURS[j], height, marks }), [
-        t,
+        time,
         e,
         p,
         p.map((v) => (v === null ? null : -v)),
@@ -191,7 +202,7 @@ export function recordPlots(box, telemetry, { width = null, height = 150, events
     makePlot(
       torque,
       linesOptions({ title: "", labels: JOINT_SHORT, colours: JOINT_COLOURS, height: 220, marks }),
-      [t, ...JOINT_SHORT.map((_, j) => telemetry.col(`tau${j + 1}`))],
+      [time, ...JOINT_SHORT.map((_, j) => telemetry.col(`tau${j + 1}`))],
     ),
   );
   return () => charts.forEach((c) => c.destroy());

@@ -126,7 +126,7 @@ def test_a_course_of_therapy_notes_sign_off_progress_and_report(ui: Tab, api: Ap
     expect(compare.locator("caption")).to_have_text(
         f"Session {first['id']} beside session {second['id']}"
     )
-    elbow = compare.locator("tr", has_text=re.compile(r"^J4 .*range reached"))
+    elbow = compare.locator("tr", has_text="Elbow: range reached (°)")
     expect(elbow).to_have_count(1)
     cells = elbow.locator("td").all_inner_texts()
     assert all(re.fullmatch(r"-?\d+\.\d … \d+\.\d", c) for c in cells[:2]), cells

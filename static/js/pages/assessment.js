@@ -12,32 +12,28 @@
 // (app/server/routers/assessments.py: the results' shape is documented there).
 
 import { get, post } from "../api.js";
-import { clear, failure, h, pageTitle, STATE_WORDS } from "../dom.js";
+import { clear, failure, h, num, pageTitle, STATE_WORDS } from "../dom.js";
 import { dateTime } from "../dates.js";
 import { noteSession, noteState, placeEstop } from "../estop.js";
+import { has, t } from "../i18n.js";
 import { JOINT_WORDS } from "../words.js";
 
 const POLL_MS = 500;
 const ENDED = new Set(["completed", "stopped", "faulted", "aborted"]);
 const deg = (v) => (v === null || v === undefined ? "—" : `${Math.round(v)}°`);
-const nm = (v) => (v === null || v === undefined ? "—" : `${v.toFixed(1)} N·m`);
+const nm = (v) => (v === null || v === undefined ? "—" : `${num(v, 1)} N·m`);
 
-export const KINDS = {
-  "rom-active": {
-    name: "Active range of motion",
-    how: "The robot follows the arm, one joint at a time; ask the patient to move as far as they can each way when the instruction says so.",
-  },
-  "rom-passive": {
-    name: "Passive range of motion",
-    how: "The patient relaxes; the robot moves one joint at a time slowly (10°/s) toward each end until it feels the patient's resistance, then brings it back. Press STOP at once if the patient is uncomfortable: what was measured is kept.",
-  },
-  strength: {
-    name: "Strength (isometric)",
-    how: "The robot moves each joint to the middle of the patient's range and holds it still; the patient pushes as hard as they can, 4 seconds each way, when the instruction says so: ask them to build up over a second, then hold (no jerk).",
-  },
-};
+// The kinds of assessment; t("patients.assess.name.<kind>") names one,
+// t("patients.assess.how.<kind>") says how it goes.
+export const KINDS = ["rom-active", "rom-passive", "strength"];
+const kindName = (kind) => (KINDS.includes(kind) ? t(`patients.assess.name.${kind}`) : kind);
+const kindHow = (kind) => t(`patients.assess.how.${kind}`);
 const isRom = (kind) => kind !== "strength";
-const ENDS = { resistance: "the patient's resistance", limit: "the device's limit" };
+// What ended a passive range ("resistance", "limit"), in words.
+const endWords = (e) => {
+  if (!e) return t("patients.assess.notReached");
+  return has(`patients.assess.end.${e}`) ? t(`patients.assess.end.${e}`) : e;
+};
 
 // --------------------------------------------------------------------- plots (SVG)
 const xmlns = "http://www.w3.org/2000/svg"; // the SVG namespace (an identifier, never fetched)
@@ -63,7 +59,7 @@ export function romPlot(a, patient) {
     class: "assess-plot",
     viewBox: `0 0 ${PLOT_W} ${joints.length * ROW_H + 30}`,
     role: "img",
-    "aria-label": "Range of motion per joint against the device's limits",
+    "aria-label": t("patients.assess.romPlot"),
   });
   joints.forEach((j, row) => {
     const lo = a.device_lower_deg[j];
@@ -93,11 +89,11 @@ export function romPlot(a, patient) {
   const ly = joints.length * ROW_H + 18;
   svg.append(
     s("rect", { x: x0, y: ly - 9, width: 14, height: 10, fill: "#1f5fbf" }),
-    s("text", { x: x0 + 18, y: ly, "font-size": 11 }, "measured"),
+    s("text", { x: x0 + 18, y: ly, "font-size": 11 }, t("patients.assess.legendMeasured")),
     s("rect", { x: x0 + 100, y: ly - 9, width: 14, height: 10, fill: "none", stroke: "#0f172a", "stroke-dasharray": "4 3" }),
-    s("text", { x: x0 + 118, y: ly, "font-size": 11 }, "the patient's current range"),
+    s("text", { x: x0 + 118, y: ly, "font-size": 11 }, t("patients.assess.legendCurrent")),
     s("rect", { x: x0 + 300, y: ly - 9, width: 14, height: 10, fill: "#e2e8f0" }),
-    s("text", { x: x0 + 318, y: ly, "font-size": 11 }, "the device's range"),
+    s("text", { x: x0 + 318, y: ly, "font-size": 11 }, t("patients.assess.legendDevice")),
   );
   return svg;
 }
@@ -114,7 +110,7 @@ export function strengthPlot(a) {
     class: "assess-plot",
     viewBox: `0 0 ${PLOT_W} ${joints.length * ROW_H + 30}`,
     role: "img",
-    "aria-label": "Strength per joint and direction",
+    "aria-label": t("patients.assess.strengthPlot"),
   });
   joints.forEach((j, row) => {
     const y = row * ROW_H + 6;
@@ -123,7 +119,7 @@ export function strengthPlot(a) {
       const len = v === null ? 0 : (v / top) * w;
       g.append(
         s("rect", { class: `bar-${dir}`, x: x0, y: y + dy, width: Math.max(1, len), height: 14, fill: colour }),
-        s("text", { x: x0 + len + 4, y: y + dy + 11, "font-size": 11 }, `${dir} ${nm(v)}`),
+        s("text", { x: x0 + len + 4, y: y + dy + 11, "font-size": 11 }, t(dir === "up" ? "patients.assess.up" : "patients.assess.down", { v: nm(v) })),
       );
     });
     svg.append(g);
@@ -136,17 +132,17 @@ export function strengthPlot(a) {
 export async function render(main, params) {
   const pid = Number(params.id);
   const patient = await get(`/patients/${pid}`);
-  pageTitle(`Assessment: ${patient.code}`);
+  pageTitle(t("patients.assess.pageTitle", { code: patient.code }));
   let timer = null;
 
   const kind = h(
     "select",
     { id: "assess-kind" },
-    ...Object.entries(KINDS).map(([value, k]) => h("option", { value }, k.name)),
+    ...KINDS.map((value) => h("option", { value }, kindName(value))),
   );
-  const how = h("p", { id: "assess-how" }, KINDS["rom-active"].how);
+  const how = h("p", { id: "assess-how" }, kindHow("rom-active"));
   kind.addEventListener("change", () => {
-    how.textContent = KINDS[kind.value].how;
+    how.textContent = kindHow(kind.value);
   });
   const joints = JOINT_WORDS.map((name, j) =>
     h(
@@ -159,10 +155,10 @@ export async function render(main, params) {
   const clock = h(
     "select",
     { id: "assess-clock" },
-    h("option", { value: "realtime" }, "Real time (with the patient)"),
-    h("option", { value: "fast" }, "Fast (simulation only)"),
+    h("option", { value: "realtime" }, t("patients.assess.clockReal")),
+    h("option", { value: "fast" }, t("patients.assess.clockFast")),
   );
-  const startBtn = h("button", { type: "button", id: "assess-start" }, "Start the assessment");
+  const startBtn = h("button", { type: "button", id: "assess-start" }, t("patients.assess.start"));
   const alert = h("p", { class: "alert", role: "alert", hidden: true });
   const status = h("p", { id: "assess-status", role: "status" });
   const instruction = h("p", { id: "assess-instruction", class: "instruction", "aria-live": "polite" });
@@ -172,18 +168,18 @@ export async function render(main, params) {
 
   clear(
     main,
-    h("h1", {}, `Assessment with the robot: ${patient.code}`),
-    h("label", {}, "Assessment ", kind),
+    h("h1", {}, t("patients.assess.title", { code: patient.code })),
+    h("label", {}, t("patients.assess.kind"), " ", kind),
     how,
-    h("fieldset", {}, h("legend", {}, "Joints to assess"), h("div", { style: { display: "flex", flexWrap: "wrap" } }, ...joints)),
-    h("label", {}, "Clock ", clock),
-    h("div", { class: "actions" }, startBtn, h("a", { href: `#/patients/${pid}`, class: "button secondary" }, "Back to the patient")),
+    h("fieldset", {}, h("legend", {}, t("patients.assess.joints")), h("div", { style: { display: "flex", flexWrap: "wrap" } }, ...joints)),
+    h("label", {}, t("patients.assess.clock"), " ", clock),
+    h("div", { class: "actions" }, startBtn, h("a", { href: `#/patients/${pid}`, class: "button secondary" }, t("patients.assess.back"))),
     alert,
     status,
     instruction,
     bar,
     result,
-    h("h2", {}, "Earlier assessments"),
+    h("h2", {}, t("patients.assess.earlier")),
     past,
   );
 
@@ -199,27 +195,32 @@ export async function render(main, params) {
       const r = a.results;
       const cells = [
         h("th", { scope: "row" }, JOINT_WORDS[j]),
-        h("td", {}, `${deg(r.lower_deg[j])} to ${deg(r.upper_deg[j])}`),
+        h("td", {}, t("patients.assess.range", { lo: deg(r.lower_deg[j]), hi: deg(r.upper_deg[j]) })),
       ];
       if (passive) {
-        const end = (e) => (e ? ENDS[e] : "not reached");
-        cells.push(h("td", {}, `lower: ${end(r.lower_end[j])}; upper: ${end(r.upper_end[j])}`));
+        cells.push(h("td", {}, t("patients.assess.ends", { lower: endWords(r.lower_end[j]), upper: endWords(r.upper_end[j]) })));
       }
-      cells.push(h("td", {}, `${deg(patient.rom_lower_deg[j])} to ${deg(patient.rom_upper_deg[j])}`));
-      cells.push(h("td", {}, `${deg(a.device_lower_deg[j])} to ${deg(a.device_upper_deg[j])}`));
+      cells.push(h("td", {}, t("patients.assess.range", { lo: deg(patient.rom_lower_deg[j]), hi: deg(patient.rom_upper_deg[j]) })));
+      cells.push(h("td", {}, t("patients.assess.range", { lo: deg(a.device_lower_deg[j]), hi: deg(a.device_upper_deg[j]) })));
       if (editable) {
-        const lo = h("input", { type: "number", step: "1", value: String(a.proposed_lower_deg[j]), "aria-label": `${JOINT_WORDS[j]} lower (°)`, dataset: { joint: String(j), side: "lower" } });
-        const hi = h("input", { type: "number", step: "1", value: String(a.proposed_upper_deg[j]), "aria-label": `${JOINT_WORDS[j]} upper (°)`, dataset: { joint: String(j), side: "upper" } });
-        cells.push(h("td", {}, lo, " to ", hi));
+        const lo = h("input", { type: "number", step: "1", value: String(a.proposed_lower_deg[j]), "aria-label": t("patients.assess.lowerOf", { joint: JOINT_WORDS[j] }), dataset: { joint: String(j), side: "lower" } });
+        const hi = h("input", { type: "number", step: "1", value: String(a.proposed_upper_deg[j]), "aria-label": t("patients.assess.upperOf", { joint: JOINT_WORDS[j] }), dataset: { joint: String(j), side: "upper" } });
+        cells.push(h("td", {}, lo, t("patients.assess.to"), hi));
       }
       return h("tr", {}, ...cells);
     });
-    const head = ["Joint", "Measured", ...(passive ? ["Ended by"] : []), "Current range", "Device's range"];
-    if (editable) head.push("Proposed (edit if needed)");
+    const head = [
+      t("patients.assess.col.joint"),
+      t("patients.assess.col.measured"),
+      ...(passive ? [t("patients.assess.col.ended")] : []),
+      t("patients.assess.col.current"),
+      t("patients.assess.col.device"),
+    ];
+    if (editable) head.push(t("patients.assess.col.proposed"));
     return h(
       "table",
       { class: "assess" },
-      h("thead", {}, h("tr", {}, ...head.map((t) => h("th", {}, t)))),
+      h("thead", {}, h("tr", {}, ...head.map((text) => h("th", {}, text)))),
       h("tbody", {}, ...rows),
     );
   }
@@ -240,13 +241,13 @@ export async function render(main, params) {
     return h(
       "table",
       { class: "assess" },
-      h("thead", {}, h("tr", {}, h("th", {}, "Joint"), h("th", {}, "Pushing up (+)"), h("th", {}, "Pushing down (−)"), h("th", {}, "Held at"))),
+      h("thead", {}, h("tr", {}, h("th", {}, t("patients.assess.col.joint")), h("th", {}, t("patients.assess.col.up")), h("th", {}, t("patients.assess.col.down")), h("th", {}, t("patients.assess.col.held")))),
       h("tbody", {}, ...rows),
     );
   }
 
   function acceptButton(a) {
-    const accept = h("button", { type: "button", id: "assess-accept" }, "Accept this range of motion");
+    const accept = h("button", { type: "button", id: "assess-accept" }, t("patients.assess.accept"));
     accept.addEventListener("click", async () => {
       const lower = [...patient.rom_lower_deg];
       const upper = [...patient.rom_upper_deg];
@@ -262,7 +263,7 @@ export async function render(main, params) {
         const done = await post(`/patients/${pid}/assessments/${a.id}/accept`, { rom_lower_deg: lower, rom_upper_deg: upper });
         patient.rom_lower_deg = done.accepted_lower_deg;
         patient.rom_upper_deg = done.accepted_upper_deg;
-        clear(result, h("p", { id: "assess-accepted", role: "status" }, "Accepted: the patient's range of motion is updated."));
+        clear(result, h("p", { id: "assess-accepted", role: "status" }, t("patients.assess.accepted")));
         refreshList();
       } catch (e) {
         showError(e);
@@ -275,13 +276,13 @@ export async function render(main, params) {
   // edited and accepted.
   function results(a) {
     if (!isRom(a.kind)) {
-      return h("div", {}, h("h2", {}, `${KINDS[a.kind].name}: results`), strengthTable(a), strengthPlot(a), h("p", {}, "Strength is kept in the patient's assessments; it does not change their limits."));
+      return h("div", {}, h("h2", {}, t("patients.assess.results", { kind: kindName(a.kind) })), strengthTable(a), strengthPlot(a), h("p", {}, t("patients.assess.strengthKept")));
     }
     const editable = Boolean(a.proposed_lower_deg) && !a.accepted_at;
     return h(
       "div",
       {},
-      h("h2", {}, `${KINDS[a.kind].name}: results`),
+      h("h2", {}, t("patients.assess.results", { kind: kindName(a.kind) })),
       romTable(a, editable),
       romPlot(a, patient),
       editable ? h("div", { class: "actions" }, acceptButton(a)) : null,
@@ -294,8 +295,8 @@ export async function render(main, params) {
     const parts = a.joints.map((n) => {
       const j = n - 1;
       return isRom(a.kind)
-        ? `${JOINT_WORDS[j]} ${deg(r.lower_deg[j])} to ${deg(r.upper_deg[j])}`
-        : `${JOINT_WORDS[j]} up ${nm(r.up_nm[j])}, down ${nm(r.down_nm[j])}`;
+        ? t("patients.assess.summaryRom", { joint: JOINT_WORDS[j], lo: deg(r.lower_deg[j]), hi: deg(r.upper_deg[j]) })
+        : t("patients.assess.summaryStrength", { joint: JOINT_WORDS[j], up: nm(r.up_nm[j]), down: nm(r.down_nm[j]) });
     });
     return ` (${parts.join("; ")})`;
   }
@@ -305,7 +306,7 @@ export async function render(main, params) {
     clear(
       past,
       rows.length === 0
-        ? h("p", {}, "None yet.")
+        ? h("p", {}, t("patients.assess.noneYet"))
         : h(
             "ul",
             {},
@@ -313,8 +314,12 @@ export async function render(main, params) {
               h(
                 "li",
                 { dataset: { kind: a.kind } },
-                `${dateTime(a.created_at)}: ${(KINDS[a.kind] || { name: a.kind }).name}, ${a.joints.map((n) => JOINT_WORDS[n - 1]).join(", ")} — `,
-                a.accepted_at ? "accepted" : STATE_WORDS[a.state] || a.state,
+                t("patients.assess.item", {
+                  when: dateTime(a.created_at),
+                  kind: kindName(a.kind),
+                  joints: a.joints.map((n) => JOINT_WORDS[n - 1]).join(", "),
+                }),
+                a.accepted_at ? t("patients.assess.acceptedWord") : STATE_WORDS[a.state] || a.state,
                 summary(a),
               ),
             ),
@@ -348,7 +353,7 @@ export async function render(main, params) {
     alert.hidden = true;
     const chosen = joints.map((l) => l.querySelector("input")).filter((i) => i.checked).map((i) => Number(i.value));
     if (chosen.length === 0) {
-      showError(new Error("Choose at least one joint to assess."));
+      showError(new Error(t("patients.assess.chooseJoint")));
       return;
     }
     startBtn.disabled = true;

@@ -3,67 +3,68 @@
 // its telemetry, CSV export (an authorised download) and the printable report.
 
 import { ApiError, download, patch } from "../api.js";
-import { BORG_CR10, datesList, signedOffWords } from "../clinical.js";
+import { BORG_CR10, borgOption, datesList, signedOffWords } from "../clinical.js";
 import { loadClinicZone } from "../dates.js";
 import { clear, clearErrors, field, h, options, pageTitle, showErrors } from "../dom.js";
+import { t } from "../i18n.js";
 import { describePlan, metricsTable, recordPage, recordPlots, summary } from "../record.js";
 import { timelineList } from "../timeline.js";
 
 export async function render(main, params) {
   const id = Number(params.id);
-  const record = await recordPage(main, id, `Session ${id}`);
+  const record = await recordPage(main, id, t("patients.progress.session", { id }));
   if (record === null) return;
   await loadClinicZone();
   const { session, patient, names, events, telemetry, telemetryError } = record;
   const code = patient ? patient.code : `#${session.patient_id}`;
-  pageTitle(`Session ${id} · ${code}`);
+  pageTitle(t("history.pageTitle", { id, code }));
   const note = h("p", { class: "saved", role: "status" });
-  const exportButton = h("button", { type: "button", class: "secondary", disabled: !telemetry }, "Export CSV");
+  const exportButton = h("button", { type: "button", class: "secondary", disabled: !telemetry }, t("history.exportCsv"));
   exportButton.addEventListener("click", async () => {
     exportButton.disabled = true;
-    note.textContent = "Preparing the CSV…";
+    note.textContent = t("history.preparing");
     try {
       const name = await download(`/sessions/${id}/telemetry?format=csv`, `session-${id}-telemetry.csv`);
-      note.textContent = `Downloaded ${name}.`;
+      note.textContent = t("history.downloaded", { name });
     } catch (e) {
-      note.textContent = `Could not export: ${e.message}`;
+      note.textContent = t("history.exportFailed", { message: e.message });
     } finally {
       exportButton.disabled = false;
     }
   });
-  const plots = h("section", { class: "record", "aria-label": "Telemetry plots" });
+  const plots = h("section", { class: "record", "aria-label": t("history.telemetryPlots") });
   clear(
     main,
     h(
       "div",
       { class: "page-head" },
-      h("h1", {}, `Session ${id} · patient ${code}`),
+      h("h1", {}, t("history.heading", { id, code })),
       h(
         "div",
         { class: "actions" },
         exportButton,
-        h("a", { class: "button secondary", href: `#/history/${id}/report` }, "Printable report"),
-        session.live ? h("a", { class: "button", href: `#/sessions/${id}` }, "Live view") : null,
+        h("a", { class: "button secondary", href: `#/history/${id}/report` }, t("history.printable")),
+        session.live ? h("a", { class: "button", href: `#/sessions/${id}` }, t("history.liveView")) : null,
       ),
     ),
     note,
-    h("p", { class: "facts plan-text" }, `Plan: ${describePlan(session, names)}`),
+    h("p", { class: "facts plan-text" }, t("history.plan", { plan: describePlan(session, names) })),
     datesList(session),
     summary(record),
-    h("h2", { id: "record-h" }, "Clinical record"),
+    h("h2", { id: "record-h" }, t("history.clinicalRecord")),
     recordForm(session),
-    h("h2", {}, "Metrics"),
+    h("h2", {}, t("history.metrics")),
     metricsTable(record.metrics),
-    h("h2", { id: "events-h" }, "Events"),
+    h("h2", { id: "events-h" }, t("history.events")),
     timelineList(events),
-    h("h2", {}, "Telemetry"),
+    h("h2", {}, t("history.telemetry")),
     telemetry
       ? h(
           "p",
           { class: "hint" },
-          `${telemetry.rows} samples at 100 Hz${telemetry.step > 1 ? ` (every ${telemetry.step}th plotted)` : ""}. Vertical lines mark the events (red: safety stops). Drag across a plot to zoom; double-click to reset.`,
+          t(telemetry.step > 1 ? "history.samplesThinned" : "history.samples", { n: telemetry.rows, step: telemetry.step }),
         )
-      : h("p", { class: "empty" }, telemetryError || "No telemetry."),
+      : h("p", { class: "empty" }, telemetryError || t("history.noTelemetry")),
     plots,
   );
   const destroy = recordPlots(plots, telemetry, { events });
@@ -72,13 +73,13 @@ export async function render(main, params) {
 }
 
 const ENDED = new Set(["completed", "stopped", "faulted", "aborted"]);
-const LABELS = {
-  notes: "Session notes",
-  pain_before: "Pain before",
-  pain_after: "Pain after",
-  fatigue: "Fatigue",
-  signed_off: "Sign-off",
-};
+const LABELS = () => ({
+  notes: t("history.label.notes"),
+  pain_before: t("patients.progress.painBefore"),
+  pain_after: t("patients.progress.painAfter"),
+  fatigue: t("patients.progress.fatigue"),
+  signed_off: t("history.label.signOff"),
+});
 
 function scoreInput(name) {
   return h("input", { name, type: "text", inputmode: "decimal", autocomplete: "off", class: "score" });
@@ -93,23 +94,23 @@ function recordForm(session) {
   const after = scoreInput("pain_after");
   const fatigue = options(
     h("select", { name: "fatigue" }),
-    [["", "Not recorded"], ...BORG_CR10.map(([v, words]) => [String(v), words ? `${v}: ${words}` : String(v)])],
+    [["", t("patients.form.notRecorded")], ...BORG_CR10.map(([v]) => [String(v), borgOption(v)])],
   );
   const alert = h("p", { class: "alert", role: "alert", hidden: true });
   const status = h("p", { class: "saved", role: "status" });
-  const save = h("button", { type: "submit" }, "Save record");
-  const signOff = h("button", { type: "button", class: "secondary" }, "Sign off");
+  const save = h("button", { type: "submit" }, t("history.save"));
+  const signOff = h("button", { type: "button", class: "secondary" }, t("history.signOff"));
   const signed = h("p", { class: "facts", id: "sign-off" });
   const form = h(
     "form",
     { class: "record-form", novalidate: true, "aria-labelledby": "record-h" },
-    field("Session notes", notes, { field: "notes", hint: "No names or other identifying details." }).wrap,
+    field(t("history.label.notes"), notes, { field: "notes", hint: t("patients.form.notesHint") }).wrap,
     h(
       "div",
       { class: "grid" },
-      field("Pain before (0–10)", before, { field: "pain_before", hint: "Visual analogue scale: 0 no pain, 10 worst." }).wrap,
-      field("Pain after (0–10)", after, { field: "pain_after", hint: "Once the session has ended." }).wrap,
-      field("Fatigue (Borg CR10)", fatigue, { field: "fatigue", hint: "Once the session has ended." }).wrap,
+      field(t("history.painBefore"), before, { field: "pain_before", hint: t("history.painHint") }).wrap,
+      field(t("history.painAfter"), after, { field: "pain_after", hint: t("history.onceEnded") }).wrap,
+      field(t("patients.progress.fatigueBorg"), fatigue, { field: "fatigue", hint: t("history.onceEnded") }).wrap,
     ),
     alert,
     status,
@@ -119,7 +120,7 @@ function recordForm(session) {
       { class: "actions" },
       save,
       signOff,
-      h("span", { class: "hint" }, "Signing off makes the record final: it cannot be changed afterwards."),
+      h("span", { class: "hint" }, t("history.signOffHint")),
     ),
   );
 
@@ -138,10 +139,10 @@ function recordForm(session) {
     save.disabled = final;
     signOff.disabled = final || !ended;
     signed.textContent = final
-      ? `${signedOffWords(s)}. The record is final.`
+      ? t("history.final", { signed: signedOffWords(s) })
       : ended
-        ? "Not signed off yet."
-        : "Pain after, fatigue and the sign-off can be recorded once the session has ended.";
+        ? t("history.notYet")
+        : t("history.afterEnd");
   }
 
   function collect() {
@@ -151,7 +152,7 @@ function recordForm(session) {
       const text = input.value.trim().replace(",", ".");
       if (!text) return (body[name] = null);
       const v = Number(text);
-      if (!Number.isFinite(v)) fields[name] = ["must be a number from 0 to 10"];
+      if (!Number.isFinite(v)) fields[name] = [t("history.err.score")];
       else body[name] = v;
     };
     score("pain_before", before);
@@ -166,7 +167,7 @@ function recordForm(session) {
     status.textContent = "";
     const { body, fields } = collect();
     if (Object.keys(fields).length) {
-      showErrors(form, alert, new ApiError(0, "Please check the record.", fields), { labels: LABELS });
+      showErrors(form, alert, new ApiError(0, t("history.err.check"), fields), { labels: LABELS() });
       return;
     }
     clearErrors(form, alert);
@@ -175,16 +176,16 @@ function recordForm(session) {
       show(await patch(`/sessions/${session.id}`, { ...body, ...extra }));
       status.textContent = done;
     } catch (e) {
-      showErrors(form, alert, e, { labels: LABELS });
+      showErrors(form, alert, e, { labels: LABELS() });
       show(session);
     }
   }
 
   form.addEventListener("submit", (event) => {
     event.preventDefault();
-    send({}, "Record saved.");
+    send({}, t("history.saved"));
   });
-  signOff.addEventListener("click", () => send({ signed_off: true }, "Record saved and signed off."));
+  signOff.addEventListener("click", () => send({ signed_off: true }, t("history.savedSigned")));
   show(session);
   return form;
 }

@@ -17,22 +17,24 @@ import {
   pageTitle,
   showErrors,
 } from "../dom.js";
+import { t } from "../i18n.js";
 
-const LABELS = {
-  code: "Patient code",
-  height_m: "Height",
-  mass_kg: "Body mass",
-  arm_side: "Treated arm",
-  upper_arm_m: "Upper-arm length",
-  forearm_m: "Forearm length",
-  mas_level: "Spasticity (MAS)",
-  notes: "Notes",
-  diagnosis: "Diagnosis",
-  affected_side: "Affected side",
-  rom_lower_deg: "Lower limits",
-  rom_upper_deg: "Upper limits",
-  profile: "Body data",
-};
+// The fields' names for errors the form cannot place next to a field.
+const LABELS = () => ({
+  code: t("patients.form.label.code"),
+  height_m: t("patients.form.label.height"),
+  mass_kg: t("patients.form.label.mass"),
+  arm_side: t("patients.form.label.arm"),
+  upper_arm_m: t("patients.form.label.upperArm"),
+  forearm_m: t("patients.form.label.forearm"),
+  mas_level: t("patients.form.label.mas"),
+  notes: t("patients.form.label.notes"),
+  diagnosis: t("patients.form.label.diagnosis"),
+  affected_side: t("patients.form.label.affected"),
+  rom_lower_deg: t("patients.form.label.lower"),
+  rom_upper_deg: t("patients.form.label.upper"),
+  profile: t("patients.form.label.profile"),
+});
 
 function numberInput(name, attrs = {}) {
   return h("input", { name, type: "text", inputmode: "decimal", autocomplete: "off", ...attrs });
@@ -40,17 +42,17 @@ function numberInput(name, attrs = {}) {
 
 export async function render(main, params) {
   const editing = params.id !== undefined;
-  pageTitle(editing ? "Edit patient" : "New patient");
+  pageTitle(editing ? t("patients.form.editTitle") : t("patients.new"));
   let patient = null;
   if (editing) {
-    clear(main, h("p", { class: "loading" }, "Loading the patient…"));
+    clear(main, h("p", { class: "loading" }, t("patients.form.loading")));
     try {
       patient = await get(`/patients/${params.id}`);
     } catch (e) {
       failure(main, e);
       return;
     }
-    pageTitle(`Patient ${patient.code}`);
+    pageTitle(t("patients.form.title", { code: patient.code }));
     await loadClinicZone();
   }
 
@@ -64,25 +66,25 @@ export async function render(main, params) {
   const height = numberInput("height_m", { required: true });
   const mass = numberInput("mass_kg", { required: true });
   const side = options(h("select", { name: "arm_side" }), [
-    ["right", "Right"],
-    ["left", "Left"],
+    ["right", t("patients.side.right")],
+    ["left", t("patients.side.left")],
   ]);
   const upperArm = numberInput("upper_arm_m");
   const forearm = numberInput("forearm_m");
   const mas = options(h("select", { name: "mas_level" }), [
-    ["0", "0: no increase in tone"],
-    ["1", "1 or 1+: slight increase"],
-    ["2", "2: marked increase"],
-    ["3", "3: considerable increase"],
-    ["4", "4: rigid"],
+    ["0", t("patients.form.mas0")],
+    ["1", t("patients.form.mas1")],
+    ["2", t("patients.form.mas2")],
+    ["3", t("patients.form.mas3")],
+    ["4", t("patients.form.mas4")],
   ]);
   const notes = h("textarea", { name: "notes", rows: "3", maxlength: "4000" });
   const diagnosis = h("input", { name: "diagnosis", autocomplete: "off", maxlength: "200" });
   const affected = options(h("select", { name: "affected_side" }), [
-    ["", "Not recorded"],
-    ["left", "Left"],
-    ["right", "Right"],
-    ["both", "Both"],
+    ["", t("patients.form.notRecorded")],
+    ["left", t("patients.side.left")],
+    ["right", t("patients.side.right")],
+    ["both", t("patients.side.both")],
   ]);
   const lower = JOINT_SHORT.map((j, i) => numberInput(`rom_lower_${i}`, { class: "deg" }));
   const upper = JOINT_SHORT.map((j, i) => numberInput(`rom_upper_${i}`, { class: "deg" }));
@@ -101,14 +103,14 @@ export async function render(main, params) {
       h(
         "td",
         {},
-        h("label", { for: lower[i].id, class: "visually-hidden" }, `${JOINT_SHORT[i]} lower limit (°)`),
+        h("label", { for: lower[i].id, class: "visually-hidden" }, t("patients.form.lowerLimit", { joint: JOINT_SHORT[i] })),
         lower[i],
         h("span", { class: "field-error", id: `rom-lower-${i}-err` }),
       ),
       h(
         "td",
         {},
-        h("label", { for: upper[i].id, class: "visually-hidden" }, `${JOINT_SHORT[i]} upper limit (°)`),
+        h("label", { for: upper[i].id, class: "visually-hidden" }, t("patients.form.upperLimit", { joint: JOINT_SHORT[i] })),
         upper[i],
         h("span", { class: "field-error", id: `rom-upper-${i}-err` }),
       ),
@@ -132,65 +134,63 @@ export async function render(main, params) {
 
   const alert = h("p", { class: "alert", role: "alert", hidden: true });
   const status = h("p", { class: "saved", role: "status" });
-  const save = h("button", { type: "submit" }, "Save patient");
+  const save = h("button", { type: "submit" }, t("patients.form.save"));
   const form = h(
     "form",
     { class: "patient-form", novalidate: true },
     h(
       "fieldset",
       {},
-      h("legend", {}, "Patient"),
+      h("legend", {}, t("patients.form.legend")),
       h(
         "div",
         { class: "grid" },
-        field("Patient code", code, {
+        field(t("patients.form.label.code"), code, {
           field: "code",
-          hint: "Pseudonymous: 2–32 letters, digits, _ or -. Never a name.",
+          hint: t("patients.form.codeHint"),
         }).wrap,
-        field("Treated arm", side, { field: "arm_side" }).wrap,
-        field("Height (m)", height, { field: "height_m" }).wrap,
-        field("Body mass (kg)", mass, { field: "mass_kg" }).wrap,
-        field("Upper-arm length (m)", upperArm, {
+        field(t("patients.form.label.arm"), side, { field: "arm_side" }).wrap,
+        field(t("patients.form.heightM"), height, { field: "height_m" }).wrap,
+        field(t("patients.form.massKg"), mass, { field: "mass_kg" }).wrap,
+        field(t("patients.form.upperArmM"), upperArm, {
           field: "upper_arm_m",
-          hint: "Optional: blank derives it from the height.",
+          hint: t("patients.form.optionalHint"),
         }).wrap,
-        field("Forearm length (m)", forearm, {
+        field(t("patients.form.forearmM"), forearm, {
           field: "forearm_m",
-          hint: "Optional: blank derives it from the height.",
+          hint: t("patients.form.optionalHint"),
         }).wrap,
-        field("Spasticity (MAS)", mas, {
+        field(t("patients.form.label.mas"), mas, {
           field: "mas_level",
-          hint: "Modified Ashworth Scale; 1+ counts as 1.",
+          hint: t("patients.form.masHint"),
         }).wrap,
-        field("Diagnosis", diagnosis, {
+        field(t("patients.form.label.diagnosis"), diagnosis, {
           field: "diagnosis",
-          hint: "Searchable in the patient list. No names.",
+          hint: t("patients.form.diagnosisHint"),
         }).wrap,
-        field("Affected side", affected, {
+        field(t("patients.form.label.affected"), affected, {
           field: "affected_side",
-          hint: "The side the condition affects (the treated arm is the one in the robot).",
+          hint: t("patients.form.affectedHint"),
         }).wrap,
       ),
-      field("Notes", notes, { field: "notes", hint: "No names or other identifying details." }).wrap,
+      field(t("patients.form.label.notes"), notes, { field: "notes", hint: t("patients.form.notesHint") }).wrap,
     ),
     h(
       "fieldset",
       {},
-      h("legend", {}, "Range of motion (degrees)"),
+      h("legend", {}, t("patients.form.romLegend")),
       h(
         "p",
         { class: "hint" },
         editing
-          ? "The patient's safe range for each joint; the robot never drives a joint outside it."
-          : "Leave all blank to use the device's full range, then narrow it to the patient's.",
+          ? t("patients.form.romHintEdit")
+          : t("patients.form.romHintNew"),
       ),
       editing
         ? h(
             "p",
             { class: "hint", id: "rom-live-note" },
-            "During a session: a narrower range applies at once (the arm stops at the new " +
-              "limit, or is held where it is if it is already beyond it); a wider range " +
-              "applies from the next session.",
+            t("patients.form.romLive"),
           )
         : null,
       h(
@@ -205,9 +205,9 @@ export async function render(main, params) {
             h(
               "tr",
               {},
-              h("th", { scope: "col" }, "Joint"),
-              h("th", { scope: "col" }, "Lower (°)"),
-              h("th", { scope: "col" }, "Upper (°)"),
+              h("th", { scope: "col" }, t("patients.form.joint")),
+              h("th", { scope: "col" }, t("patients.form.lower")),
+              h("th", { scope: "col" }, t("patients.form.upper")),
             ),
           ),
           h("tbody", {}, romRows),
@@ -220,30 +220,30 @@ export async function render(main, params) {
       "div",
       { class: "actions" },
       save,
-      h("a", { href: "#/patients", class: "button secondary" }, "Back to the list"),
+      h("a", { href: "#/patients", class: "button secondary" }, t("patients.form.backToList")),
       patient
-        ? h("a", { href: `#/sessions/new?patient=${patient.id}`, class: "button secondary" }, "Plan a session")
+        ? h("a", { href: `#/sessions/new?patient=${patient.id}`, class: "button secondary" }, t("patients.plan"))
         : null,
       patient
-        ? h("a", { href: `#/patients/${patient.id}/assess`, class: "button secondary" }, "Assess with the robot")
+        ? h("a", { href: `#/patients/${patient.id}/assess`, class: "button secondary" }, t("patients.form.assess"))
         : null,
-      patient ? h("a", { href: `#/patients/${patient.id}/progress`, class: "button secondary" }, "Progress") : null,
+      patient ? h("a", { href: `#/patients/${patient.id}/progress`, class: "button secondary" }, t("patients.progress")) : null,
     ),
   );
   const seen = patient
     ? h(
         "p",
         { class: "facts", id: "last-session" },
-        "Last session: ",
+        t("patients.form.lastSession"),
         patient.last_session_at
           ? h("time", { datetime: patient.last_session_at }, dateTime(patient.last_session_at))
-          : "none yet",
+          : t("patients.noneYet"),
         " · ",
-        h("a", { href: `#/history?patient=${patient.id}` }, "Sessions"),
+        h("a", { href: `#/history?patient=${patient.id}` }, t("patients.form.sessions")),
         " · ",
-        h("a", { href: `#/patients/${patient.id}/progress` }, "Progress"),
+        h("a", { href: `#/patients/${patient.id}/progress` }, t("patients.progress")),
         " · ",
-        h("a", { href: `#/patients/${patient.id}/report` }, "Course report"),
+        h("a", { href: `#/patients/${patient.id}/report` }, t("patients.form.courseReport")),
       )
     : null;
 
@@ -257,33 +257,34 @@ export async function render(main, params) {
       diagnosis: diagnosis.value.trim(),
       affected_side: affected.value || null,
     };
-    const need = (name, input, label, optional = false) => {
+    // missing: the message when blank (null: optional); nan: when not a number
+    const need = (name, input, missing, nan) => {
       const text = input.value.trim().replace(",", ".");
       if (!text) {
-        if (optional) body[name] = null;
-        else fields[name] = [`enter the ${label}`];
+        if (missing === null) body[name] = null;
+        else fields[name] = [missing];
         return;
       }
       const v = Number(text);
-      if (!Number.isFinite(v)) fields[name] = [`the ${label} must be a number`];
+      if (!Number.isFinite(v)) fields[name] = [nan];
       else body[name] = v;
     };
-    if (!body.code) fields.code = ["enter a patient code"];
-    need("height_m", height, "height in metres");
-    need("mass_kg", mass, "body mass in kilograms");
-    need("upper_arm_m", upperArm, "upper-arm length in metres", true);
-    need("forearm_m", forearm, "forearm length in metres", true);
-    for (const [name, inputs, word] of [
-      ["rom_lower_deg", lower, "lower"],
-      ["rom_upper_deg", upper, "upper"],
+    if (!body.code) fields.code = [t("patients.form.err.code")];
+    need("height_m", height, t("patients.form.err.height"), t("patients.form.err.heightNumber"));
+    need("mass_kg", mass, t("patients.form.err.mass"), t("patients.form.err.massNumber"));
+    need("upper_arm_m", upperArm, null, t("patients.form.err.upperArmNumber"));
+    need("forearm_m", forearm, null, t("patients.form.err.forearmNumber"));
+    for (const [name, inputs, missing] of [
+      ["rom_lower_deg", lower, t("patients.form.err.lowerMissing")],
+      ["rom_upper_deg", upper, t("patients.form.err.upperMissing")],
     ]) {
       const texts = inputs.map((i) => i.value.trim().replace(",", "."));
-      if (!editing && texts.every((t) => !t)) continue; // the device's range
+      if (!editing && texts.every((text) => !text)) continue; // the device's range
       const values = [];
-      texts.forEach((t, i) => {
-        const v = t ? Number(t) : Number.NaN;
-        if (!t) fields[`${name}.${i}`] = [`enter the ${word} limit (or clear the whole column)`];
-        else if (!Number.isFinite(v)) fields[`${name}.${i}`] = ["must be a number of degrees"];
+      texts.forEach((text, i) => {
+        const v = text ? Number(text) : Number.NaN;
+        if (!text) fields[`${name}.${i}`] = [missing];
+        else if (!Number.isFinite(v)) fields[`${name}.${i}`] = [t("patients.form.err.degrees")];
         values.push(v);
       });
       body[name] = values;
@@ -301,7 +302,7 @@ export async function render(main, params) {
     status.textContent = "";
     const { body, fields } = collect();
     if (Object.keys(fields).length) {
-      showErrors(form, alert, new ApiError(0, "Please check the form.", fields), { labels: LABELS });
+      showErrors(form, alert, new ApiError(0, t("error.status.422"), fields), { labels: LABELS() });
       return;
     }
     clearErrors(form, alert);
@@ -312,14 +313,14 @@ export async function render(main, params) {
         : await post("/patients", body);
       if (editing) {
         patient = saved;
-        status.textContent = `Saved ${saved.code}.`;
+        status.textContent = t("patients.form.saved", { code: saved.code });
       } else {
-        sessionStorage.setItem("exorehab.flash", `Patient ${saved.code} saved.`);
+        sessionStorage.setItem("exorehab.flash", t("patients.form.savedFlash", { code: saved.code }));
         location.hash = "#/patients";
       }
     } catch (e) {
       if (e.status === 409 && /code/.test(e.message)) e.fields = { code: [e.message] };
-      showErrors(form, alert, e, { labels: LABELS });
+      showErrors(form, alert, e, { labels: LABELS() });
     } finally {
       save.disabled = false;
     }
@@ -330,7 +331,7 @@ export async function render(main, params) {
     h(
       "div",
       { class: "page-head" },
-      h("h1", {}, patient ? `Patient ${patient.code}` : "New patient"),
+      h("h1", {}, patient ? t("patients.form.title", { code: patient.code }) : t("patients.new")),
     ),
     seen,
     form,

@@ -5,20 +5,27 @@
 import { getAll } from "../api.js";
 import { date, loadClinicZone } from "../dates.js";
 import { clear, failure, field, h, JOINT_SHORT, options, pageTitle, takeFlash } from "../dom.js";
+import { has, t } from "../i18n.js";
 
-const SORTS = [
-  ["created", "Oldest first"],
-  ["-created", "Newest first"],
-  ["code", "Code A–Z"],
-  ["-code", "Code Z–A"],
-  ["-last_session", "Last session, most recent first"],
-  ["last_session", "Last session, longest ago first"],
+const SORTS = () => [
+  ["created", t("patients.sort.oldest")],
+  ["-created", t("patients.sort.newest")],
+  ["code", t("patients.sort.codeAZ")],
+  ["-code", t("patients.sort.codeZA")],
+  ["-last_session", t("patients.sort.lastRecent")],
+  ["last_session", t("patients.sort.lastLongAgo")],
 ];
-const SIDES = { left: "Left", right: "Right", both: "Both" };
+
+// A side in words: "Left" (the list's column) or "left" (inside a sentence); the
+// server's value itself if it is not one the catalogue knows.
+export function sideWord(side, { capital = false } = {}) {
+  const key = `patients.${capital ? "side" : "sideWord"}.${side}`;
+  return has(key) ? t(key) : side;
+}
 const SEARCH_DELAY_MS = 250;
 
 export async function render(main, _params, query) {
-  pageTitle("Patients");
+  pageTitle(t("patients.title"));
   const flash = takeFlash();
   const search = h("input", {
     type: "search",
@@ -27,24 +34,25 @@ export async function render(main, _params, query) {
     maxlength: "100",
     value: query.get("q") || "",
   });
-  const chosen = SORTS.some(([v]) => v === query.get("sort")) ? query.get("sort") : "created";
-  const sort = options(h("select", { name: "sort" }), SORTS, chosen);
+  const sorts = SORTS();
+  const chosen = sorts.some(([v]) => v === query.get("sort")) ? query.get("sort") : "created";
+  const sort = options(h("select", { name: "sort" }), sorts, chosen);
   const count = h("p", { class: "hint", role: "status" });
-  const list = h("div", { class: "patients-list" }, h("p", { class: "loading" }, "Loading the patients…"));
+  const list = h("div", { class: "patients-list" }, h("p", { class: "loading" }, t("patients.loading")));
   clear(
     main,
     h(
       "div",
       { class: "page-head" },
-      h("h1", {}, "Patients"),
-      h("a", { class: "button", href: "#/patients/new" }, "New patient"),
+      h("h1", {}, t("patients.title")),
+      h("a", { class: "button", href: "#/patients/new" }, t("patients.new")),
     ),
     h("p", { class: "saved", role: "status" }, flash || ""),
     h(
       "div",
       { class: "toolbar" },
-      field("Search patients", search, { hint: "Part of the code or of the diagnosis." }).wrap,
-      field("Sort by", sort).wrap,
+      field(t("patients.search"), search, { hint: t("patients.searchHint") }).wrap,
+      field(t("patients.sortBy"), sort).wrap,
       count,
     ),
     list,
@@ -74,14 +82,14 @@ export async function render(main, _params, query) {
     }
     if (mine !== asked) return; // a newer search is on its way
     count.textContent = q
-      ? `${patients.length} patient${patients.length === 1 ? "" : "s"} match “${q}”`
-      : `${patients.length} patient${patients.length === 1 ? "" : "s"}`;
+      ? t("patients.countMatch", { n: patients.length, q })
+      : t("patients.count", { n: patients.length });
     if (!patients.length) {
       clear(
         list,
         q
-          ? h("p", { class: "empty" }, `No patient's code or diagnosis contains “${q}”.`)
-          : h("p", { class: "empty" }, "No patients yet. ", h("a", { href: "#/patients/new" }, "Add the first patient"), "."),
+          ? h("p", { class: "empty" }, t("patients.noMatch", { q }))
+          : h("p", { class: "empty" }, t("patients.none"), h("a", { href: "#/patients/new" }, t("patients.addFirst")), "."),
       );
       return;
     }
@@ -105,12 +113,12 @@ function table(patients) {
       { dataset: { patient: String(p.id) } },
       h("th", { scope: "row", id: `patient-${p.id}` }, h("a", { href: `#/patients/${p.id}` }, p.code)),
       h("td", { class: "diagnosis" }, p.diagnosis || "—"),
-      h("td", {}, SIDES[p.affected_side] || "—"),
-      h("td", {}, p.arm_side),
+      h("td", {}, p.affected_side ? sideWord(p.affected_side, { capital: true }) : "—"),
+      h("td", {}, sideWord(p.arm_side)),
       h(
         "td",
         { class: "last-session" },
-        p.last_session_at ? h("time", { datetime: p.last_session_at }, date(p.last_session_at)) : "none yet",
+        p.last_session_at ? h("time", { datetime: p.last_session_at }, date(p.last_session_at)) : t("patients.noneYet"),
       ),
       h("td", { class: "num" }, String(p.mas_level)),
       h("td", { class: "rom" }, romSummary(p)),
@@ -120,13 +128,13 @@ function table(patients) {
         h(
           "a",
           { href: `#/sessions/new?patient=${p.id}`, "aria-describedby": `patient-${p.id}` },
-          "Plan a session",
+          t("patients.plan"),
         ),
         " ",
         h(
           "a",
           { href: `#/patients/${p.id}/progress`, "aria-describedby": `patient-${p.id}` },
-          "Progress",
+          t("patients.progress"),
         ),
       ),
     ),
@@ -137,21 +145,21 @@ function table(patients) {
     h(
       "table",
       { class: "list" },
-      h("caption", { class: "visually-hidden" }, "Patients"),
+      h("caption", { class: "visually-hidden" }, t("patients.title")),
       h(
         "thead",
         {},
         h(
           "tr",
           {},
-          h("th", { scope: "col" }, "Code"),
-          h("th", { scope: "col" }, "Diagnosis"),
-          h("th", { scope: "col" }, "Affected side"),
-          h("th", { scope: "col" }, "Treated arm"),
-          h("th", { scope: "col" }, "Last session"),
-          h("th", { scope: "col", class: "num" }, "MAS"),
-          h("th", { scope: "col" }, "Range of motion (°)"),
-          h("th", { scope: "col" }, h("span", { class: "visually-hidden" }, "Actions")),
+          h("th", { scope: "col" }, t("patients.col.code")),
+          h("th", { scope: "col" }, t("patients.col.diagnosis")),
+          h("th", { scope: "col" }, t("patients.col.affected")),
+          h("th", { scope: "col" }, t("patients.col.arm")),
+          h("th", { scope: "col" }, t("patients.col.last")),
+          h("th", { scope: "col", class: "num" }, t("patients.col.mas")),
+          h("th", { scope: "col" }, t("patients.col.rom")),
+          h("th", { scope: "col" }, h("span", { class: "visually-hidden" }, t("patients.col.actions"))),
         ),
       ),
       h("tbody", {}, rows),

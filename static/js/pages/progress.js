@@ -8,8 +8,10 @@ import { get } from "../api.js";
 import { fatigueWords, painWords } from "../clinical.js";
 import { date, dateTime, day, loadClinicZone, setClinicZone } from "../dates.js";
 import { clear, failure, field, h, JOINT_COLOURS, JOINTS, num, options, pageTitle } from "../dom.js";
+import { has, t } from "../i18n.js";
 import { linesOptions, makePlot } from "../plots.js";
 import { JOINT_WORDS } from "../words.js";
+import { sideWord } from "./patients.js";
 
 const MOVED_DEG = 1.0; // a joint that moved less than this in every session is left out
 const PAIN_COLOURS = ["#b91c1c", "#1f5fbf", "#15803d"];
@@ -64,7 +66,10 @@ function exercisesText(s) {
 }
 
 function modeText(s) {
-  return s.mode === "assistive" && s.assistance !== null ? `assistive, ${Math.round(s.assistance * 100)} % assistance` : s.mode;
+  if (s.mode === "assistive" && s.assistance !== null) {
+    return t("patients.progress.modeAssist", { pct: Math.round(s.assistance * 100) });
+  }
+  return has(`patients.progress.mode.${s.mode}`) ? t(`patients.progress.mode.${s.mode}`) : s.mode;
 }
 
 // x: the sessions in order (0, 1, …), labelled with their dates; a stride keeps the
@@ -87,7 +92,7 @@ function sessionAxis(opts, labels, { unit = "", top = null } = {}) {
       y: { range: (u, min, max) => [0, top ?? (Math.max(max ?? 0, 1e-3) * 1.15)] },
     },
     axes: [
-      { ...x, size: 34, splits, values: (u, ticks) => ticks.map((t) => labels[t] ?? "") },
+      { ...x, size: 34, splits, values: (u, ticks) => ticks.map((i) => labels[i] ?? "") },
       { ...y, values: (u, ticks) => tickLabels(ticks, unit) },
     ],
     series: opts.series.map((s, i) => (i ? { ...s, spanGaps: true, points: { show: true, size: 7 } } : s)),
@@ -98,11 +103,12 @@ function sessionAxis(opts, labels, { unit = "", top = null } = {}) {
 function tickLabels(ticks, unit) {
   const step = ticks.length > 1 ? Math.abs(ticks[1] - ticks[0]) : 1;
   const digits = Math.min(4, Math.max(0, -Math.floor(Math.log10(step || 1))));
-  return ticks.map((t) => `${noMinusZero(t.toFixed(digits))}${unit}`);
+  return ticks.map((v) => `${num(v, digits)}${unit}`);
 }
 
+// "-0.0" (or "-0,0") as "0.0": a change that rounds to nothing has no sign.
 function noMinusZero(text) {
-  return /^-0(\.0+)?$/.test(text) ? text.slice(1) : text;
+  return /^-0([.,]0+)?$/.test(text) ? text.slice(1) : text;
 }
 
 function trendPlot(grid, { title, unit, labels, colours, columns, dates, height, top = null }) {
@@ -125,7 +131,7 @@ export function trendPlots(box, sessions, { height = 200 } = {}) {
     const colours = moved.map((j) => JOINT_COLOURS[j]);
     charts.push(
       trendPlot(grid, {
-        title: "Range reached per joint (°)",
+        title: t("patients.progress.plotRange"),
         unit: "°",
         labels,
         colours,
@@ -134,7 +140,7 @@ export function trendPlots(box, sessions, { height = 200 } = {}) {
         columns: moved.map((j) => sessions.map((s) => (s.rom_range_deg ? s.rom_range_deg[j] : null))),
       }),
       trendPlot(grid, {
-        title: "Tracking error, RMS (°)",
+        title: t("patients.progress.plotError"),
         unit: "°",
         labels,
         colours,
@@ -144,13 +150,13 @@ export function trendPlots(box, sessions, { height = 200 } = {}) {
       }),
     );
   } else {
-    grid.append(h("p", { class: "empty" }, "No joint moved in these sessions: no range or tracking error to plot."));
+    grid.append(h("p", { class: "empty" }, t("patients.progress.noMove")));
   }
   charts.push(
     trendPlot(grid, {
-      title: "Pain (VAS) and fatigue (Borg CR10), 0–10",
+      title: t("patients.progress.plotPain"),
       unit: "",
-      labels: ["Pain before", "Pain after", "Fatigue"],
+      labels: [t("patients.progress.painBefore"), t("patients.progress.painAfter"), t("patients.progress.fatigue")],
       colours: PAIN_COLOURS,
       dates,
       height,
@@ -172,19 +178,19 @@ function romText(s, j) {
 export function sessionsTable(sessions, { notes = false } = {}) {
   const moved = movedJoints(sessions);
   const head = [
-    "Date",
-    "Session",
-    "Exercises",
-    "Mode",
-    ...moved.map((j) => `${JOINT_WORDS[j]}: range (°)`),
-    ...moved.map((j) => `${JOINT_WORDS[j]}: tracking error (°)`),
-    "Repetitions done",
-    "Participation",
-    "Pain before",
-    "Pain after",
-    "Fatigue",
-    "Signed off",
-    ...(notes ? ["Notes"] : []),
+    t("patients.progress.col.date"),
+    t("patients.progress.col.session"),
+    t("patients.progress.col.exercises"),
+    t("patients.progress.col.mode"),
+    ...moved.map((j) => t("patients.progress.col.range", { joint: JOINT_WORDS[j] })),
+    ...moved.map((j) => t("patients.progress.col.error", { joint: JOINT_WORDS[j] })),
+    t("patients.progress.col.reps"),
+    t("patients.progress.col.participation"),
+    t("patients.progress.painBefore"),
+    t("patients.progress.painAfter"),
+    t("patients.progress.fatigue"),
+    t("patients.progress.col.signed"),
+    ...(notes ? [t("patients.progress.col.notes")] : []),
   ];
   return h(
     "div",
@@ -192,8 +198,8 @@ export function sessionsTable(sessions, { notes = false } = {}) {
     h(
       "table",
       { class: "list course-sessions" },
-      h("caption", {}, `${sessions.length} session${sessions.length === 1 ? "" : "s"}`),
-      h("thead", {}, h("tr", {}, head.map((t) => h("th", { scope: "col" }, t)))),
+      h("caption", {}, t("patients.progress.count", { n: sessions.length })),
+      h("thead", {}, h("tr", {}, head.map((text) => h("th", { scope: "col" }, text)))),
       h(
         "tbody",
         {},
@@ -202,17 +208,17 @@ export function sessionsTable(sessions, { notes = false } = {}) {
             "tr",
             { dataset: { session: String(s.session_id) } },
             h("th", { scope: "row" }, h("time", { datetime: s.started_at }, dateTime(s.started_at))),
-            h("td", {}, h("a", { href: `#/history/${s.session_id}` }, `Session ${s.session_id}`)),
+            h("td", {}, h("a", { href: `#/history/${s.session_id}` }, t("patients.progress.session", { id: s.session_id }))),
             h("td", {}, exercisesText(s)),
             h("td", {}, modeText(s)),
             moved.map((j) => h("td", { class: "num" }, romText(s, j))),
             moved.map((j) => h("td", { class: "num" }, s.tracking_error_rms_deg ? num(s.tracking_error_rms_deg[j], 2) : "—")),
-            h("td", { class: "num reps" }, `${s.repetitions_done} of ${s.exercises.reduce((n, x) => n + x.repetitions, 0)}`),
+            h("td", { class: "num reps" }, t("patients.progress.repsOf", { done: s.repetitions_done, planned: s.exercises.reduce((n, x) => n + x.repetitions, 0) })),
             h("td", { class: "num participation" }, participationWords(s.participation)),
             h("td", { class: "num" }, painWords(s.pain_before)),
             h("td", { class: "num" }, painWords(s.pain_after)),
             h("td", {}, fatigueWords(s.fatigue)),
-            h("td", {}, s.signed_off_at ? `${s.signed_off_by}, ${date(s.signed_off_at)}` : "no"),
+            h("td", {}, s.signed_off_at ? t("patients.progress.signedBy", { user: s.signed_off_by, date: date(s.signed_off_at) }) : t("patients.progress.notSigned")),
             notes ? h("td", { class: "notes" }, s.notes || "") : null,
           ),
         ),
@@ -245,21 +251,21 @@ export function comparison(a, b, sessions) {
   const moved = movedJoints(sessions);
   const pick = (s, f) => (s ? f(s) : "—");
   const rows = [
-    ["Date", (s) => dateTime(s.started_at), null],
-    ["Exercises", exercisesText, null],
-    ["Mode", modeText, null],
-    ["Duration", (s) => durationText(s.duration_s), null],
-    ["Repetitions done", (s) => String(s.repetitions_done), null],
-    ["Pain before (VAS)", (s) => painWords(s.pain_before), () => change(a.pain_before, b.pain_before, 1, "")],
-    ["Pain after (VAS)", (s) => painWords(s.pain_after), () => change(a.pain_after, b.pain_after, 1, "")],
-    ["Fatigue (Borg CR10)", (s) => fatigueWords(s.fatigue), () => change(a.fatigue, b.fatigue, 1, "")],
+    [t("patients.progress.col.date"), (s) => dateTime(s.started_at), null],
+    [t("patients.progress.col.exercises"), exercisesText, null],
+    [t("patients.progress.col.mode"), modeText, null],
+    [t("patients.progress.duration"), (s) => durationText(s.duration_s), null],
+    [t("patients.progress.col.reps"), (s) => String(s.repetitions_done), null],
+    [t("patients.progress.painBeforeVas"), (s) => painWords(s.pain_before), () => change(a.pain_before, b.pain_before, 1, "")],
+    [t("patients.progress.painAfterVas"), (s) => painWords(s.pain_after), () => change(a.pain_after, b.pain_after, 1, "")],
+    [t("patients.progress.fatigueBorg"), (s) => fatigueWords(s.fatigue), () => change(a.fatigue, b.fatigue, 1, "")],
   ];
   for (const j of moved) {
     const range = (s) => (s.rom_range_deg ? s.rom_range_deg[j] : null);
     const err = (s) => (s.tracking_error_rms_deg ? s.tracking_error_rms_deg[j] : null);
     rows.push(
-      [`${JOINTS[j]}: range reached (°)`, (s) => romText(s, j), () => change(range(a), range(b))],
-      [`${JOINTS[j]}: tracking error, RMS (°)`, (s) => (err(s) === null ? "—" : num(err(s), 2)), () => change(err(a), err(b), 2)],
+      [t("patients.progress.rangeReached", { joint: JOINT_WORDS[j] }), (s) => romText(s, j), () => change(range(a), range(b))],
+      [t("patients.progress.errorRms", { joint: JOINT_WORDS[j] }), (s) => (err(s) === null ? "—" : num(err(s), 2)), () => change(err(a), err(b), 2)],
     );
   }
   return h(
@@ -268,7 +274,7 @@ export function comparison(a, b, sessions) {
     h(
       "table",
       { class: "figures compare-table" },
-      h("caption", {}, `Session ${a.session_id} beside session ${b.session_id}`),
+      h("caption", {}, t("patients.progress.beside", { a: a.session_id, b: b.session_id })),
       h(
         "thead",
         {},
@@ -276,9 +282,9 @@ export function comparison(a, b, sessions) {
           "tr",
           {},
           h("th", { scope: "col" }, ""),
-          h("th", { scope: "col" }, `Session ${a.session_id} (${day(a.date)})`),
-          h("th", { scope: "col" }, `Session ${b.session_id} (${day(b.date)})`),
-          h("th", { scope: "col" }, "Change"),
+          h("th", { scope: "col" }, t("patients.progress.sessionOn", { id: a.session_id, day: day(a.date) })),
+          h("th", { scope: "col" }, t("patients.progress.sessionOn", { id: b.session_id, day: day(b.date) })),
+          h("th", { scope: "col" }, t("patients.progress.change")),
         ),
       ),
       h(
@@ -300,14 +306,14 @@ export function comparison(a, b, sessions) {
 }
 
 // The from/to form of a course page: changing it reloads the page with ?from=&to=.
-export function rangeForm(base, from, to, submitText = "Show") {
+export function rangeForm(base, from, to, submitText = t("patients.progress.show")) {
   const fromInput = h("input", { type: "date", name: "from", value: from || "" });
   const toInput = h("input", { type: "date", name: "to", value: to || "" });
   const form = h(
     "form",
     { class: "toolbar range-form no-print" },
-    field("From", fromInput).wrap,
-    field("To", toInput).wrap,
+    field(t("patients.progress.from"), fromInput).wrap,
+    field(t("patients.progress.to"), toInput).wrap,
     h("button", { type: "submit", class: "secondary" }, submitText),
   );
   form.addEventListener("submit", (event) => {
@@ -322,21 +328,21 @@ export function rangeForm(base, from, to, submitText = "Show") {
 }
 
 export function rangeWords(from, to) {
-  if (from && to) return `From ${day(from)} to ${day(to)}`;
-  if (from) return `From ${day(from)}`;
-  if (to) return `Up to ${day(to)}`;
-  return "All sessions";
+  if (from && to) return t("patients.progress.fromTo", { from: day(from), to: day(to) });
+  if (from) return t("patients.progress.fromOnly", { from: day(from) });
+  if (to) return t("patients.progress.upTo", { to: day(to) });
+  return t("patients.progress.all");
 }
 
 export async function render(main, params, query) {
   const id = Number(params.id);
-  const page = await coursePage(main, id, query, { title: "Progress", loading: "Loading the progress…" });
+  const page = await coursePage(main, id, query, { title: t("patients.progress"), loading: t("patients.progress.loading") });
   if (page === null) return;
   const { from, to, qs, course, patient } = page;
   const sessions = course.sessions;
-  const plots = h("section", { class: "progress-plots", id: "progress-plots", "aria-label": "Trend plots" });
+  const plots = h("section", { class: "progress-plots", id: "progress-plots", "aria-label": t("patients.progress.trendPlots") });
   const compareBox = h("div", { id: "compare-table" });
-  const labelOf = (s) => `Session ${s.session_id} · ${dateTime(s.started_at)}`;
+  const labelOf = (s) => t("patients.progress.choice", { id: s.session_id, when: dateTime(s.started_at) });
   const choices = sessions.map((s) => [String(s.session_id), labelOf(s)]);
   const first = options(h("select", { name: "first" }), choices, sessions.length ? sessions[0].session_id : "");
   const second = options(
@@ -353,34 +359,38 @@ export async function render(main, params, query) {
     h(
       "div",
       { class: "page-head" },
-      h("h1", {}, `Progress · patient ${patient.code}`),
+      h("h1", {}, t("patients.progress.title", { code: patient.code })),
       h(
         "div",
         { class: "actions" },
-        h("a", { class: "button secondary", href: `#/patients/${id}/report${qs ? `?${qs}` : ""}` }, "Course report"),
-        h("a", { class: "button secondary", href: `#/patients/${id}` }, "Back to the patient"),
+        h("a", { class: "button secondary", href: `#/patients/${id}/report${qs ? `?${qs}` : ""}` }, t("patients.form.courseReport")),
+        h("a", { class: "button secondary", href: `#/patients/${id}` }, t("patients.assess.back")),
       ),
     ),
     h(
       "p",
       { class: "facts" },
-      [patient.diagnosis, patient.affected_side ? `affected side: ${patient.affected_side}` : null, `treated arm: ${patient.arm_side}`]
+      [
+        patient.diagnosis,
+        patient.affected_side ? t("patients.progress.affected", { side: sideWord(patient.affected_side) }) : null,
+        t("patients.progress.arm", { side: sideWord(patient.arm_side) }),
+      ]
         .filter(Boolean)
         .join(" · "),
     ),
     rangeForm(`#/patients/${id}/progress`, from, to),
-    h("p", { class: "hint", role: "status", id: "progress-range" }, `${rangeWords(from, to)}: ${sessions.length} session${sessions.length === 1 ? "" : "s"}. Dates in ${course.time_zone}.`),
+    h("p", { class: "hint", role: "status", id: "progress-range" }, t("patients.progress.rangeLine", { range: rangeWords(from, to), n: sessions.length, zone: course.time_zone })),
     sessions.length
       ? [
-          h("h2", {}, "Trends"),
+          h("h2", {}, t("patients.progress.trends")),
           plots,
-          h("h2", {}, "Sessions"),
+          h("h2", {}, t("patients.form.sessions")),
           sessionsTable(sessions),
-          h("h2", { id: "compare-h" }, "Two sessions side by side"),
-          h("div", { class: "toolbar compare-pick" }, field("First session", first).wrap, field("Second session", second).wrap),
+          h("h2", { id: "compare-h" }, t("patients.progress.compare")),
+          h("div", { class: "toolbar compare-pick" }, field(t("patients.progress.first"), first).wrap, field(t("patients.progress.second"), second).wrap),
           compareBox,
         ]
-      : h("p", { class: "empty" }, "No session of this patient started in this period."),
+      : h("p", { class: "empty" }, t("patients.progress.none")),
   );
   if (!sessions.length) return;
   showCompare();

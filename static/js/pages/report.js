@@ -8,23 +8,28 @@ import { currentUser } from "../api.js";
 import { datesList, scoresList } from "../clinical.js";
 import { dateTime, loadClinicZone } from "../dates.js";
 import { clear, h } from "../dom.js";
+import { t } from "../i18n.js";
 import { describePlan, metricsTable, recordPage, recordPlots, summary } from "../record.js";
 import { timelineList } from "../timeline.js";
+import { sideWord } from "./patients.js";
 import { coursePage, rangeForm, rangeWords, sessionsTable, trendPlots } from "./progress.js";
 
 function printedLine() {
   const user = currentUser();
-  return `Printed ${dateTime(new Date().toISOString())}${user ? ` by ${user.username}` : ""} · exorehab`;
+  const when = dateTime(new Date().toISOString());
+  return user
+    ? t("patients.report.printedBy", { when, user: user.username })
+    : t("patients.report.printed", { when });
 }
 
 function patientLine(patient) {
   return [
-    `Patient ${patient.code}`,
+    t("patients.form.title", { code: patient.code }),
     patient.diagnosis || null,
-    patient.affected_side ? `affected side: ${patient.affected_side}` : null,
-    `${patient.arm_side} arm`,
-    `${patient.height_m} m, ${patient.mass_kg} kg`,
-    `MAS ${patient.mas_level}`,
+    patient.affected_side ? t("patients.progress.affected", { side: sideWord(patient.affected_side) }) : null,
+    t("patients.report.arm", { side: sideWord(patient.arm_side) }),
+    t("patients.report.body", { height: patient.height_m, mass: patient.mass_kg }),
+    t("patients.report.mas", { mas: patient.mas_level }),
   ]
     .filter(Boolean)
     .join(" · ");
@@ -39,7 +44,7 @@ function printing(destroy) {
 }
 
 function printButton() {
-  const print = h("button", { type: "button" }, "Print");
+  const print = h("button", { type: "button" }, t("common.print"));
   print.addEventListener("click", () => window.print());
   return print;
 }
@@ -47,14 +52,14 @@ function printButton() {
 export async function render(main, params, query) {
   if (params.patient !== undefined) return renderCourse(main, Number(params.patient), query);
   const id = Number(params.id);
-  const record = await recordPage(main, id, `Report, session ${id}`);
+  const record = await recordPage(main, id, t("history.report.pageTitle", { id }));
   if (record === null) return;
   await loadClinicZone();
   const { session, patient, names, events, telemetry, telemetryError } = record;
   const code = patient ? patient.code : `#${session.patient_id}`;
   const print = printButton();
-  const plots = h("section", { class: "record", "aria-label": "Telemetry plots" });
-  const patientFacts = patient ? patientLine(patient) : `Patient ${code}`;
+  const plots = h("section", { class: "record", "aria-label": t("history.telemetryPlots") });
+  const patientFacts = patient ? patientLine(patient) : t("patients.form.title", { code });
   clear(
     main,
     h(
@@ -64,27 +69,29 @@ export async function render(main, params, query) {
         "div",
         { class: "no-print actions" },
         print,
-        h("a", { class: "button secondary", href: `#/history/${id}` }, "Back to the session"),
+        h("a", { class: "button secondary", href: `#/history/${id}` }, t("history.report.back")),
       ),
-      h("h1", {}, `Session report: session ${id}`),
+      h("h1", {}, t("history.report.title", { id })),
       h("p", { class: "facts" }, patientFacts),
       h("p", { class: "facts" }, printedLine()),
-      h("p", { class: "facts plan-text" }, `Plan: ${describePlan(session, names)}`),
+      h("p", { class: "facts plan-text" }, t("history.plan", { plan: describePlan(session, names) })),
       datesList(session),
       summary(record),
-      h("h2", {}, "Clinical record"),
+      h("h2", {}, t("history.clinicalRecord")),
       scoresList(session),
       session.notes ? h("p", { class: "notes session-notes" }, session.notes) : null,
-      h("h2", {}, "Metrics"),
+      h("h2", {}, t("history.metrics")),
       metricsTable(record.metrics),
-      h("h2", {}, "Events"),
+      h("h2", {}, t("history.events")),
       timelineList(events),
-      h("h2", {}, "Telemetry"),
+      h("h2", {}, t("history.telemetry")),
       telemetry
-        ? h("p", { class: "hint" }, "Vertical lines mark the events (red: safety stops).")
-        : h("p", { class: "empty" }, telemetryError || "No telemetry."),
+        ? h("p", { class: "hint" }, t("history.report.lines"))
+        : h("p", { class: "empty" }, telemetryError || t("history.noTelemetry")),
       plots,
-      patient && patient.notes ? h("section", {}, h("h2", {}, "Notes"), h("p", { class: "notes" }, patient.notes)) : null,
+      patient && patient.notes
+        ? h("section", {}, h("h2", {}, t("patients.progress.col.notes")), h("p", { class: "notes" }, patient.notes))
+        : null,
     ),
   );
   return printing(recordPlots(plots, telemetry, { height: 130, events }));
@@ -92,11 +99,11 @@ export async function render(main, params, query) {
 
 // The course report: the patient, the period, the trends and every session of it.
 async function renderCourse(main, id, query) {
-  const page = await coursePage(main, id, query, { title: "Course report", loading: "Loading the course…" });
+  const page = await coursePage(main, id, query, { title: t("patients.form.courseReport"), loading: t("patients.report.loading") });
   if (page === null) return;
   const { from, to, qs, course, patient } = page;
   const sessions = course.sessions;
-  const plots = h("section", { class: "progress-plots", "aria-label": "Trend plots" });
+  const plots = h("section", { class: "progress-plots", "aria-label": t("patients.progress.trendPlots") });
   clear(
     main,
     h(
@@ -106,21 +113,28 @@ async function renderCourse(main, id, query) {
         "div",
         { class: "no-print actions" },
         printButton(),
-        h("a", { class: "button secondary", href: `#/patients/${id}/progress${qs ? `?${qs}` : ""}` }, "Back to the progress"),
+        h("a", { class: "button secondary", href: `#/patients/${id}/progress${qs ? `?${qs}` : ""}` }, t("patients.report.back")),
       ),
-      rangeForm(`#/patients/${id}/report`, from, to, "Change the period"),
-      h("h1", {}, `Course report: patient ${patient.code}`),
+      rangeForm(`#/patients/${id}/report`, from, to, t("patients.report.changePeriod")),
+      h("h1", {}, t("patients.report.title", { code: patient.code })),
       h("p", { class: "facts" }, patientLine(patient)),
       h(
         "p",
         { class: "facts", id: "course-range" },
-        `${rangeWords(from, to)} · ${sessions.length} session${sessions.length === 1 ? "" : "s"} · dates in ${course.time_zone}`,
+        t("patients.report.rangeLine", { range: rangeWords(from, to), n: sessions.length, zone: course.time_zone }),
       ),
       h("p", { class: "facts" }, printedLine()),
       sessions.length
-        ? [h("h2", {}, "Trends"), plots, h("h2", {}, "Sessions"), sessionsTable(sessions, { notes: true })]
-        : h("p", { class: "empty" }, "No session of this patient started in this period."),
-      patient.notes ? h("section", {}, h("h2", {}, "Notes"), h("p", { class: "notes" }, patient.notes)) : null,
+        ? [
+            h("h2", {}, t("patients.progress.trends")),
+            plots,
+            h("h2", {}, t("patients.form.sessions")),
+            sessionsTable(sessions, { notes: true }),
+          ]
+        : h("p", { class: "empty" }, t("patients.progress.none")),
+      patient.notes
+        ? h("section", {}, h("h2", {}, t("patients.progress.col.notes")), h("p", { class: "notes" }, patient.notes))
+        : null,
     ),
   );
   return printing(trendPlots(plots, sessions, { height: 150 }));
