@@ -48,27 +48,36 @@ const PLOT_W = 720;
 const LABEL_W = 150;
 const ROW_H = 44;
 
-// The range per assessed joint: the device's range (grey), the patient's current range
-// (outline), the measured range (blue), each row on its joint's device scale.
-export function romPlot(a, patient) {
+// The frame both plots share: one row per assessed joint, its word on the left, and
+// row(g, j, y) drawing the joint's marks into its group from the row's top y.
+function jointRows(a, label, row) {
   const joints = a.joints.map((n) => n - 1);
-  const x0 = LABEL_W;
-  const w = PLOT_W - LABEL_W - 20;
   const svg = s("svg", {
     id: "assess-plot",
     class: "assess-plot",
     viewBox: `0 0 ${PLOT_W} ${joints.length * ROW_H + 30}`,
     role: "img",
-    "aria-label": t("patients.assess.romPlot"),
+    "aria-label": label,
   });
-  joints.forEach((j, row) => {
+  joints.forEach((j, i) => {
+    const y = i * ROW_H + 8;
+    const g = s("g", { "data-joint": j }, s("text", { x: 0, y: y + 16, "font-size": 13 }, JOINT_WORDS[j]));
+    row(g, j, y);
+    svg.append(g);
+  });
+  return { svg, joints };
+}
+
+// The range per assessed joint: the device's range (grey), the patient's current range
+// (outline), the measured range (blue), each row on its joint's device scale.
+export function romPlot(a, patient) {
+  const x0 = LABEL_W;
+  const w = PLOT_W - LABEL_W - 20;
+  const { svg, joints } = jointRows(a, t("patients.assess.romPlot"), (g, j, y) => {
     const lo = a.device_lower_deg[j];
     const hi = a.device_upper_deg[j];
     const x = (v) => x0 + ((v - lo) / (hi - lo)) * w;
-    const y = row * ROW_H + 8;
-    const g = s("g", { "data-joint": j });
     g.append(
-      s("text", { x: 0, y: y + 16, "font-size": 13 }, JOINT_WORDS[j]),
       s("rect", { x: x(lo), y, width: w, height: 20, fill: "#e2e8f0" }),
       s("text", { x: x(lo), y: y + 34, "font-size": 11, fill: "#475569" }, deg(lo)),
       s("text", { x: x(hi), y: y + 34, "font-size": 11, fill: "#475569", "text-anchor": "end" }, deg(hi)),
@@ -84,7 +93,6 @@ export function romPlot(a, patient) {
     const plo = patient.rom_lower_deg[j];
     const phi = patient.rom_upper_deg[j];
     g.append(s("rect", { x: x(plo), y: y - 1, width: Math.max(1, x(phi) - x(plo)), height: 22, fill: "none", stroke: "#0f172a", "stroke-dasharray": "4 3" }));
-    svg.append(g);
   });
   const ly = joints.length * ROW_H + 18;
   svg.append(
@@ -100,29 +108,18 @@ export function romPlot(a, patient) {
 
 // Strength per assessed joint: one bar per direction, on a common N·m scale.
 export function strengthPlot(a) {
-  const joints = a.joints.map((n) => n - 1);
   const r = a.results;
-  const top = Math.max(1, ...joints.flatMap((j) => [r.up_nm[j] || 0, r.down_nm[j] || 0]));
+  const top = Math.max(1, ...a.joints.flatMap((n) => [r.up_nm[n - 1] || 0, r.down_nm[n - 1] || 0]));
   const x0 = LABEL_W;
   const w = PLOT_W - LABEL_W - 90;
-  const svg = s("svg", {
-    id: "assess-plot",
-    class: "assess-plot",
-    viewBox: `0 0 ${PLOT_W} ${joints.length * ROW_H + 30}`,
-    role: "img",
-    "aria-label": t("patients.assess.strengthPlot"),
-  });
-  joints.forEach((j, row) => {
-    const y = row * ROW_H + 6;
-    const g = s("g", { "data-joint": j }, s("text", { x: 0, y: y + 20, "font-size": 13 }, JOINT_WORDS[j]));
-    [["up", r.up_nm[j], "#1f5fbf", 0], ["down", r.down_nm[j], "#c2410c", 17]].forEach(([dir, v, colour, dy]) => {
+  const { svg, joints } = jointRows(a, t("patients.assess.strengthPlot"), (g, j, y) => {
+    [["up", r.up_nm[j], "#1f5fbf", -2], ["down", r.down_nm[j], "#c2410c", 15]].forEach(([dir, v, colour, dy]) => {
       const len = v === null ? 0 : (v / top) * w;
       g.append(
         s("rect", { class: `bar-${dir}`, x: x0, y: y + dy, width: Math.max(1, len), height: 14, fill: colour }),
         s("text", { x: x0 + len + 4, y: y + dy + 11, "font-size": 11 }, t(dir === "up" ? "patients.assess.up" : "patients.assess.down", { v: nm(v) })),
       );
     });
-    svg.append(g);
   });
   svg.append(s("line", { x1: x0, y1: 0, x2: x0, y2: joints.length * ROW_H + 4, stroke: "#0f172a" }));
   return svg;
