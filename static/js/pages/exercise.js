@@ -15,13 +15,14 @@ import {
   options,
   pageTitle,
 } from "../dom.js";
+import { t } from "../i18n.js";
 import { linesOptions, makePlot } from "../plots.js";
 import { mount3d } from "../view3d.js";
 import { JOINT_WORDS } from "../words.js";
 
 export async function render(main, params) {
-  pageTitle("Exercise");
-  clear(main, h("p", { class: "loading" }, "Loading the exercise…"));
+  pageTitle(t("exercises.detail.title"));
+  clear(main, h("p", { class: "loading" }, t("exercises.detail.loading")));
   let x;
   try {
     x = await get(`/exercises/${encodeURIComponent(params.id)}`);
@@ -35,17 +36,17 @@ export async function render(main, params) {
   const figures = h(
     "table",
     { class: "figures" },
-    h("caption", {}, "Peak figures at speed 1 (robot alone)"),
+    h("caption", {}, t("exercises.detail.peakCaption")),
     h(
       "thead",
       {},
       h(
         "tr",
         {},
-        h("th", { scope: "col" }, "Joint"),
-        h("th", { scope: "col", class: "num" }, "Speed (°/s)"),
-        h("th", { scope: "col", class: "num" }, "Acceleration (°/s²)"),
-        h("th", { scope: "col", class: "num" }, "Torque (N·m)"),
+        h("th", { scope: "col" }, t("exercises.detail.col.joint")),
+        h("th", { scope: "col", class: "num" }, t("exercises.detail.col.speed")),
+        h("th", { scope: "col", class: "num" }, t("exercises.detail.col.acceleration")),
+        h("th", { scope: "col", class: "num" }, t("exercises.detail.col.torque")),
       ),
     ),
     h(
@@ -70,18 +71,19 @@ export async function render(main, params) {
       { class: "page-head" },
       h("h1", {}, x.name),
       x.kind === "custom"
-        ? h("a", { class: "button secondary", href: `#/exercises/new?from=${encodeURIComponent(x.id)}`, id: "edit-copy" }, "Edit a copy")
+        ? h("a", { class: "button secondary", href: `#/exercises/new?from=${encodeURIComponent(x.id)}`, id: "edit-copy" }, t("exercises.detail.editCopy"))
         : null,
-      h("a", { class: "button secondary", href: "#/exercises" }, "Back to the library"),
+      h("a", { class: "button secondary", href: "#/exercises" }, t("exercises.back")),
     ),
     h("p", { class: "lede" }, x.description),
     h(
       "p",
       { class: "facts" },
-      `${x.kind === "builtin" ? "Library exercise" : "Custom exercise"} · one repetition ${num(
-        x.duration_s,
-        1,
-      )} s at speed 1 · ${x.repeatable ? "repeatable" : "single pass only"}`,
+      t("exercises.detail.facts", {
+        kind: t(x.kind === "builtin" ? "exercises.detail.builtin" : "exercises.detail.custom"),
+        s: num(x.duration_s, 1),
+        repeat: t(x.repeatable ? "exercises.detail.repeatable" : "exercises.detail.singlePass"),
+      }),
     ),
     h(
       "div",
@@ -89,20 +91,19 @@ export async function render(main, params) {
       h(
         "section",
         { "aria-labelledby": "ref-h" },
-        h("h2", { id: "ref-h" }, "Reference θd(t) per joint"),
+        h("h2", { id: "ref-h" }, t("exercises.detail.reference")),
         plotBox,
       ),
-      h("section", { "aria-labelledby": "v3d-h" }, h("h2", { id: "v3d-h" }, "3D preview"), viewerBox),
+      h("section", { "aria-labelledby": "v3d-h" }, h("h2", { id: "v3d-h" }, t("exercises.detail.preview3d")), viewerBox),
     ),
     figures,
     checkForm(x),
   );
-  const t = x.preview.t;
-  const data = [t, ...JOINT_SHORT.map((_, j) => x.preview.q.map((row) => row[j] * DEG))];
+  const data = [x.preview.t, ...JOINT_SHORT.map((_, j) => x.preview.q.map((row) => row[j] * DEG))];
   const chart = makePlot(
     plotBox,
     linesOptions({
-      title: "θd (degrees) against time",
+      title: t("exercises.detail.plotTitle"),
       labels: JOINT_SHORT,
       colours: JOINT_COLOURS,
       unit: "°",
@@ -124,21 +125,23 @@ export async function render(main, params) {
 // much slower it plays ("Elbow: 10° to 100° becomes 11° to 94°").
 function fitWords(fit) {
   const changed = fit.joints.filter((f) => f.scale < 0.9995 || f.from_deg[0] !== f.to_deg[0]);
-  const parts = changed.map(
-    (f) =>
-      `${JOINT_WORDS[f.joint - 1]}: ${num(f.from_deg[0], 0)}° to ${num(f.from_deg[1], 0)}° becomes ${num(
-        f.to_deg[0],
-        0,
-      )}° to ${num(f.to_deg[1], 0)}°`,
+  const parts = changed.map((f) =>
+    t("exercises.fit.joint", {
+      joint: JOINT_WORDS[f.joint - 1],
+      from0: num(f.from_deg[0], 0),
+      from1: num(f.from_deg[1], 0),
+      to0: num(f.to_deg[0], 0),
+      to1: num(f.to_deg[1], 0),
+    }),
   );
-  if (fit.time_scale > 1.0005) parts.push(`it plays ${num(fit.time_scale, 2)} times slower`);
-  return parts.length ? `${parts.join("; ")}.` : "Nothing needed changing.";
+  if (fit.time_scale > 1.0005) parts.push(t("exercises.fit.slower", { x: num(fit.time_scale, 2) }));
+  return parts.length ? `${parts.join("; ")}.` : t("exercises.fit.nothing");
 }
 
 // After a failed check: make a copy scaled into the patient's range (POST …/fit), the
 // original untouched, and open it.
 function fitButton(x, patientId, out) {
-  const button = h("button", { type: "button", id: "fit-exercise" }, "Make a copy that fits this patient");
+  const button = h("button", { type: "button", id: "fit-exercise" }, t("exercises.fit.button"));
   button.addEventListener("click", async () => {
     button.disabled = true;
     try {
@@ -148,9 +151,9 @@ function fitButton(x, patientId, out) {
         h(
           "p",
           { class: r.validation.ok ? "ok" : "alert", id: "fit-result" },
-          `Saved “${r.exercise.name}”. ${fitWords(r)} `,
-          r.validation.ok ? "It fits this patient. " : "It still does not fit this patient. ",
-          h("a", { href: `#/exercises/${encodeURIComponent(r.exercise.id)}`, id: "fit-open" }, "Open it"),
+          `${t("exercises.fit.saved", { name: r.exercise.name, changes: fitWords(r) })} `,
+          `${t(r.validation.ok ? "exercises.fit.fits" : "exercises.fit.stillNot")} `,
+          h("a", { href: `#/exercises/${encodeURIComponent(r.exercise.id)}`, id: "fit-open" }, t("exercises.openIt")),
         ),
       );
     } catch (e) {
@@ -173,17 +176,17 @@ function checkForm(x) {
     disabled: !x.repeatable,
   });
   const out = h("div", { class: "check-result", role: "status" });
-  const button = h("button", { type: "submit" }, "Check for this patient");
+  const button = h("button", { type: "submit" }, t("exercises.check.button"));
   const form = h(
     "form",
     { class: "check", novalidate: true },
-    h("h2", {}, "Check against a patient"),
+    h("h2", {}, t("exercises.check.title")),
     h(
       "div",
       { class: "grid" },
-      field("Patient", patient).wrap,
-      field("Speed", speed, { hint: "1 = as designed; 2 plays twice as fast (max 4)." }).wrap,
-      field("Repetitions", reps).wrap,
+      field(t("exercises.check.patient"), patient).wrap,
+      field(t("exercises.check.speed"), speed, { hint: t("exercises.check.speedHint") }).wrap,
+      field(t("exercises.check.repetitions"), reps).wrap,
     ),
     h("div", { class: "actions" }, button),
     out,
@@ -191,7 +194,7 @@ function checkForm(x) {
   getAll("/patients")
     .then((list) => {
       if (!list.length) {
-        patient.append(h("option", { value: "" }, "No patients yet"));
+        patient.append(h("option", { value: "" }, t("exercises.check.noPatients")));
         button.disabled = true;
       }
       options(
@@ -204,7 +207,7 @@ function checkForm(x) {
     event.preventDefault();
     if (!patient.value) return;
     button.disabled = true;
-    clear(out, "Checking…");
+    clear(out, t("exercises.check.checking"));
     const qs = new URLSearchParams({
       patient_id: patient.value,
       speed: speed.value.trim().replace(",", ".") || "1",
@@ -218,11 +221,11 @@ function checkForm(x) {
           "p",
           { class: r.ok ? "ok" : "alert" },
           r.ok
-            ? `Fits this patient: ${num(r.duration_s, 1)} s in all, peak torque ${num(
-                Math.max(...r.peak_torque_nm.map(Math.abs)),
-                1,
-              )} N·m.`
-            : `Does not fit this patient (${r.violations.length} problem${r.violations.length === 1 ? "" : "s"}):`,
+            ? t("exercises.check.fits", {
+                s: num(r.duration_s, 1),
+                torque: num(Math.max(...r.peak_torque_nm.map(Math.abs)), 1),
+              })
+            : t("exercises.check.fitsNot", { n: r.violations.length }),
         ),
         r.ok ? null : h("ul", {}, r.violations.map((v) => h("li", {}, v.message))),
         r.ok ? null : fitButton(x, patient.value, out),

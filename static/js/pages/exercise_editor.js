@@ -10,6 +10,7 @@
 
 import { get, getAll, post } from "../api.js";
 import { capitalise, clear, DEG, failure, field, h, JOINT_COLOURS, num, options, pageTitle } from "../dom.js";
+import { t } from "../i18n.js";
 import { linesOptions, makePlot } from "../plots.js";
 import { jointTitle, JOINT_WORDS } from "../words.js";
 
@@ -75,8 +76,8 @@ const parse = (text) => {
 };
 
 export async function render(main, _params, query) {
-  pageTitle("Exercise editor");
-  clear(main, h("p", { class: "loading" }, "Loading the editor…"));
+  pageTitle(t("exercises.editor.title"));
+  clear(main, h("p", { class: "loading" }, t("exercises.editor.loading")));
   let limits;
   let patients;
   let start = START.map(([t, q]) => [t, [...q]]);
@@ -91,7 +92,7 @@ export async function render(main, _params, query) {
         const k = x.units === "rad" ? DEG : 1;
         start = x.waypoints.map((w) => [w.t, w.q.map((v) => v * k)]);
         startBc = x.bc;
-        startName = `${x.name} (edited)`;
+        startName = t("exercises.editor.edited", { name: x.name });
       }
     }
   } catch (e) {
@@ -105,13 +106,13 @@ export async function render(main, _params, query) {
   options(
     bc,
     [
-      ["clamped", "At rest at both ends"],
-      ["natural", "Natural (moving at the ends)"],
+      ["clamped", t("exercises.editor.bc.clamped")],
+      ["natural", t("exercises.editor.bc.natural")],
     ],
     startBc,
   );
   const patient = h("select", { name: "patient", id: "editor-patient" });
-  options(patient, [["", "No patient (the device's limits only)"], ...patients.map((p) => [String(p.id), p.code])]);
+  options(patient, [["", t("exercises.editor.noPatient")], ...patients.map((p) => [String(p.id), p.code])]);
   const shown = h("select", { name: "joint", id: "editor-joint" });
   options(
     shown,
@@ -125,36 +126,36 @@ export async function render(main, _params, query) {
   const table = h(
     "table",
     { class: "list waypoints", id: "editor-waypoints" },
-    h("caption", {}, "Waypoints: time in seconds, each joint in degrees"),
+    h("caption", {}, t("exercises.editor.caption")),
     h(
       "thead",
       {},
       h(
         "tr",
         {},
-        h("th", { scope: "col" }, "Time (s)"),
-        JOINT_WORDS.map((w, j) => h("th", { scope: "col", title: limits.joints[j].name }, `${w} (°)`)),
-        h("th", { scope: "col" }, h("span", { class: "visually-hidden" }, "Remove")),
+        h("th", { scope: "col" }, t("exercises.editor.time")),
+        JOINT_WORDS.map((w, j) => h("th", { scope: "col", title: limits.joints[j].name }, t("exercises.editor.jointDeg", { joint: w }))),
+        h("th", { scope: "col" }, h("span", { class: "visually-hidden" }, t("exercises.editor.remove"))),
       ),
     ),
     tbody,
   );
-  const addBtn = h("button", { type: "button", class: "secondary", id: "editor-add" }, "Add a waypoint");
-  const saveBtn = h("button", { type: "submit", id: "editor-save" }, "Save as a custom exercise");
+  const addBtn = h("button", { type: "button", class: "secondary", id: "editor-add" }, t("exercises.editor.add"));
+  const saveBtn = h("button", { type: "submit", id: "editor-save" }, t("exercises.saveCustom"));
   const form = h(
     "form",
     { class: "editor", novalidate: true },
     h(
       "div",
       { class: "grid" },
-      field("Name", name, { field: "name" }).wrap,
-      field("Description", description, { field: "description" }).wrap,
-      field("Ends", bc, { field: "bc", hint: "At rest: the path starts and ends still." }).wrap,
-      field("Patient's range of motion", patient, { hint: "Drawn on the plot; the save checks the device's limits." }).wrap,
-      field("Joint on the plot", shown).wrap,
+      field(t("exercises.editor.name"), name, { field: "name" }).wrap,
+      field(t("exercises.editor.description"), description, { field: "description" }).wrap,
+      field(t("exercises.editor.ends"), bc, { field: "bc", hint: t("exercises.editor.endsHint") }).wrap,
+      field(t("exercises.editor.rom"), patient, { hint: t("exercises.editor.romHint") }).wrap,
+      field(t("exercises.editor.joint"), shown).wrap,
     ),
     plotBox,
-    h("p", { class: "hint" }, "Solid: the path as it will be played; dots: the waypoints; red dashes: the device's limits; green dashes: the patient's range."),
+    h("p", { class: "hint" }, t("exercises.editor.legend")),
     alert,
     h("div", { class: "table-wrap" }, table),
     h("div", { class: "actions" }, addBtn, saveBtn),
@@ -165,36 +166,36 @@ export async function render(main, _params, query) {
   const file = h("input", { type: "file", name: "file", accept: ".csv,text/csv", id: "csv-file" });
   const units = h("select", { name: "units", id: "csv-units" });
   options(units, [
-    ["deg", "degrees"],
-    ["rad", "radians"],
+    ["deg", t("exercises.editor.degrees")],
+    ["rad", t("exercises.editor.radians")],
   ]);
   const csvAlert = h("p", { class: "alert", role: "alert", id: "csv-alert", hidden: true });
-  const csvBtn = h("button", { type: "submit", id: "csv-upload" }, "Upload the CSV file");
+  const csvBtn = h("button", { type: "submit", id: "csv-upload" }, t("exercises.editor.csvUpload"));
   const csvForm = h(
     "form",
     { class: "editor-csv", novalidate: true },
-    h("h2", {}, "Or upload a CSV file"),
-    h("p", { class: "hint" }, "A header line t,q1,q2,q3,q4,q5,q6,q7 (time in seconds, then joints J1 to J7), then one waypoint a line. It takes the name above."),
-    h("div", { class: "grid" }, field("File", file).wrap, field("Units of the joints", units).wrap),
+    h("h2", {}, t("exercises.editor.csvTitle")),
+    h("p", { class: "hint" }, t("exercises.editor.csvHint")),
+    h("div", { class: "grid" }, field(t("exercises.editor.file"), file).wrap, field(t("exercises.editor.units"), units).wrap),
     h("div", { class: "actions" }, csvBtn),
     csvAlert,
   );
 
   clear(
     main,
-    h("div", { class: "page-head" }, h("h1", {}, "Exercise editor"), h("a", { class: "button secondary", href: "#/exercises" }, "Back to the library")),
+    h("div", { class: "page-head" }, h("h1", {}, t("exercises.editor.title")), h("a", { class: "button secondary", href: "#/exercises" }, t("exercises.back"))),
     form,
     csvForm,
   );
 
   // -- the table ---------------------------------------------------------------------
-  function addRow(t, q) {
-    const cells = [t, ...q].map((v, c) => {
+  function addRow(time, q) {
+    const cells = [time, ...q].map((v, c) => {
       const input = h("input", {
         type: "text",
         inputmode: "decimal",
         value: String(v),
-        "aria-label": c === 0 ? "Time (s)" : `${JOINT_WORDS[c - 1]} (°)`,
+        "aria-label": c === 0 ? t("exercises.editor.time") : t("exercises.editor.jointDeg", { joint: JOINT_WORDS[c - 1] }),
         dataset: { col: String(c) },
       });
       input.addEventListener("input", redraw);
@@ -206,7 +207,7 @@ export async function render(main, _params, query) {
       });
       return h("td", {}, input, h("span", { class: "field-error" }));
     });
-    const remove = h("button", { type: "button", class: "secondary small", "aria-label": "Remove this waypoint" }, "×");
+    const remove = h("button", { type: "button", class: "secondary small", "aria-label": t("exercises.editor.removeRow") }, "×");
     const tr = h("tr", {}, cells, h("td", {}, remove));
     remove.addEventListener("click", () => {
       if (tbody.rows.length > 2) {
@@ -216,7 +217,7 @@ export async function render(main, _params, query) {
     });
     tbody.append(tr);
   }
-  for (const [t, q] of start) addRow(t, q);
+  for (const [time, q] of start) addRow(time, q);
   addBtn.addEventListener("click", () => {
     const last = readRows().at(-1);
     addRow(Number.isFinite(last.t) ? last.t + 2 : 0, last.q.map((v) => (Number.isFinite(v) ? v : 0)));
@@ -234,7 +235,7 @@ export async function render(main, _params, query) {
   let rom = null; // the chosen patient's range, degrees: {lower, upper}
   const opts = linesOptions({
     title: "",
-    labels: ["path", "waypoints", "device lower", "device upper", "patient lower", "patient upper"],
+    labels: ["path", "waypoints", "deviceLower", "deviceUpper", "patientLower", "patientUpper"].map((k) => t(`exercises.editor.series.${k}`)),
     colours: ["#1f5fbf", "#1f5fbf", "#b91c1c", "#b91c1c", "#15803d", "#15803d"],
     unit: "°",
     height: 260,
@@ -295,10 +296,10 @@ export async function render(main, _params, query) {
     else chart.plot.setData(data);
     chart.plot.setScale("x", { min: data[0][0] ?? 0, max: data[0].at(-1) ?? 1 });
     plotBox.dataset.joint = String(j);
-    plotBox.dataset.peak = Number.isFinite(peak) ? num(peak, 1) : "";
+    plotBox.dataset.peak = Number.isFinite(peak) ? peak.toFixed(1) : ""; // a test hook: "90.0" in every language
     plotBox.dataset.drawn = ok ? "path" : "waypoints";
-    plotBox.dataset.patient = rom ? `${num(rom.lower[j], 0)} to ${num(rom.upper[j], 0)}` : "";
-    plotBox.setAttribute("aria-label", `${jointTitle(j)}: the path in degrees against time`);
+    plotBox.dataset.patient = rom ? `${rom.lower[j].toFixed(0)} to ${rom.upper[j].toFixed(0)}` : "";
+    plotBox.setAttribute("aria-label", t("exercises.editor.plotLabel", { joint: jointTitle(j) }));
     window.exorehab.plotUpdates += 1;
   }
   shown.addEventListener("change", redraw);
@@ -356,7 +357,7 @@ export async function render(main, _params, query) {
       }
     }
     const marked = form.querySelectorAll("[aria-invalid]").length;
-    const head = marked ? `Not saved: please correct the ${marked === 1 ? "marked value" : `${marked} marked values`}.` : "Not saved.";
+    const head = marked ? t("exercises.editor.correct", { n: marked }) : t("exercises.editor.notSaved");
     showAlert([head, ...rest, rest.length || marked ? "" : err.message].filter(Boolean).join(" "));
     if (first) first.focus();
   }
@@ -375,10 +376,10 @@ export async function render(main, _params, query) {
     if (bad.length) {
       for (const [i, c] of bad) {
         const cell = tbody.rows[i].cells[c];
-        cell.querySelector(".field-error").textContent = "A number, please.";
+        cell.querySelector(".field-error").textContent = t("exercises.editor.aNumber");
         cell.querySelector("input").setAttribute("aria-invalid", "true");
       }
-      showAlert(`Not saved: ${bad.length === 1 ? "a value is" : `${bad.length} values are`} not a number.`);
+      showAlert(t("exercises.editor.notNumbers", { n: bad.length }));
       return;
     }
     saveBtn.disabled = true;
@@ -390,7 +391,11 @@ export async function render(main, _params, query) {
         bc: bc.value,
         waypoints: rows.map((r) => ({ t: r.t, q: r.q })),
       });
-      clear(saved, `Saved “${x.name}” (${num(x.duration_s, 1)} s). `, h("a", { href: `#/exercises/${x.id}`, id: "editor-open" }, "Open it"));
+      clear(
+        saved,
+        `${t("exercises.editor.saved", { name: x.name, s: num(x.duration_s, 1) })} `,
+        h("a", { href: `#/exercises/${x.id}`, id: "editor-open" }, t("exercises.openIt")),
+      );
     } catch (e) {
       placeProblems(e);
     } finally {
@@ -402,7 +407,7 @@ export async function render(main, _params, query) {
     event.preventDefault();
     csvAlert.hidden = true;
     if (!file.files.length) {
-      csvAlert.textContent = "Choose a CSV file first.";
+      csvAlert.textContent = t("exercises.editor.csvChoose");
       csvAlert.hidden = false;
       return;
     }
@@ -418,7 +423,7 @@ export async function render(main, _params, query) {
       location.hash = `#/exercises/${x.id}`;
     } catch (e) {
       const lines = (Array.isArray(e.detail) ? e.detail : []).map((d) => capitalise(d.msg || ""));
-      csvAlert.textContent = lines.length ? `Not uploaded: ${lines.join(" ")}` : e.message;
+      csvAlert.textContent = lines.length ? t("exercises.editor.csvNotUploaded", { problems: lines.join(" ") }) : e.message;
       csvAlert.hidden = false;
     } finally {
       csvBtn.disabled = false;

@@ -2,23 +2,24 @@
 
 import { getAll } from "../api.js";
 import { clear, failure, h, num, pageTitle } from "../dom.js";
+import { t } from "../i18n.js";
 
 export async function render(main) {
-  pageTitle("Exercises");
+  pageTitle(t("exercises.title"));
   clear(
     main,
     h(
       "div",
       { class: "page-head" },
-      h("h1", {}, "Exercises"),
+      h("h1", {}, t("exercises.title")),
       h(
         "div",
         { class: "actions" },
-        h("a", { class: "button", href: "#/exercises/new", id: "new-exercise" }, "New exercise"),
-        h("a", { class: "button secondary", href: "#/teach", id: "teach-link" }, "Record a movement"),
+        h("a", { class: "button", href: "#/exercises/new", id: "new-exercise" }, t("exercises.new")),
+        h("a", { class: "button secondary", href: "#/teach", id: "teach-link" }, t("exercises.record")),
       ),
     ),
-    h("p", { class: "loading" }, "Loading the library…"),
+    h("p", { class: "loading" }, t("exercises.loading")),
   );
   let items;
   try {
@@ -34,9 +35,9 @@ export async function render(main) {
       {},
       h("th", { scope: "row" }, h("a", { href: `#/exercises/${x.id}` }, x.name)),
       h("td", { class: "description" }, x.description),
-      h("td", {}, x.kind === "builtin" ? "Library" : "Custom"),
+      h("td", {}, t(x.kind === "builtin" ? "exercises.kind.builtin" : "exercises.kind.custom")),
       h("td", { class: "num" }, num(x.duration_s, 1)),
-      h("td", {}, x.repeatable ? "Yes" : "No"),
+      h("td", {}, t(x.repeatable ? "exercises.yes" : "exercises.no")),
       h("td", { class: "num" }, num(Math.max(...x.peak_torque_nm.map(Math.abs)), 1)),
     ),
   );
@@ -47,19 +48,19 @@ export async function render(main) {
       h(
         "table",
         { class: "list exercises" },
-        h("caption", { class: "visually-hidden" }, "Exercise library"),
+        h("caption", { class: "visually-hidden" }, t("exercises.caption")),
         h(
           "thead",
           {},
           h(
             "tr",
             {},
-            h("th", { scope: "col" }, "Exercise"),
-            h("th", { scope: "col" }, "Description"),
-            h("th", { scope: "col" }, "Kind"),
-            h("th", { scope: "col", class: "num" }, "Duration (s)"),
-            h("th", { scope: "col" }, "Repeatable"),
-            h("th", { scope: "col", class: "num" }, "Peak torque (N·m)"),
+            h("th", { scope: "col" }, t("exercises.col.name")),
+            h("th", { scope: "col" }, t("exercises.col.description")),
+            h("th", { scope: "col" }, t("exercises.col.kind")),
+            h("th", { scope: "col", class: "num" }, t("exercises.col.duration")),
+            h("th", { scope: "col" }, t("exercises.col.repeatable")),
+            h("th", { scope: "col", class: "num" }, t("exercises.col.peakTorque")),
           ),
         ),
         h("tbody", {}, rows),

@@ -1,10 +1,13 @@
-// #/login: username and password → a bearer token (kept in sessionStorage only).
+// #/login: username and password → a bearer token (kept in sessionStorage only). The
+// signed-out frame has no language picker: this page has its own (setLanguage keeps the
+// choice in this browser); once signed in, the account's own language applies (app.js).
 
 import { login } from "../api.js";
-import { clear, field, h, pageTitle, takeFlash } from "../dom.js";
+import { clear, field, h, options, pageTitle, takeFlash } from "../dom.js";
+import { language, LANGUAGES, setLanguage, t } from "../i18n.js";
 
 export function render(main, _params, query) {
-  pageTitle("Sign in");
+  pageTitle(t("login.title"));
   const flash = takeFlash();
   const username = h("input", {
     name: "username",
@@ -20,40 +23,44 @@ export function render(main, _params, query) {
     required: true,
   });
   const alert = h("p", { class: "alert", role: "alert", hidden: !flash }, flash || "");
-  const submit = h("button", { type: "submit" }, "Sign in");
+  const submit = h("button", { type: "submit" }, t("login.submit"));
+  const lang = options(h("select", { name: "language", id: "login-language" }), LANGUAGES, language());
   const form = h(
     "form",
     { class: "login", novalidate: true },
-    h("h1", {}, "Sign in to exorehab"),
-    h("p", { class: "lede" }, "Robot-assisted upper-limb rehabilitation"),
-    field("Username", username).wrap,
-    field("Password", password).wrap,
+    h("h1", {}, t("login.heading")),
+    h("p", { class: "lede" }, t("login.lede")),
+    field(t("login.username"), username).wrap,
+    field(t("login.password"), password).wrap,
     alert,
     h("div", { class: "actions" }, submit),
+    field(t("login.language"), lang, { className: "login-language" }).wrap,
   );
+  // app.js shows the page again in that language
+  lang.addEventListener("change", () => setLanguage(lang.value));
   form.addEventListener("submit", async (event) => {
     event.preventDefault();
     if (!username.value.trim() || !password.value) {
-      alert.textContent = "Enter your username and password.";
+      alert.textContent = t("login.enterBoth");
       alert.hidden = false;
       (username.value.trim() ? password : username).focus();
       return;
     }
     submit.disabled = true;
-    submit.textContent = "Signing in…";
+    submit.textContent = t("login.signingIn");
     try {
       await login(username.value.trim(), password.value);
       const next = query.get("next");
       location.hash = next && next.startsWith("#/") && !next.startsWith("#/login") ? next : "#/patients";
     } catch (e) {
       alert.textContent =
-        e.status === 401 ? "Incorrect username or password." : e.message || String(e);
+        e.status === 401 ? t("login.incorrect") : e.message || String(e);
       alert.hidden = false;
       password.select();
       password.focus();
     } finally {
       submit.disabled = false;
-      submit.textContent = "Sign in";
+      submit.textContent = t("login.submit");
     }
   });
   clear(main, h("section", { class: "login-page" }, form));

@@ -12,6 +12,7 @@
 import { get, getAll, post } from "../api.js";
 import { clear, clearErrors, DEG, failure, field, h, JOINT_COLOURS, num, options, pageTitle, showErrors, STATE_WORDS } from "../dom.js";
 import { noteSession, noteState, placeEstop } from "../estop.js";
+import { t } from "../i18n.js";
 import { linesOptions, makePlot } from "../plots.js";
 import { JOINT_WORDS } from "../words.js";
 
@@ -19,8 +20,8 @@ const POLL_MS = 500;
 const ENDED = new Set(["completed", "stopped", "faulted", "aborted"]);
 
 export async function render(main, _params, query) {
-  pageTitle("Record a movement");
-  clear(main, h("p", { class: "loading" }, "Loading…"));
+  pageTitle(t("exercises.record"));
+  clear(main, h("p", { class: "loading" }, t("common.loading")));
   let patients;
   let library;
   try {
@@ -41,18 +42,18 @@ export async function render(main, _params, query) {
   );
   const clock = h("select", { name: "clock", id: "teach-clock" });
   options(clock, [
-    ["realtime", "Real time (with the patient)"],
-    ["fast", "Fast (simulation only)"],
+    ["realtime", t("exercises.teach.clock.realtime")],
+    ["fast", t("exercises.teach.clock.fast")],
   ]);
   const demo = h("select", { name: "demonstration", id: "teach-demo" });
   options(
     demo,
-    [["", "None: I guide the arm"], ...library.map((x) => [x.id, x.name])],
+    [["", t("exercises.teach.noDemo")], ...library.map((x) => [x.id, x.name])],
     "elbow-flexion",
   );
   const duration = h("input", { name: "duration_s", type: "text", inputmode: "decimal", id: "teach-duration" });
-  const startBtn = h("button", { type: "submit", id: "teach-start" }, "Start recording");
-  const stopBtn = h("button", { type: "button", class: "secondary", id: "teach-stop", hidden: true }, "Stop recording");
+  const startBtn = h("button", { type: "submit", id: "teach-start" }, t("exercises.teach.start"));
+  const stopBtn = h("button", { type: "button", class: "secondary", id: "teach-stop", hidden: true }, t("exercises.teach.stop"));
   const startAlert = h("p", { class: "alert", role: "alert", hidden: true });
   const status = h("p", { id: "teach-status", role: "status" });
   const bar = h("progress", { id: "teach-progress", max: 1, value: 0 });
@@ -62,10 +63,10 @@ export async function render(main, _params, query) {
     h(
       "div",
       { class: "grid" },
-      field("Patient", patient, { field: "patient" }).wrap,
-      field("Clock", clock).wrap,
-      field("Simulated therapist demonstrates", demo, { hint: "Simulated arm only: a simulated hand guides the arm along this exercise." }).wrap,
-      field("Longest recording (s)", duration, { field: "duration_s", hint: "Empty: 60 s, or as long as the demonstration." }).wrap,
+      field(t("exercises.teach.patient"), patient, { field: "patient" }).wrap,
+      field(t("exercises.teach.clock"), clock).wrap,
+      field(t("exercises.teach.demo"), demo, { hint: t("exercises.teach.demoHint") }).wrap,
+      field(t("exercises.teach.duration"), duration, { field: "duration_s", hint: t("exercises.teach.durationHint") }).wrap,
     ),
     h("div", { class: "actions" }, startBtn, stopBtn),
     startAlert,
@@ -76,12 +77,12 @@ export async function render(main, _params, query) {
 
   clear(
     main,
-    h("div", { class: "page-head" }, h("h1", {}, "Record a movement (teach and replay)"), h("a", { class: "button secondary", href: "#/exercises" }, "Back to the library")),
+    h("div", { class: "page-head" }, h("h1", {}, t("exercises.teach.title")), h("a", { class: "button secondary", href: "#/exercises" }, t("exercises.back"))),
     h(
       "p",
       { class: "lede" },
-      "The robot becomes transparent on every joint: guide the patient's arm through the movement, then stop. ",
-      "Choose where the exercise starts and ends, smooth it, and save it: it is fitted into the patient's range and the speed limits.",
+      `${t("exercises.teach.lede1")} `,
+      t("exercises.teach.lede2"),
     ),
     startForm,
     trim,
@@ -97,9 +98,8 @@ export async function render(main, _params, query) {
       const s = await get(`/sessions/${sid}`);
       noteSession(s);
       noteState(sid, s.state);
-      status.textContent = STATE_WORDS[s.state] || s.state;
-      if (s.state === "running") status.textContent = "Recording: guide the arm through the movement.";
-      if (s.fault) status.textContent += `: ${s.fault}`;
+      const said = s.state === "running" ? t("exercises.teach.recording") : STATE_WORDS[s.state] || s.state;
+      status.textContent = s.fault ? t("exercises.teach.fault", { state: said, fault: s.fault }) : said;
       bar.value = s.progress || 0;
       if (ENDED.has(s.state)) {
         stopBtn.hidden = true;
@@ -116,7 +116,7 @@ export async function render(main, _params, query) {
     event.preventDefault();
     startAlert.hidden = true;
     if (!patient.value) {
-      startError(new Error("Choose a patient first (or add one on the Patients page)."));
+      startError(new Error(t("exercises.teach.choosePatient")));
       return;
     }
     const body = { clock: clock.value };
@@ -165,33 +165,33 @@ export async function render(main, _params, query) {
     }
     const who = patients.find((p) => String(p.id) === patient.value);
     const win = rec.demonstration || { start_s: rec.start_s, end_s: rec.end_s };
-    const startS = h("input", { name: "start_s", type: "text", inputmode: "decimal", value: num(win.start_s, 2), id: "trim-start" });
-    const endS = h("input", { name: "end_s", type: "text", inputmode: "decimal", value: num(win.end_s, 2), id: "trim-end" });
+    const startS = h("input", { name: "start_s", type: "text", inputmode: "decimal", value: win.start_s.toFixed(2), id: "trim-start" });
+    const endS = h("input", { name: "end_s", type: "text", inputmode: "decimal", value: win.end_s.toFixed(2), id: "trim-end" });
     const smoothing = h("input", { name: "smoothing", type: "text", inputmode: "decimal", value: "0.5", id: "trim-smoothing" });
-    const name = h("input", { name: "name", type: "text", maxlength: "128", value: `Recorded movement (${who ? who.code : "patient"})`, id: "trim-name" });
+    const name = h("input", { name: "name", type: "text", maxlength: "128", value: t("exercises.teach.defaultName", { who: who ? who.code : t("exercises.teach.patientWord") }), id: "trim-name" });
     const alert = h("p", { class: "alert", role: "alert", hidden: true, id: "trim-alert" });
     const saved = h("div", { id: "teach-saved", role: "status" });
-    const saveBtn = h("button", { type: "submit", id: "teach-save" }, "Save as a custom exercise");
+    const saveBtn = h("button", { type: "submit", id: "teach-save" }, t("exercises.saveCustom"));
     const plotBox = h("div", { class: "plot-box plot-lg", id: "teach-plot" });
     const form = h(
       "form",
       { novalidate: true },
-      h("p", {}, `Recorded from ${num(rec.start_s, 2)} s to ${num(rec.end_s, 2)} s.${rec.demonstration ? " The start and end below are the simulated demonstration's." : ""}`),
+      h("p", {}, t(rec.demonstration ? "exercises.teach.recordedDemo" : "exercises.teach.recorded", { from: num(rec.start_s, 2), to: num(rec.end_s, 2) })),
       plotBox,
-      h("p", { class: "hint" }, "The dashed lines are where the exercise starts and ends."),
+      h("p", { class: "hint" }, t("exercises.teach.marks")),
       h(
         "div",
         { class: "grid" },
-        field("Starts at (s)", startS, { field: "start_s" }).wrap,
-        field("Ends at (s)", endS, { field: "end_s" }).wrap,
-        field("Smoothing (°)", smoothing, { field: "smoothing", hint: "How far the saved path may stray from the recording (typical, 0 to 10°)." }).wrap,
-        field("Name", name, { field: "name" }).wrap,
+        field(t("exercises.teach.startsAt"), startS, { field: "start_s" }).wrap,
+        field(t("exercises.teach.endsAt"), endS, { field: "end_s" }).wrap,
+        field(t("exercises.teach.smoothing"), smoothing, { field: "smoothing", hint: t("exercises.teach.smoothingHint") }).wrap,
+        field(t("exercises.teach.name"), name, { field: "name" }).wrap,
       ),
       h("div", { class: "actions" }, saveBtn),
       alert,
       saved,
     );
-    clear(trim, h("h2", { id: "trim-h" }, "Trim, smooth and save"), form);
+    clear(trim, h("h2", { id: "trim-h" }, t("exercises.teach.trim")), form);
     trim.hidden = false;
     const marks = () => [
       { t: Number(startS.value.replace(",", ".")), safety: false },
@@ -201,7 +201,7 @@ export async function render(main, _params, query) {
     if (chart) chart.destroy();
     chart = makePlot(
       plotBox,
-      linesOptions({ title: "Recorded joint angles (degrees) against time", labels: JOINT_WORDS, colours: JOINT_COLOURS, unit: "°", height: 260, marks }),
+      linesOptions({ title: t("exercises.teach.plotTitle"), labels: JOINT_WORDS, colours: JOINT_COLOURS, unit: "°", height: 260, marks }),
       data,
     );
     for (const input of [startS, endS]) input.addEventListener("input", () => chart.plot.redraw());
@@ -219,15 +219,20 @@ export async function render(main, _params, query) {
           smoothing: numOf(smoothing),
         });
         const x = out.exercise;
-        const slower = out.time_scale > 1.0001 ? `, slowed ${num(out.time_scale, 2)} × to stay within the speed limits` : "";
+        const said = {
+          name: x.name,
+          s: num(x.duration_s, 1),
+          rms: num(Math.max(...out.rms_deg), 2),
+          x: num(out.time_scale, 2),
+        };
         clear(
           saved,
           h(
             "p",
             { class: out.validation.ok ? "ok" : "alert" },
-            `Saved “${x.name}”: ${num(x.duration_s, 1)} s, within ${num(Math.max(...out.rms_deg), 2)}° (typical) of the recording${slower}. `,
-            out.validation.ok ? "It fits this patient. " : "It does not fit this patient as it is. ",
-            h("a", { href: `#/exercises/${x.id}`, id: "teach-open" }, "Open the exercise"),
+            `${t(out.time_scale > 1.0001 ? "exercises.teach.savedSlower" : "exercises.teach.saved", said)} `,
+            `${t(out.validation.ok ? "exercises.fit.fits" : "exercises.teach.fitsNot")} `,
+            h("a", { href: `#/exercises/${x.id}`, id: "teach-open" }, t("exercises.teach.open")),
           ),
         );
       } catch (e) {

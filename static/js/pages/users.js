@@ -1,33 +1,43 @@
 // #/users: user management, for admins (the nav link shows for admins only; the API
 // refuses everyone else, GET/POST/PATCH /api/v1/users). List the accounts, create one,
 // change a role, deactivate or reactivate, reset a password. Users are never deleted
-// (the audit refers to them). The server refuses what must not happen (demoting or
+// (the audit refers to them). Each account's language (the dashboard's, "en" or "fr", or
+// none: the clinic's default, GET /clinic) is chosen when creating it and changed in its
+// row (PATCH {"language": …}). The server refuses what must not happen (demoting or
 // deactivating oneself, the last active admin) and says why: shown beside the row.
 
-import { currentUser, getAll, patch, post } from "../api.js";
+import { currentUser, get, getAll, patch, post } from "../api.js";
 import { clear, clearErrors, failure, field, h, options, pageTitle, showErrors } from "../dom.js";
+import { LANGUAGES, locale, t } from "../i18n.js";
 
-const ROLES = [
-  ["therapist", "Therapist"],
-  ["admin", "Administrator"],
+const roles = () => [
+  ["therapist", t("users.role.therapist")],
+  ["admin", t("users.role.admin")],
 ];
 
 export async function render(main) {
-  pageTitle("Users");
+  pageTitle(t("users.title"));
   const me = currentUser();
   if (!me || me.role !== "admin") {
-    clear(main, h("h1", {}, "Users"), h("p", { class: "alert", role: "alert" }, "Only administrators manage users."));
+    clear(main, h("h1", {}, t("users.title")), h("p", { class: "alert", role: "alert" }, t("users.adminsOnly")));
     return;
   }
-  clear(main, h("h1", {}, "Users"), h("p", { class: "loading" }, "Loading the users…"));
+  clear(main, h("h1", {}, t("users.title")), h("p", { class: "loading" }, t("users.loading")));
   let users;
+  let clinic;
   try {
-    users = await getAll("/users");
+    [users, clinic] = await Promise.all([getAll("/users"), get("/clinic")]);
   } catch (e) {
     failure(main, e);
     return;
   }
   const note = h("p", { class: "saved", role: "status" });
+  const languageName = (code) => (LANGUAGES.find(([c]) => c === code) || [code, code])[1];
+  // "" is the clinic's default (the API's null)
+  const languageChoices = () => [
+    ["", t("users.language.default", { language: languageName(clinic.language) })],
+    ...LANGUAGES,
+  ];
   const body = h("tbody", {});
   const table = h(
     "div",
@@ -35,14 +45,14 @@ export async function render(main) {
     h(
       "table",
       { class: "list users" },
-      h("caption", { class: "visually-hidden" }, "User accounts"),
+      h("caption", { class: "visually-hidden" }, t("users.caption")),
       h(
         "thead",
         {},
         h(
           "tr",
           {},
-          ["User", "Role", "Status", "Created", "Password"].map((t) => h("th", { scope: "col" }, t)),
+          ["user", "role", "language", "status", "created", "password"].map((k) => h("th", { scope: "col" }, t(`users.col.${k}`))),
         ),
       ),
       body,
@@ -52,24 +62,34 @@ export async function render(main) {
   function row(u) {
     const problem = h("span", { class: "field-error", role: "alert" });
     const role = options(
-      h("select", { "aria-label": `Role of ${u.username}`, "data-field": "role" }),
-      ROLES,
+      h("select", { "aria-label": t("users.roleOf", { user: u.username }), "data-field": "role" }),
+      roles(),
       u.role,
+    );
+    const lang = options(
+      h("select", { "aria-label": t("users.languageOf", { user: u.username }), "data-field": "language" }),
+      languageChoices(),
+      u.language || "",
     );
     const active = h(
       "button",
       { type: "button", class: "secondary small" },
-      u.active ? "Deactivate" : "Reactivate",
+      t(u.active ? "users.deactivate" : "users.reactivate"),
     );
-    active.setAttribute("aria-label", `${u.active ? "Deactivate" : "Reactivate"} ${u.username}`);
-    const reset = h("button", { type: "button", class: "secondary small", "aria-label": `Reset the password of ${u.username}` }, "Reset password");
+    active.setAttribute("aria-label", t(u.active ? "users.deactivateWho" : "users.reactivateWho", { user: u.username }));
+    const reset = h(
+      "button",
+      { type: "button", class: "secondary small", "aria-label": t("users.resetWho", { user: u.username }) },
+      t("users.reset"),
+    );
     const tr = h(
       "tr",
       { dataset: { user: u.username }, class: u.active ? "" : "inactive" },
-      h("th", { scope: "row" }, u.username, u.id === me.id ? " (you)" : ""),
+      h("th", { scope: "row" }, u.username, u.id === me.id ? ` ${t("users.you")}` : ""),
       h("td", {}, role),
-      h("td", {}, u.active ? "Active" : "Deactivated", " ", active),
-      h("td", {}, new Date(u.created_at).toLocaleDateString(undefined, { dateStyle: "medium" })),
+      h("td", {}, lang),
+      h("td", {}, t(u.active ? "users.active" : "users.deactivated"), " ", active),
+      h("td", {}, new Date(u.created_at).toLocaleDateString(locale(), { dateStyle: "medium" })),
       h("td", {}, reset, problem),
     );
 
@@ -82,20 +102,28 @@ export async function render(main) {
       } catch (e) {
         problem.textContent = e.message;
         role.value = u.role;
+        lang.value = u.language || "";
       }
     }
     role.addEventListener("change", () =>
-      change({ role: role.value }, (x) => `${x.username} is now ${x.role === "admin" ? "an administrator" : "a therapist"}.`),
+      change({ role: role.value }, (x) => t(x.role === "admin" ? "users.nowAdmin" : "users.nowTherapist", { user: x.username })),
+    );
+    lang.addEventListener("change", () =>
+      change({ language: lang.value || null }, (x) =>
+        x.language
+          ? t("users.nowLanguage", { user: x.username, language: languageName(x.language) })
+          : t("users.nowDefault", { user: x.username, language: languageName(clinic.language) }),
+      ),
     );
     active.addEventListener("click", () =>
-      change({ active: !u.active }, (x) => `${x.username} ${x.active ? "reactivated" : "deactivated"}: ${x.active ? "they can sign in again" : "signed out everywhere"}.`),
+      change({ active: !u.active }, (x) => t(x.active ? "users.reactivated" : "users.deactivatedNote", { user: x.username })),
     );
     reset.addEventListener("click", () => {
       const input = h("input", { type: "password", autocomplete: "new-password", "data-field": "password" });
-      const f = field(`New password for ${u.username}`, input, { field: "password" });
+      const f = field(t("users.newPassword", { user: u.username }), input, { field: "password" });
       const alert = h("p", { class: "alert", role: "alert", hidden: true });
-      const save = h("button", { type: "submit" }, "Set password");
-      const cancel = h("button", { type: "button", class: "secondary" }, "Cancel");
+      const save = h("button", { type: "submit" }, t("users.setPassword"));
+      const cancel = h("button", { type: "button", class: "secondary" }, t("common.cancel"));
       const form = h("form", { class: "reset-password", novalidate: true }, f.wrap, alert, h("div", { class: "actions" }, save, cancel));
       const cell = reset.parentElement;
       reset.hidden = true;
@@ -114,7 +142,7 @@ export async function render(main) {
           await patch(`/users/${u.id}`, { password: input.value });
           form.remove();
           reset.hidden = false;
-          note.textContent = `Password of ${u.username} reset: they are signed out everywhere.`;
+          note.textContent = t("users.passwordReset", { user: u.username });
         } catch (e) {
           showErrors(form, alert, e);
         } finally {
@@ -130,22 +158,24 @@ export async function render(main) {
   // ---------------------------------------------------------------- create
   const username = h("input", { name: "username", autocomplete: "off", spellcheck: "false" });
   const password = h("input", { name: "password", type: "password", autocomplete: "new-password" });
-  const role = options(h("select", { name: "role" }), ROLES, "therapist");
+  const role = options(h("select", { name: "role" }), roles(), "therapist");
+  const language = options(h("select", { name: "language" }), languageChoices(), "");
   const alert = h("p", { class: "alert", role: "alert", hidden: true });
-  const submit = h("button", { type: "submit" }, "Create user");
+  const submit = h("button", { type: "submit" }, t("users.create"));
   const form = h(
     "form",
     { class: "user-form", novalidate: true },
     h(
       "fieldset",
       {},
-      h("legend", {}, "New user"),
+      h("legend", {}, t("users.new")),
       h(
         "div",
         { class: "grid" },
-        field("Username", username, { field: "username", hint: "3–64 letters, digits, _ . @ -" }).wrap,
-        field("Password", password, { field: "password", hint: "Long and hard to guess; they can change it later." }).wrap,
-        field("Role", role, { field: "role" }).wrap,
+        field(t("users.username"), username, { field: "username", hint: t("users.usernameHint") }).wrap,
+        field(t("users.password"), password, { field: "password", hint: t("users.passwordHint") }).wrap,
+        field(t("users.role"), role, { field: "role" }).wrap,
+        field(t("users.language"), language, { field: "language" }).wrap,
       ),
       alert,
       h("div", { class: "actions" }, submit),
@@ -156,9 +186,14 @@ export async function render(main) {
     clearErrors(form, alert);
     submit.disabled = true;
     try {
-      const u = await post("/users", { username: username.value.trim(), password: password.value, role: role.value });
+      const u = await post("/users", {
+        username: username.value.trim(),
+        password: password.value,
+        role: role.value,
+        language: language.value || null,
+      });
       body.append(row(u));
-      note.textContent = `User ${u.username} created.`;
+      note.textContent = t("users.created", { user: u.username });
       form.reset();
       username.focus();
     } catch (e) {
@@ -168,5 +203,5 @@ export async function render(main) {
     }
   });
 
-  clear(main, h("h1", {}, "Users"), note, table, form);
+  clear(main, h("h1", {}, t("users.title")), note, table, form);
 }
