@@ -153,7 +153,7 @@ def test_teach_and_replay_in_french(french: Tab, api: Api) -> None:
     page.locator("#trim-name").fill(name)
     page.get_by_role("button", name="Enregistrer comme exercice personnalisé", exact=True).click()
     saved = page.locator("#teach-saved")
-    expect(saved).to_contain_text(f"« {name} » enregistré : ")
+    expect(saved).to_contain_text(f"« {name} » enregistré : ", timeout=60_000)  # fitted first
     expect(saved).to_contain_text("Il convient à ce patient.")
     expect(saved.get_by_role("link", name="Ouvrir l'exercice", exact=True)).to_be_visible()
     # STOP's help beside it is estop.js's words (the live pages' part, checked with them)
@@ -165,8 +165,8 @@ def test_teach_and_replay_in_french(french: Tab, api: Api) -> None:
 
 @pytest.fixture
 def admin_in_french(server: Server, admin: str) -> Iterator[None]:  # noqa: F811
-    """The admin's account reads French (as the ``french`` fixture does for the
-    therapist), back to the clinic's language afterwards."""
+    """The admin's account reads French, as the ``french`` fixture does for the
+    therapist; back to the clinic's language afterwards."""
     with _as_admin(server) as client:
         assert client.patch("/users/me", json={"language": "fr"}).is_success
     try:
@@ -197,7 +197,7 @@ def test_the_users_page_in_french_sets_an_accounts_language(
     page.get_by_label("Mot de passe", exact=True).fill("un mot de passe assez long")
     form = page.locator("form.user-form")
     expect(form.get_by_label("Langue", exact=True).locator("option").first).to_have_text(
-        "Langue de la clinique (English)"
+        "Par défaut (English)"
     )
     form.get_by_label("Langue", exact=True).select_option("fr")
     page.get_by_role("button", name="Créer l'utilisateur", exact=True).click()

@@ -39,7 +39,8 @@ def admin(server: Server) -> str:
         timeout=60,
         cwd=ROOT,
     )
-    assert made.returncode == 0 or b"taken" in made.stderr, made.stderr.decode()
+    # made once per server: another module (test_language_exercises) may have made it
+    assert made.returncode == 0 or b"exists already" in made.stderr, made.stderr.decode()
     return ADMIN
 
 

@@ -319,7 +319,7 @@ export default {
   "users.col.password": "Password",
   "users.role.therapist": "Therapist",
   "users.role.admin": "Administrator",
-  "users.language.default": "Clinic's default ({language})",
+  "users.language.default": "Clinic default ({language})",
   "users.roleOf": "Role of {user}",
   "users.languageOf": "Language of {user}",
   "users.deactivate": "Deactivate",
