@@ -17,6 +17,7 @@
 // function, called when the user leaves the page (it closes streams and timers).
 
 import { clearSession, currentUser, logout, patch, setSession, setUnauthorizedHandler, token } from "./api.js";
+import { loadClinic } from "./dates.js";
 import { clear, failure, h, options, pageTitle } from "./dom.js";
 import { installEstop, placeEstop } from "./estop.js";
 import { language, LANGUAGES, onLanguage, remembered, setLanguage, t } from "./i18n.js";
@@ -69,6 +70,12 @@ function frame(on, section) {
     ? t("app.who", { user: user.username, role: t(`role.${user.role}`) })
     : "";
   if (user && user.language && user.language !== language()) setLanguage(user.language);
+  if (user && !user.language) {
+    // no choice of the account's own: the clinic's default (GET /clinic)
+    loadClinic().then((c) => {
+      if (c && !currentUser()?.language && currentUser()?.id === user.id) setLanguage(c.language);
+    });
+  }
   languagePicker.value = language();
   document.getElementById("nav-users").hidden = !(user && user.role === "admin"); // the API refuses others too
   for (const a of document.querySelectorAll("[data-nav]")) {

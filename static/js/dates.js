@@ -12,6 +12,7 @@ import { locale } from "./i18n.js";
 
 let zone = null;
 let loading = null;
+let clinic = null; // the last GET /clinic answer
 
 export function clinicZone() {
   return zone || "UTC";
@@ -24,11 +25,23 @@ export function setClinicZone(name) {
 
 export async function loadClinicZone() {
   if (zone) return zone;
+  await loadClinic();
+  return clinicZone();
+}
+
+// GET /clinic, once: {time_zone, language, languages} (null if it could not be read;
+// tried again at the next call).
+export async function loadClinic() {
+  if (clinic) return clinic;
   loading ||= get("/clinic")
-    .then((c) => (zone = c.time_zone))
+    .then((c) => {
+      clinic = c;
+      zone ||= c.time_zone;
+      return c;
+    })
     .catch(() => {
-      loading = null; // tried again on the next page
-      return clinicZone();
+      loading = null;
+      return null;
     });
   return loading;
 }

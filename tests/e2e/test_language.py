@@ -3,7 +3,7 @@ the frame's picker changes it (kept for the account), and the frame speaks it.""
 
 from __future__ import annotations
 
-from .conftest import Api, Tab, english_in, expect, login
+from .conftest import PASSWORD, USERNAME, Api, Tab, english_in, expect, login
 
 
 def test_the_frame_speaks_the_users_language(french: Tab) -> None:
@@ -33,3 +33,21 @@ def test_the_picker_changes_the_language_and_the_account_keeps_it(ui: Tab, api: 
         assert api.ok("GET", "/users/me")["language"] == "en"
     finally:
         api.ok("PATCH", "/users/me", json={"language": None})
+
+
+def test_an_account_without_a_choice_reads_the_clinics_language(ui: Tab, api: Api) -> None:
+    """The browser last showed French (the login page's choice), but the account has
+    not chosen: once signed in, the clinic's default (English here) applies."""
+    page = ui.page
+    assert api.ok("GET", "/users/me")["language"] is None
+    assert api.ok("GET", "/clinic")["language"] == "en"
+    ui.goto("#/login")
+    page.evaluate("() => localStorage.setItem('exorehab.language', 'fr')")
+    page.reload()
+    expect(page.locator("html")).to_have_attribute("lang", "fr")  # before sign-in
+    page.get_by_label("Nom d'utilisateur", exact=True).fill(USERNAME)
+    page.get_by_label("Mot de passe", exact=True).fill(PASSWORD)
+    page.get_by_role("button", name="Se connecter", exact=True).click()
+    expect(page.locator("#sign-out")).to_be_visible()
+    expect(page.locator("html")).to_have_attribute("lang", "en")
+    expect(page.locator("#sign-out")).to_have_text("Sign out")
