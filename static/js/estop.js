@@ -30,6 +30,7 @@
 //   press waits for a TCP (or, behind the proxy, TLS) handshake.
 
 import { API, token } from "./api.js";
+import { t } from "./i18n.js";
 
 const LIVE_KEY = "exorehab.live";
 const LIVE_STATES = new Set(["armed", "running", "paused"]);
@@ -108,7 +109,7 @@ async function learnEstopUrl(id) {
 async function answer(response) {
   const body = await response.json().catch(() => null);
   if (!response.ok) {
-    const why = body && typeof body.detail === "string" ? body.detail : `error ${response.status}`;
+    const why = body && typeof body.detail === "string" ? body.detail : t("live.estop.errorStatus", { status: response.status });
     throw new Error(why);
   }
   return body;
@@ -144,16 +145,17 @@ export function noteState(sessionId, state) {
   else if (liveSession() === sessionId) sessionStorage.removeItem(LIVE_KEY);
 }
 
+// the keys of the latched note's words (read in the current language at each use)
 const LATCH_TEXT = {
-  estop: "Emergency stop latched: torque is off. Re-arm before starting again.",
-  fault: "Stopped by a safety fault: torque is off. Re-arm before starting again.",
-  aborted: "Session aborted: torque is off. Re-arm before starting again.",
+  estop: "estop.latchedBar",
+  fault: "live.estop.latchedFault",
+  aborted: "live.estop.latchedAborted",
 };
 
 // Show (or hide) the latched note beside STOP; `kind` is estop | fault | aborted.
 export function setLatched(latched, kind = "estop") {
   const note = latchedNote();
-  const text = LATCH_TEXT[kind] || LATCH_TEXT.estop;
+  const text = t(LATCH_TEXT[kind] || LATCH_TEXT.estop);
   if (note.textContent !== text) note.textContent = text;
   note.hidden = !latched;
   bar().classList.toggle("latched", Boolean(latched));
@@ -192,7 +194,7 @@ export function press() {
 async function confirm(id, sent) {
   const b = button();
   b.classList.add("pressed");
-  help().textContent = "Stopping…";
+  help().textContent = t("live.estop.stopping");
   try {
     let body = null;
     if (sent) {
@@ -203,14 +205,14 @@ async function confirm(id, sent) {
       }
     }
     if (body === null) body = await pressDashboard(id);
-    help().textContent = body && body.latched ? "Stopped: torque off." : "Stop sent.";
+    help().textContent = t(body && body.latched ? "live.estop.stopped" : "live.estop.sent");
     help().removeAttribute("role");
     setLatched(Boolean(body && (body.latched || body.state === "faulted")));
     document.dispatchEvent(new CustomEvent("exorehab:estop", { detail: body }));
     return body;
   } catch (e) {
     help().setAttribute("role", "alert");
-    help().textContent = `E-stop NOT confirmed (${e.message}): use the robot's hardware stop.`;
+    help().textContent = t("live.estop.notConfirmed", { why: e.message });
     throw e;
   } finally {
     b.classList.remove("pressed");
@@ -277,9 +279,7 @@ export function placeEstop(liveId) {
     return;
   }
   show(id);
-  help().textContent = onLivePage
-    ? "Emergency stop: torque off at once (Esc)"
-    : `Emergency stop of live session ${id}`;
+  help().textContent = onLivePage ? t("estop.help") : t("live.estop.helpOther", { id });
   help().removeAttribute("role");
   if (!onLivePage) {
     checkStillLive();

@@ -9,13 +9,18 @@
 // login is refreshed (api.js: the "exorehab:token" event), a fresh viewing token goes
 // to the open patient screens over a BroadcastChannel (same origin only; the screen
 // takes one for its own session only), so a long session's screen does not go dark.
+// The screen speaks this page's language (lang= in its link: patient.js).
 
 import { post } from "./api.js";
 import { h } from "./dom.js";
+import { language, t } from "./i18n.js";
 import { CHANNEL } from "./patient_words.js";
 
 export function patientScreenUrl(sessionId, viewToken) {
-  return `patient.html#session=${encodeURIComponent(sessionId)}&token=${encodeURIComponent(viewToken)}`;
+  return (
+    `patient.html#session=${encodeURIComponent(sessionId)}&token=${encodeURIComponent(viewToken)}` +
+    `&lang=${encodeURIComponent(language())}`
+  );
 }
 
 export function patientScreenButton(sessionId) {
@@ -23,7 +28,7 @@ export function patientScreenButton(sessionId) {
   const button = h(
     "button",
     { type: "button", class: "secondary small", id: "open-patient-screen" },
-    "Patient screen",
+    t("patientScreen.open"),
   );
   let handing = false;
   async function handOver() {
@@ -45,13 +50,13 @@ export function patientScreenButton(sessionId) {
     try {
       const view = await post(`/sessions/${sessionId}/view-token`);
       window.open(patientScreenUrl(sessionId, view.token), "_blank", "noopener,popup,width=1280,height=800");
-      note.textContent = "Opened in a new window: move it to the patient's monitor (F11: full screen).";
+      note.textContent = t("patientScreen.opened");
       if (!handing) {
         handing = true;
         document.addEventListener("exorehab:token", handOver);
       }
     } catch (e) {
-      note.textContent = `The patient screen could not be opened: ${e.message}`;
+      note.textContent = t("patientScreen.failed", { why: e.message });
     } finally {
       button.disabled = false;
     }

@@ -4,29 +4,26 @@
 //
 // The words are for the patient, not the clinician: plain, short, calm, never an
 // engineering term, never a number but the repetition count, never a reproach (a large
-// error says "take your time", not "wrong").
+// error says "take your time", not "wrong"). The sentences are the catalogue's
+// ("patientScreen.say.<situation>", static/js/lang/), read in the current language.
 
-export const SAY = {
-  soon: "Your therapist will start the session soon",
-  ready: "Get ready — we start in a moment",
-  good: "Well done — keep going",
-  near: "Good — stay with the circle",
-  far: "Take your time — follow the circle",
-  rest: "Rest now",
-  stoppedByTherapist: "The therapist has stopped the session",
-  stopped: "The session has stopped. Rest now — your therapist is with you",
-  done: "All done — well done!",
-  connecting: "One moment…",
-  closed: "This screen has closed. Your therapist can open it again.",
-  unavailable: "This screen cannot show the session. Your therapist will help you.",
-};
+import { t, tList, tMap } from "./i18n.js";
+
+// soon, ready, good, near, far, rest, stoppedByTherapist, stopped, done, connecting,
+// closed, unavailable
+export const SAY = tMap("patientScreen.say");
 
 // The BroadcastChannel on which the live view hands a fresh viewing token to the open
 // patient screens (patient_link.js → pages/patient_screen.js).
 export const CHANNEL = "exorehab.patient-screen";
 
 // The joint a patient moves, as they would say it ("follow the circle with your elbow").
-export const BODY_PART = ["shoulder", "shoulder", "shoulder", "elbow", "forearm", "wrist", "wrist"];
+export const BODY_PART = tList("patientScreen.bodyPart", 7);
+
+/** What the patient is asked to do with the main joint: "Follow the circle with your elbow". */
+export function taskWords(joint) {
+  return t("patientScreen.task", { part: BODY_PART[joint] });
+}
 
 // Tracking error on the main joint [°]: "good" within max(GOOD_DEG, the band φ), "near"
 // within max(NEAR_DEG, 3 φ), "far" beyond. 5° is about what a therapist calls on the
@@ -116,8 +113,8 @@ export function countWords({ state, exerciseIndex, repetition, plan }) {
   else if (state === "idle" || state === null || state === undefined || !Number.isInteger(repetition)) n = 0;
   else n = Math.min(repetition + 1, total);
   return {
-    count: `${n} of ${total}`,
-    exercise: plan.length > 1 ? `Exercise ${i + 1} of ${plan.length}` : "",
+    count: t("patientScreen.count", { n, total }),
+    exercise: plan.length > 1 ? t("patientScreen.exercise", { i: i + 1, total: plan.length }) : "",
   };
 }
 

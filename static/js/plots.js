@@ -3,6 +3,7 @@
 // their container does, so streaming data never moves the page.
 
 import uPlot from "../vendor/uplot/uPlot.esm.js";
+import { formatNumber } from "./i18n.js";
 
 const AXIS = { stroke: "#334155", grid: { stroke: "#e2e8f0", width: 1 }, ticks: { size: 4 } };
 const FONT = "12px system-ui, sans-serif";
@@ -22,7 +23,7 @@ export function tickLabels(ticks, unit = "") {
   while (digits < 6 && Math.abs(Math.round(step * 10 ** digits) - step * 10 ** digits) > 1e-6 * 10 ** digits) digits++;
   return ticks.map((t) => {
     const s = Number(t).toFixed(digits);
-    return `${Number(s) === 0 ? "0" : s}${unit}`; // "0", never "-0.0" or "0.00"
+    return `${Number(s) === 0 ? "0" : formatNumber(Number(s), digits)}${unit}`; // "0", never "-0.0" or "0.00"
   });
 }
 

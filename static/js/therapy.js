@@ -14,12 +14,13 @@
 
 import { post } from "./api.js";
 import { h, num } from "./dom.js";
+import { t } from "./i18n.js";
 
 const LIVE = new Set(["armed", "running", "paused"]);
 const STEP = 5; // [%] one press of − or +
 
 export function therapyPanel(session, { onChange = null } = {}) {
-  const box = h("section", { class: "therapy", "aria-label": "Therapy" });
+  const box = h("section", { class: "therapy", "aria-label": t("live.therapy") });
   const parts = [];
   if (session.mode === "assistive") parts.push(assistanceControl(session, onChange));
   parts.push(takingPart(session));
@@ -48,22 +49,18 @@ function assistanceControl(session, onChange) {
     step: String(STEP),
     value: String(level),
     id: "assist-slider",
-    "aria-label": "Assistance",
+    "aria-label": t("live.assist"),
     "aria-valuetext": `${level} %`,
   });
-  const less = h("button", { type: "button", class: "secondary assist-less", "aria-label": "Less assistance" }, "−");
-  const more = h("button", { type: "button", class: "secondary assist-more", "aria-label": "More assistance" }, "+");
+  const less = h("button", { type: "button", class: "secondary assist-less", "aria-label": t("live.assist.less") }, "−");
+  const more = h("button", { type: "button", class: "secondary assist-more", "aria-label": t("live.assist.more") }, "+");
   const error = h("p", { class: "alert assist-error", role: "alert", hidden: true });
   const el = h(
     "div",
     { class: "assistance", role: "group", "aria-labelledby": "assist-h" },
-    h("div", { class: "assist-head" }, h("span", { class: "label", id: "assist-h" }, "Assistance"), value),
+    h("div", { class: "assist-head" }, h("span", { class: "label", id: "assist-h" }, t("live.assist")), value),
     h("div", { class: "assist-row" }, less, slider, more),
-    h(
-      "p",
-      { class: "hint" },
-      "0 %: the patient's effort alone moves the exercise on. 100 %: the robot keeps the pace whatever the effort.",
-    ),
+    h("p", { class: "hint" }, t("live.assist.hint")),
     error,
   );
 
@@ -88,7 +85,7 @@ function assistanceControl(session, onChange) {
       if (typeof s.assistance === "number") level = percent(s.assistance);
       if (onChange) onChange();
     } catch (e) {
-      error.textContent = `Could not change the assistance: ${e.message}`;
+      error.textContent = t("live.assist.failed", { why: e.message });
       error.hidden = false;
     } finally {
       busy = false;
@@ -124,11 +121,11 @@ function takingPart(session) {
   const el = h(
     "dl",
     { class: "taking-part" },
-    h("div", {}, h("dt", { class: "label" }, "Patient's effort"), h("dd", {}, effort)),
+    h("div", {}, h("dt", { class: "label" }, t("live.effort")), h("dd", {}, effort)),
     h(
       "div",
-      { title: "the patient's share of the positive work that moved the arm" },
-      h("dt", { class: "label" }, "Participation"),
+      { title: t("live.participationTitle") },
+      h("dt", { class: "label" }, t("live.participation")),
       h("dd", {}, share),
     ),
   );
@@ -149,8 +146,9 @@ function restNote() {
     apply(s) {
       if (!("resting" in s)) return;
       el.hidden = !s.resting;
-      const left = typeof s.rest_left_s === "number" ? ` — ${Math.ceil(s.rest_left_s)} s left` : "";
-      el.textContent = s.resting ? `Rest${left}: the arm holds still at the start` : "";
+      const left = typeof s.rest_left_s === "number";
+      const words = left ? t("live.restLeft", { s: Math.ceil(s.rest_left_s) }) : t("live.rest");
+      el.textContent = s.resting ? words : "";
       document.body.dataset.resting = s.resting ? "true" : "false";
     },
     show() {},

@@ -4,39 +4,33 @@
 
 import { get } from "./api.js";
 import { clear, h, num } from "./dom.js";
+import { has, locale, t } from "./i18n.js";
 
 // A safety stop: drawn in red on the plots, counted in the record's summary.
 export const SAFETY_KINDS = new Set(["fault", "estop", "abort"]);
 
-// What happened, and what it means (after "by who").
-const WORDS = {
-  start: ["Started"],
-  pause: ["Paused", "holding the arm"],
-  resume: ["Resumed"],
-  fault: ["Stopped by a safety fault"],
-  estop: ["Emergency stop pressed", "torque off"],
-  rearm: ["Re-armed", "holding still, ready to start"],
-  stop: ["Stopped"],
-  complete: ["Completed"],
-  abort: ["Aborted"],
-  assistance: ["Assistance changed"], // its reason: "50 % → 70 %"
-};
+// What happened ("live.event.<kind>"), and what it means after "by who"
+// ("live.event.<kind>.meaning", for some kinds); an assistance change's reason is
+// "50 % → 70 %".
 
 // One event in plain words, with who did it and why: "Emergency stop pressed by
 // alice: torque off", "Stopped by a safety fault: the elbow moved at …".
 export function eventWords(e) {
-  const [what, meaning] = WORDS[e.kind] || [e.kind];
+  const known = has(`live.event.${e.kind}`);
+  const what = known ? t(`live.event.${e.kind}`) : e.kind;
+  const meaning = known && has(`live.event.${e.kind}.meaning`) ? t(`live.event.${e.kind}.meaning`) : "";
   // an e-stop's own reason only repeats "emergency stop pressed: torque off, …"
   const reason = e.reason && !(e.kind === "estop" && /^emergency stop/i.test(e.reason)) ? e.reason : "";
   const why = reason || meaning || "";
-  return `${what}${e.who ? ` by ${e.who}` : ""}${why ? `: ${why}` : ""}`;
+  const done = e.who ? t("live.event.by", { what, who: e.who }) : what;
+  return why ? t("live.event.why", { what: done, why }) : done;
 }
 
 // When: the session clock when known, else the time of day.
 export function eventTime(e) {
-  if (typeof e.session_t === "number") return `${num(e.session_t, 1)} s`;
+  if (typeof e.session_t === "number") return t("live.event.seconds", { s: num(e.session_t, 1) });
   const at = new Date(e.at);
-  return Number.isNaN(at.getTime()) ? "—" : at.toLocaleTimeString(undefined, { timeStyle: "medium" });
+  return Number.isNaN(at.getTime()) ? "—" : at.toLocaleTimeString(locale(), { timeStyle: "medium" });
 }
 
 export function eventLine(e) {
@@ -46,7 +40,7 @@ export function eventLine(e) {
 // The list items of `events` (oldest first) into `list` (an <ol>).
 export function fillTimeline(list, events) {
   if (!events || !events.length) {
-    clear(list, h("li", { class: "empty" }, events ? "No events yet." : "The events could not be loaded."));
+    clear(list, h("li", { class: "empty" }, t(events ? "live.event.none" : "live.event.failed")));
     return list;
   }
   return clear(
@@ -62,7 +56,7 @@ export function fillTimeline(list, events) {
 }
 
 export function timelineList(events) {
-  return fillTimeline(h("ol", { class: "timeline", "aria-label": "Session events" }), events);
+  return fillTimeline(h("ol", { class: "timeline", "aria-label": t("live.events") }), events);
 }
 
 // The plots' marks: one per event that has a session time.
@@ -77,11 +71,11 @@ export function safetySummary(events) {
   if (!events) return "—";
   const count = (kind) => events.filter((e) => e.kind === kind).length;
   const parts = [];
-  const add = (n, one, many) => n && parts.push(`${n} ${n === 1 ? one : many}`);
-  add(count("fault"), "safety fault", "safety faults");
-  add(count("estop"), "emergency stop", "emergency stops");
-  add(count("abort"), "abort", "aborts");
-  return parts.length ? parts.join(", ") : "none";
+  for (const kind of ["fault", "estop", "abort"]) {
+    const n = count(kind);
+    if (n) parts.push(t(`live.safety.${kind}`, { n }));
+  }
+  return parts.length ? parts.join(t("live.safety.and")) : t("common.none");
 }
 
 export async function loadEvents(id) {

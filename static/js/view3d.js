@@ -2,6 +2,8 @@
 // The import is guarded: without that module, or if it fails, the page works on and
 // the box says so. Nothing safety-related goes through the 3D view.
 
+import { t } from "./i18n.js";
+
 export async function mount3d(container, kind, id, token) {
   let mod = null;
   try {
@@ -13,7 +15,7 @@ export async function mount3d(container, kind, id, token) {
     container.replaceChildren();
     const p = document.createElement("p");
     p.className = "viewer-missing";
-    p.textContent = "The 3D view is not available on this server.";
+    p.textContent = t("live.view3dMissing");
     container.append(p);
     return null;
   }
@@ -23,7 +25,7 @@ export async function mount3d(container, kind, id, token) {
     console.warn("3D view failed:", e);
     const p = document.createElement("p");
     p.className = "viewer-missing";
-    p.textContent = "The 3D view could not be shown.";
+    p.textContent = t("live.view3dFailed");
     container.replaceChildren(p);
     return null;
   }

@@ -36,6 +36,8 @@
 //   <viewer_url>/viser/?websocket=<encodeURIComponent(ws[s]://<viewer host>/api/v1/<sessions|exercises>/<id>/viser?token=<view token>)>
 // The WebSocket URL must be absolute: viser opens it from a worker.
 
+import { t } from "./i18n.js";
+
 const KINDS = { session: "sessions", exercise: "exercises" };
 
 /** The iframe src of the 3D view of a session (id: number) or an exercise (id: string),
@@ -82,7 +84,7 @@ export async function mountViewer(container, kind, id, token) {
   if (old) old.remove();
   const frame = document.createElement("iframe");
   frame.id = "viewer";
-  frame.title = "3D view";
+  frame.title = t("live.view3d");
   frame.src = viewerSrc(kind, id, view.token, view.base);
   frame.setAttribute("referrerpolicy", "no-referrer");
   frame.style.width = "100%";

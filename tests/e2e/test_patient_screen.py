@@ -68,7 +68,8 @@ def test_the_patient_screen_follows_the_session(ui: Tab, api: Api) -> None:
     words = patient.locator("#ps-words")
     expect(words).to_have_text("Well done — keep going")
     # the view token came in the fragment and left the address bar; no login here
-    assert patient.url.endswith(f"/patient.html#session={sid}"), patient.url
+    # (the language of the live view stays: the screen speaks it, after a reload too)
+    assert patient.url.endswith(f"/patient.html#session={sid}&lang=en"), patient.url
     keys = patient.evaluate("() => Object.keys(sessionStorage)")
     assert keys == [KEY], keys
     assert patient.evaluate("() => window.opener") is None

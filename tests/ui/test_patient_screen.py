@@ -81,6 +81,14 @@ out.creds = [
   page.credentials({ hash: "" }, { getItem: () => null }, hist),
 ];
 out.urls = urls;
+const hist2 = { replaceState: (_s, _t, url) => urls.push(url) };
+out.french = page.credentials({ hash: "#session=14&token=x.y&lang=fr" }, store, hist2);
+const second = {state: "running", repetition: 2, exerciseIndex: 1, plan: [10, 4]};
+out.frenchWords = [w.countWords(second), w.feedbackWords({state: "paused"}), w.taskWords(3)];
+const i18n = await import(new URL("./i18n.js", process.argv[1]).href);
+i18n.setLanguage("fr");
+out.frenchWords.push(w.countWords(second), w.feedbackWords({state: "paused"}));
+out.frenchWords.push(w.taskWords(3), w.taskWords(5));
 console.log(JSON.stringify(out));
 """
 
@@ -166,10 +174,22 @@ def test_the_track_only_grows_and_spans_at_least_20_degrees(got) -> None:
 def test_the_token_comes_in_the_fragment_and_leaves_the_address_bar(got) -> None:
     fresh, reload, other, nothing = got["creds"]
     assert fresh == {"session": 12, "token": "abc.def"}
-    assert got["urls"] == ["#session=12"]  # the token taken out of the address bar
+    assert got["urls"][0] == "#session=12"  # the token taken out of the address bar
+    # the language of the dashboard that opened it stays in the address bar (a reload)
+    assert got["french"] == {"session": 14, "token": "x.y"}
+    assert got["urls"][1:] == ["#session=14&lang=fr"]
     assert reload == fresh  # a reload: the token kept in this window's sessionStorage
     assert other is None  # another session's screen does not take this one's token
     assert nothing is None
+
+
+def test_the_words_are_the_catalogues_in_the_screens_language(got) -> None:
+    en_count, en_rest, en_task, fr_count, fr_rest, fr_task, fr_wrist = got["frenchWords"]
+    assert en_count == {"count": "3 of 4", "exercise": "Exercise 2 of 2"}
+    assert (en_rest, en_task) == ("Rest now", "Follow the circle with your elbow")
+    assert fr_count == {"count": "3 sur 4", "exercise": "Exercice 2 sur 2"}
+    assert (fr_rest, fr_task) == ("Reposez-vous", "Suivez le cercle avec votre coude")
+    assert fr_wrist == "Suivez le cercle avec votre poignet"
 
 
 def test_the_page_has_nothing_to_click_and_no_inline_script() -> None:
@@ -183,7 +203,8 @@ def test_the_page_has_nothing_to_click_and_no_inline_script() -> None:
     assert "app.css" not in html and "estop" not in html  # not the dashboard's frame
     page = PAGE.read_text(encoding="utf-8")
     imports = re.findall(r'from "([^"]+)"', page + (STATIC / "js" / "patient.js").read_text())
-    assert sorted(set(imports)) == ["../patient_words.js", "./pages/patient_screen.js"]  # no api.js
+    # no api.js: the words (patient_words.js) and the language (i18n.js: patient.js sets it)
+    assert sorted(set(imports)) == ["../patient_words.js", "./i18n.js", "./pages/patient_screen.js"]
     assert 'createElement("' not in page  # it adds nothing to the markup
 
 

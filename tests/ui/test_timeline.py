@@ -25,11 +25,20 @@ def _text(rel: str) -> str:
     return (STATIC / rel).read_text(encoding="utf-8")
 
 
-def test_every_kind_of_event_has_words():
-    words = re.search(r"const WORDS = \{(.*?)\n\};", TIMELINE.read_text(encoding="utf-8"), re.S)
-    assert words is not None
-    kinds = set(re.findall(r"^\s+(\w+): \[", words.group(1), re.M))
-    assert kinds == set(EVENT_KINDS)
+@pytest.mark.parametrize("lang", ["en", "fr"])
+def test_every_kind_of_event_has_words(lang):
+    # the words are the catalogue's "live.event.<kind>" (timeline.js eventWords)
+    catalogue = _text(f"js/lang/{lang}.js")
+    kinds = set(re.findall(r'^\s+"live\.event\.(\w+)":', catalogue, re.M))
+    assert set(EVENT_KINDS) <= kinds
+    assert kinds - set(EVENT_KINDS) == {
+        "by",
+        "why",
+        "seconds",
+        "none",
+        "failed",
+    }  # the sentence's parts
+    assert "live.event." in TIMELINE.read_text(encoding="utf-8")
 
 
 @pytest.mark.parametrize(

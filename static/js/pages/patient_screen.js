@@ -22,7 +22,6 @@
 // controller's band when wider), so "Well done" means the dot is in the circle.
 
 import {
-  BODY_PART,
   CHANNEL,
   countWords,
   DEFAULT_JOINT,
@@ -31,6 +30,7 @@ import {
   growRange,
   mainJoint,
   Steady,
+  taskWords,
   trackingTone,
   trackPosition,
 } from "../patient_words.js";
@@ -43,15 +43,16 @@ const STORE = "exorehab.patient-screen";
 const DONE = new Set(["completed", "stopped", "faulted", "aborted"]);
 
 /** The session id and the viewing token: from the URL's fragment
- * (#session=12&token=…, then kept for a reload and taken out of the address bar), else
- * as kept by an earlier load of this window. */
+ * (#session=12&token=…&lang=fr, then kept for a reload and taken out of the address bar,
+ * the language left in it), else as kept by an earlier load of this window. */
 export function credentials(loc = location, store = sessionStorage, hist = history) {
   const args = new URLSearchParams(loc.hash.replace(/^#/, ""));
   const session = Number(args.get("session"));
   const token = args.get("token");
   if (Number.isInteger(session) && session > 0 && token) {
     keep(store, session, token);
-    hist.replaceState(null, "", `#session=${session}`);
+    const lang = args.get("lang");
+    hist.replaceState(null, "", `#session=${session}${lang ? `&lang=${encodeURIComponent(lang)}` : ""}`);
     return { session, token };
   }
   try {
@@ -144,7 +145,7 @@ export function render(root, creds) {
     setText(el.count, count);
     el.countBox.hidden = !count || view.link === "closed";
     setText(el.exercise, exercise);
-    setText(el.task, running || view.state === "paused" ? `Follow the circle with your ${BODY_PART[joint]}` : "");
+    setText(el.task, running || view.state === "paused" ? taskWords(joint) : "");
     document.body.dataset.state = view.link === "open" ? view.state || "idle" : view.link;
     el.picture.toggleAttribute("hidden", !latest || view.link === "closed"); // an SVG: no .hidden
     if (!latest) return;

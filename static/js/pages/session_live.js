@@ -23,6 +23,7 @@ import { liveTimeline } from "../timeline.js";
 import { therapyPanel } from "../therapy.js";
 import { mount3d } from "../view3d.js";
 import { controllerDetail, controllerWords, details, jointTitle, modeWords, planItem, WORDS } from "../words.js";
+import { t } from "../i18n.js";
 
 const WINDOW_S = 10;
 const CAPACITY = 1500; // frames kept: 15 s at the stream's 100 Hz
@@ -41,8 +42,8 @@ const DONE = new Set(["completed", "stopped", "faulted", "aborted"]);
 
 export async function render(main, params) {
   const id = Number(params.id);
-  pageTitle(`Session ${id}`);
-  clear(main, h("p", { class: "loading" }, "Loading the session…"));
+  pageTitle(t("live.title", { id }));
+  clear(main, h("p", { class: "loading" }, t("live.loading")));
   let session;
   let patientCode = "";
   let names = new Map();
@@ -58,55 +59,50 @@ export async function render(main, params) {
     failure(main, e);
     return;
   }
-  pageTitle(`Session ${id} · ${patientCode}`);
+  pageTitle(t("live.titleWith", { id, code: patientCode }));
 
   // ---------------------------------------------------------------- the page
   const el = {
-    state: h("strong", { id: "session-state", class: "state" }, session.state),
+    state: h("strong", { id: "session-state", class: "state" }, stateName(session.state)),
     stateWords: h("span", { class: "state-words" }),
-    progress: h("progress", { id: "progress", max: "1", value: "0", "aria-label": "Progress" }),
+    progress: h("progress", { id: "progress", max: "1", value: "0", "aria-label": t("live.progress") }),
     percent: h("span", { class: "percent num" }, "0 %"),
     progressText: h("span", { class: "progress-text" }),
-    fault: h("div", { id: "fault", class: "fault", role: "alert" }),
-    health: h("dl", { id: "loop-health", class: "health", "aria-label": "Control loop health" }),
-    link: h("span", { class: "link-state" }, "Live data: connecting…"),
+    fault: h("div", { id: "fault", class: "fault", role: "alert", "data-empty": t("live.noFault") }),
+    health: h("dl", { id: "loop-health", class: "health", "aria-label": t("live.healthLabel") }),
+    link: h("span", { class: "link-state" }, t("live.link.connecting")),
     actionError: h("p", { class: "alert action-error", role: "alert", hidden: true }),
     done: h("p", { class: "done-note", hidden: true }),
   };
   const hv = {};
   // the loop's own figures (the control process measures them: app.runner.LoopStats)
   for (const [key, label] of [
-    ["rate", "Loop rate"],
-    ["p99", "Lateness p99"],
-    ["max", "Worst cycle"],
-    ["missed", "Missed periods"],
-    ["cost", "Loop cost p99"],
+    ["rate", "live.health.rate"],
+    ["p99", "live.health.p99"],
+    ["max", "live.health.max"],
+    ["missed", "live.health.missed"],
+    ["cost", "live.health.cost"],
   ]) {
     hv[key] = h("dd", { class: "num" }, "—");
-    el.health.append(h("div", {}, h("dt", {}, label), hv[key]));
+    el.health.append(h("div", {}, h("dt", {}, t(label)), hv[key]));
   }
   const buttons = {
-    start: h("button", { type: "button", "data-action": "start" }, "Start"),
-    pause: h("button", { type: "button", "data-action": "pause", class: "secondary" }, "Pause"),
-    resume: h("button", { type: "button", "data-action": "resume", class: "secondary" }, "Resume"),
-    stop: h("button", { type: "button", "data-action": "stop", class: "secondary" }, "Stop"),
+    start: h("button", { type: "button", "data-action": "start" }, t("live.action.start")),
+    pause: h("button", { type: "button", "data-action": "pause", class: "secondary" }, t("live.action.pause")),
+    resume: h("button", { type: "button", "data-action": "resume", class: "secondary" }, t("live.action.resume")),
+    stop: h("button", { type: "button", "data-action": "stop", class: "secondary" }, t("live.action.stop")),
   };
-  const rearm = h("button", { type: "button", class: "rearm", hidden: true }, "Re-arm");
+  const rearm = h("button", { type: "button", class: "rearm", hidden: true }, t("live.action.rearm"));
   const dialog = h(
     "dialog",
     { class: "confirm rearm-dialog", "aria-labelledby": "rearm-title", "aria-describedby": "rearm-text" },
-    h("h2", { id: "rearm-title" }, `Re-arm session ${id}?`),
-    h(
-      "p",
-      { id: "rearm-text" },
-      "Re-arming clears the stop and holds the arm still (armed). Nothing moves until you " +
-        "press Start. Check the patient and the robot first.",
-    ),
+    h("h2", { id: "rearm-title" }, t("live.rearm.title", { id })),
+    h("p", { id: "rearm-text" }, t("live.rearm.text")),
     h(
       "form",
       { method: "dialog", class: "actions" },
-      h("button", { value: "cancel", class: "secondary", autofocus: true }, "Cancel"),
-      h("button", { value: "confirm", class: "rearm" }, "Confirm"),
+      h("button", { value: "cancel", class: "secondary", autofocus: true }, t("common.cancel")),
+      h("button", { value: "confirm", class: "rearm" }, t("live.rearm.confirm")),
     ),
   );
 
@@ -121,40 +117,47 @@ export async function render(main, params) {
   );
   const errorPlots = h(
     "div",
-    { id: "error-plots", class: "error-plots", role: "img", "aria-label": "Tracking error per joint" },
+    { id: "error-plots", class: "error-plots", role: "img", "aria-label": t("live.errorPlots") },
     errorBoxes,
   );
-  const torqueBox = h("div", { id: "torque-plot", class: "plot-box plot-torque", role: "img", "aria-label": "Joint torques" });
+  const torqueBox = h("div", { id: "torque-plot", class: "plot-box plot-torque", role: "img", "aria-label": t("live.torquePlot") });
   const viewerBox = h("div", { id: "viewer-box", class: "viewer-box" });
-  const eventList = h("ol", { id: "session-events", class: "timeline", "aria-label": "Session events" });
+  const eventList = h("ol", { id: "session-events", class: "timeline", "aria-label": t("live.events") });
   const plan = session.exercises
     .map((x) => planItem(names.get(x.exercise_id) || x.exercise_id, x.repetitions, x.speed, x.rest_s))
-    .join(", then ");
+    .join(t("live.planThen"));
 
   clear(
     main,
     h(
       "div",
       { class: "page-head" },
-      h("h1", {}, `Session ${id}`),
+      h("h1", {}, t("live.title", { id })),
       patientScreenButton(id),
       h(
         "p",
         { class: "facts" },
-        `Patient ${patientCode} · ${modeWords(session.mode)} · controller: ${controllerWords(session.controller)} · clock ${
-          session.clock
-        } · ${session.plant.kind === "hardware" ? `robot ${session.plant.host}:${session.plant.port}` : "simulated arm"}`,
+        t("live.facts", {
+          code: patientCode,
+          mode: modeWords(session.mode),
+          controller: controllerWords(session.controller),
+          clock: t(session.clock === "realtime" ? "live.clock.realtime" : "live.clock.fast"),
+          plant:
+            session.plant.kind === "hardware"
+              ? t("live.plant.robot", { host: session.plant.host, port: String(session.plant.port) })
+              : t("live.plant.sim"),
+        }),
       ),
       details(controllerDetail(session.controller)),
     ),
-    h("p", { class: "facts plan-text" }, `Plan: ${plan}`),
+    h("p", { class: "facts plan-text" }, t("live.plan", { plan })),
     h(
       "div",
       { class: "live-grid" },
       h(
         "section",
         { "aria-labelledby": "err-h", class: "errors" },
-        h("div", { class: "section-head" }, h("h2", { id: "err-h" }, `${WORDS.trackingError} (degrees)`), details(WORDS.trackingErrorDetail)),
+        h("div", { class: "section-head" }, h("h2", { id: "err-h" }, t("live.errorHeading", { what: WORDS.trackingError })), details(WORDS.trackingErrorDetail)),
         errorPlots,
       ),
       h(
@@ -162,22 +165,22 @@ export async function render(main, params) {
         { class: "live-panel" },
         h(
           "section",
-          { class: "live-status", "aria-label": "Session status" },
-          h("div", { class: "status-cell" }, h("span", { class: "label" }, "State"), h("span", { role: "status" }, el.state), el.stateWords),
+          { class: "live-status", "aria-label": t("live.status") },
+          h("div", { class: "status-cell" }, h("span", { class: "label" }, t("live.stateLabel")), h("span", { role: "status" }, el.state), el.stateWords),
           h(
             "div",
             { class: "status-cell" },
-            h("span", { class: "label" }, "Progress"),
+            h("span", { class: "label" }, t("live.progress")),
             el.progress,
             el.percent,
             el.progressText,
           ),
-          h("div", { class: "status-cell wide" }, h("span", { class: "label" }, "Fault"), el.fault),
+          h("div", { class: "status-cell wide" }, h("span", { class: "label" }, t("live.fault")), el.fault),
           h("div", { class: "status-cell wide" }, el.health, el.link),
         ),
         h(
           "div",
-          { class: "controls", role: "group", "aria-label": "Session actions" },
+          { class: "controls", role: "group", "aria-label": t("live.actions") },
           buttons.start,
           buttons.pause,
           buttons.resume,
@@ -191,18 +194,18 @@ export async function render(main, params) {
       h(
         "section",
         { "aria-labelledby": "v-h", class: "side" },
-        h("h2", { id: "v-h" }, "3D view"),
+        h("h2", { id: "v-h" }, t("live.view3d")),
         viewerBox,
         h("h2", {}, WORDS.torques),
         torqueBox,
         h(
           "ul",
-          { class: "legend", "aria-label": "Torque colours" },
+          { class: "legend", "aria-label": t("live.torqueColours") },
           JOINT_SHORT.map((j, i) => h("li", {}, h("span", { class: "swatch", style: { background: JOINT_COLOURS[i] } }), j)),
         ),
       ),
     ),
-    h("section", { "aria-labelledby": "events-h", class: "events" }, h("h2", { id: "events-h" }, "Events"), eventList),
+    h("section", { "aria-labelledby": "events-h", class: "events" }, h("h2", { id: "events-h" }, t("live.eventsHeading")), eventList),
     dialog,
   );
 
@@ -349,7 +352,7 @@ export async function render(main, params) {
     // by its data-state (which styles the badge), not its text: a page opened on a
     // running session starts with the text already "running" and must style it too
     if (el.state.dataset.state !== st) {
-      el.state.textContent = st;
+      el.state.textContent = stateName(st);
       el.state.dataset.state = st;
       document.body.dataset.sessionState = st;
       timeline.refresh();
@@ -378,11 +381,16 @@ export async function render(main, params) {
       .slice(0, Math.min(view.exerciseIndex || 0, session.exercises.length - 1))
       .reduce((n, x) => n + x.repetitions, 0);
     const doneHere = Math.max(0, (view.repetitionsDone || 0) - before);
-    setText(el.progressText, `Exercise ${
-      (view.exerciseIndex || 0) + 1
-    } of ${session.exercises.length} (${itemName}): ${Math.min(doneHere, item ? item.repetitions : 1)} of ${
-      item ? item.repetitions : 1
-    } repetitions done`);
+    setText(
+      el.progressText,
+      t("live.progressText", {
+        i: (view.exerciseIndex || 0) + 1,
+        count: session.exercises.length,
+        name: itemName,
+        done: Math.min(doneHere, item ? item.repetitions : 1),
+        n: item ? item.repetitions : 1,
+      }),
+    );
     therapy.show(st);
     showHealth();
     // on its own line under the actions; while Re-arm is offered the session has not
@@ -391,9 +399,10 @@ export async function render(main, params) {
     const kind = rearm.hidden ? "ended" : "rearm";
     if (DONE.has(st) && el.done.dataset.kind !== kind) {
       el.done.dataset.kind = kind;
-      const record = h("a", { href: `#/history/${id}` }, "see its record and report");
-      if (kind === "ended") clear(el.done, "The session has ended: ", record, ".");
-      else clear(el.done, "Stopped: re-arm to run it again, or ", record, ".");
+      const record = h("a", { href: `#/history/${id}` }, t("live.done.record"));
+      // the sentence around its link, in the language's own order
+      const [before, after = ""] = t(kind === "ended" ? "live.done.ended" : "live.done.rearm").split("{link}");
+      clear(el.done, before, record, after);
     }
   }
 
@@ -403,14 +412,22 @@ export async function render(main, params) {
     // the rate is the control process's own count over its last second (paused, the
     // loop still runs at its rate); braked, the loop does not run: show the set rate
     const running = view.state === "running" || view.state === "paused";
-    const set = `${num(1000 / (loop.period_ms || 1), 0)} Hz set`;
-    setText(hv.rate, running && typeof loop.rate_hz === "number" && loop.rate_hz > 0 ? `${num(loop.rate_hz, 0)} Hz` : set);
+    const set = t("live.health.rateSet", { hz: num(1000 / (loop.period_ms || 1), 0) });
+    setText(
+      hv.rate,
+      running && typeof loop.rate_hz === "number" && loop.rate_hz > 0 ? t("live.health.hz", { hz: num(loop.rate_hz, 0) }) : set,
+    );
     setText(hv.p99, `${num(loop.lateness_p99_us, 0)} µs`);
     setText(hv.max, `${num(loop.lateness_max_us / 1000, 1)} ms`);
-    const lastSecond = typeof loop.missed_per_s === "number" ? ` (${loop.missed_per_s} in the last s)` : "";
-    setText(hv.missed, `${loop.missed_deadlines} of ${loop.cycles}${lastSecond}`);
+    setText(
+      hv.missed,
+      typeof loop.missed_per_s === "number"
+        ? t("live.health.missedLast", { missed: loop.missed_deadlines, cycles: loop.cycles, last: loop.missed_per_s })
+        : t("live.health.missedOf", { missed: loop.missed_deadlines, cycles: loop.cycles }),
+    );
     setText(hv.cost, typeof loop.own_cost_p99_us === "number" ? `${num(loop.own_cost_p99_us, 0)} µs` : "—");
-    hv.cost.title = typeof loop.own_cost_max_us === "number" ? `max ${num(loop.own_cost_max_us / 1000, 1)} ms` : "";
+    hv.cost.title =
+      typeof loop.own_cost_max_us === "number" ? t("live.health.costMax", { ms: num(loop.own_cost_max_us / 1000, 1) }) : "";
     el.health.classList.toggle("warn", loop.lateness_max_us > 5000 || loop.missed_deadlines > 0);
   }
 
@@ -423,7 +440,7 @@ export async function render(main, params) {
       apply(await post(`/sessions/${id}/${action}`));
       if (action === "start" || action === "rearm") restart();
     } catch (e) {
-      el.actionError.textContent = `Could not ${action === "rearm" ? "re-arm" : action}: ${e.message}`;
+      el.actionError.textContent = t(`live.couldNot.${action}`, { why: e.message });
       el.actionError.hidden = false;
     } finally {
       busy = false;
@@ -457,7 +474,7 @@ export async function render(main, params) {
     sock.addEventListener("open", () => {
       if (sock !== ws) return;
       retry = 0;
-      el.link.textContent = "Live data: connected";
+      el.link.textContent = t("live.link.connected");
       el.link.classList.remove("warn");
     });
     sock.addEventListener("message", (event) => {
@@ -473,7 +490,7 @@ export async function render(main, params) {
         return;
       }
       if (msg.state === "unavailable") {
-        el.link.textContent = "Live data: the control runtime is not configured on this server";
+        el.link.textContent = t("live.link.unavailable");
         return;
       }
       if (msg.state) apply(msg);
@@ -495,11 +512,11 @@ export async function render(main, params) {
         return;
       }
       if (event.code === 4404) {
-        el.link.textContent = "Live data: this session cannot be streamed";
+        el.link.textContent = t("live.link.refused");
         return;
       }
       retry = Math.min(retry + 1, 5);
-      el.link.textContent = "Live data: reconnecting…";
+      el.link.textContent = t("live.link.reconnecting");
       el.link.classList.add("warn");
       retryTimer = setTimeout(connect, 500 * retry);
     });
@@ -549,6 +566,11 @@ export async function render(main, params) {
     timeline.destroy();
     if (dialog.open) dialog.close();
   };
+}
+
+// The state's short name on the badge ("running"; its data-state is the state's id).
+function stateName(state) {
+  return t(`live.state.${state}`);
 }
 
 // Write a text only when it changes (a status message every ~100 ms: unchanged texts

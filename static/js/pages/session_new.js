@@ -10,8 +10,8 @@ import { t } from "../i18n.js";
 const modes = () => MODE_IDS.map((id) => [id, t(`mode.name.${id}`)]);
 
 export async function render(main, _params, query) {
-  pageTitle("New session");
-  clear(main, h("h1", {}, "New session"), h("p", { class: "loading" }, "Loading…"));
+  pageTitle(t("live.new.title"));
+  clear(main, h("h1", {}, t("live.new.title")), h("p", { class: "loading" }, t("common.loading")));
   let patients;
   let exercises;
   try {
@@ -24,7 +24,7 @@ export async function render(main, _params, query) {
 
   const patient = options(
     h("select", { name: "patient_id", required: true }),
-    [["", "Choose a patient…"], ...patients.map((p) => [String(p.id), p.code])],
+    [["", t("live.new.choosePatient")], ...patients.map((p) => [String(p.id), p.code])],
     query.get("patient") || (patients.length === 1 ? String(patients[0].id) : ""),
   );
   const mode = options(h("select", { name: "mode" }), modes(), "passive");
@@ -34,9 +34,9 @@ export async function render(main, _params, query) {
     inputmode: "decimal",
     value: "0.5",
   });
-  const assistanceField = field("Assistance share (0 to 1)", assistance, {
+  const assistanceField = field(t("live.new.assistance"), assistance, {
     field: "assistance",
-    hint: "0: the patient does everything; 1: the robot does everything.",
+    hint: t("live.new.assistanceHint"),
   });
   const controller = options(
     h("select", { name: "controller" }),
@@ -46,16 +46,16 @@ export async function render(main, _params, query) {
   const clock = options(
     h("select", { name: "clock" }),
     [
-      ["realtime", "Real time"],
-      ["fast", "Fast (simulation only)"],
+      ["realtime", t("live.new.clock.realtime")],
+      ["fast", t("live.new.clock.fast")],
     ],
     "realtime",
   );
   const plant = options(
     h("select", { name: "plant" }),
     [
-      ["sim", "Simulated arm"],
-      ["hardware", "Hardware robot"],
+      ["sim", t("live.new.plant.sim")],
+      ["hardware", t("live.new.plant.hardware")],
     ],
     "sim",
   );
@@ -65,33 +65,33 @@ export async function render(main, _params, query) {
   const hardware = h(
     "div",
     { class: "grid", hidden: true },
-    field("Robot host", host, { field: "plant.host", hint: "The target's address, e.g. 192.168.10.2." }).wrap,
-    field("Robot port", port, { field: "plant.port" }).wrap,
-    field("Link timeout (ms)", stale, {
+    field(t("live.new.host"), host, { field: "plant.host", hint: t("live.new.hostHint") }).wrap,
+    field(t("live.new.port"), port, { field: "plant.port" }).wrap,
+    field(t("live.new.stale"), stale, {
       field: "plant.stale_ms",
-      hint: "Optional, 5–100 (default 10): no fresh state for this long stops the session.",
+      hint: t("live.new.staleHint"),
     }).wrap,
   );
 
   const rows = h("ol", { class: "plan" });
   const total = h("p", { class: "hint", role: "status" });
-  const addButton = h("button", { type: "button", class: "secondary" }, "Add exercise");
+  const addButton = h("button", { type: "button", class: "secondary" }, t("live.new.addExercise"));
 
   function addRow(exerciseId = exercises[0] ? exercises[0].id : "") {
     const select = options(
       h("select", {}),
-      exercises.map((x) => [x.id, `${x.name} (${num(x.duration_s, 0)} s)`]),
+      exercises.map((x) => [x.id, t("live.new.exerciseOption", { name: x.name, s: num(x.duration_s, 0) })]),
       exerciseId,
     );
     const reps = h("input", { type: "number", min: "1", max: "100", step: "1", value: "1" });
     const speed = h("input", { type: "text", inputmode: "decimal", value: "1" });
     const rest = h("input", { type: "text", inputmode: "decimal", value: "0", class: "rest-s" });
-    const remove = h("button", { type: "button", class: "secondary small" }, "Remove");
+    const remove = h("button", { type: "button", class: "secondary small" }, t("live.new.remove"));
     const parts = {
-      select: field("Exercise", select),
-      reps: field("Repetitions", reps),
-      speed: field("Speed", speed, { hint: "1 = as designed, 2 = twice as fast (max 4)" }),
-      rest: field("Rest between repetitions (s)", rest, { hint: "0 to 60 s, the arm held still at the start" }),
+      select: field(t("live.new.exercise"), select),
+      reps: field(t("live.new.repetitions"), reps),
+      speed: field(t("live.new.speed"), speed, { hint: t("live.new.speedHint") }),
+      rest: field(t("live.new.rest"), rest, { hint: t("live.new.restHint") }),
     };
     const li = h(
       "li",
@@ -127,20 +127,20 @@ export async function render(main, _params, query) {
     const items = [...rows.children];
     let seconds = 0;
     items.forEach((li, i) => {
-      const suffix = i === 0 ? "" : ` ${i + 1}`;
       const names = [
-        ["select", "Exercise", "exercise_id"],
-        ["reps", "Repetitions", "repetitions"],
-        ["speed", "Speed", "speed"],
-        ["rest", "Rest between repetitions (s)", "rest_s"],
+        ["select", "live.new.exercise", "exercise_id"],
+        ["reps", "live.new.repetitions", "repetitions"],
+        ["speed", "live.new.speed", "speed"],
+        ["rest", "live.new.rest", "rest_s"],
       ];
       for (const [key, label, name] of names) {
         const part = li.parts[key];
-        part.wrap.querySelector("label").textContent = label + suffix;
+        part.wrap.querySelector("label").textContent =
+          i === 0 ? t(label) : t("live.new.numbered", { label: t(label), n: i + 1 });
         part.input.dataset.field = `exercises.${i}.${name}`;
       }
       const remove = li.querySelector("button");
-      remove.setAttribute("aria-label", `Remove exercise ${i + 1}`);
+      remove.setAttribute("aria-label", t("live.new.removeAria", { n: i + 1 }));
       remove.disabled = items.length === 1;
       const x = byId.get(li.parts.select.input.value);
       const r = Number(li.parts.reps.input.value) || 1;
@@ -148,9 +148,7 @@ export async function render(main, _params, query) {
       const pause = Number(String(li.parts.rest.input.value).replace(",", ".")) || 0;
       if (x) seconds += (x.duration_s * r) / s + pause * (r - 1);
     });
-    total.textContent = `About ${Math.round(seconds)} s of exercise in all (${items.length} item${
-      items.length === 1 ? "" : "s"
-    }), after a short approach to the start pose.`;
+    total.textContent = t("live.new.total", { s: Math.round(seconds), n: items.length });
     addButton.disabled = items.length >= 20;
   }
 
@@ -164,27 +162,27 @@ export async function render(main, _params, query) {
   });
 
   // short names in the lists (they fit the closed drop-down); what they mean under them
-  const modeField = field("Mode", mode, { field: "mode", hint: modeWords(mode.value) });
+  const modeField = field(t("live.new.mode"), mode, { field: "mode", hint: modeWords(mode.value) });
   mode.addEventListener("change", () => {
     modeField.wrap.querySelector(".hint").textContent = modeWords(mode.value);
   });
-  const controllerField = field("Controller", controller, { field: "controller", hint: controllerDetail(controller.value) });
+  const controllerField = field(t("live.new.controller"), controller, { field: "controller", hint: controllerDetail(controller.value) });
   controller.addEventListener("change", () => {
     controllerField.wrap.querySelector(".hint").textContent = controllerDetail(controller.value);
   });
   const alert = h("p", { class: "alert", role: "alert", hidden: true });
-  const submit = h("button", { type: "submit" }, "Create session");
+  const submit = h("button", { type: "submit" }, t("live.new.create"));
   const form = h(
     "form",
     { class: "session-form", novalidate: true },
     h(
       "fieldset",
       {},
-      h("legend", {}, "Patient and therapy"),
+      h("legend", {}, t("live.new.legend.patient")),
       h(
         "div",
         { class: "grid" },
-        field("Patient", patient, { field: "patient_id" }).wrap,
+        field(t("live.new.patient"), patient, { field: "patient_id" }).wrap,
         modeField.wrap,
         assistanceField.wrap,
       ),
@@ -192,7 +190,7 @@ export async function render(main, _params, query) {
     h(
       "fieldset",
       {},
-      h("legend", {}, "Plan (played in order)"),
+      h("legend", {}, t("live.new.legend.plan")),
       rows,
       h("div", { class: "actions" }, addButton),
       total,
@@ -200,13 +198,13 @@ export async function render(main, _params, query) {
     h(
       "fieldset",
       {},
-      h("legend", {}, "Control"),
+      h("legend", {}, t("live.new.legend.control")),
       h(
         "div",
         { class: "grid" },
         controllerField.wrap,
-        field("Clock", clock, { field: "clock", hint: "Fast: the simulation runs as fast as the computer can." }).wrap,
-        field("Plant", plant, { field: "plant.kind" }).wrap,
+        field(t("live.new.clock"), clock, { field: "clock", hint: t("live.new.clockHint") }).wrap,
+        field(t("live.new.plant"), plant, { field: "plant.kind" }).wrap,
       ),
       hardware,
     ),
@@ -218,20 +216,20 @@ export async function render(main, _params, query) {
 
   function collect() {
     const fields = {};
-    if (!patient.value) fields.patient_id = ["choose a patient"];
+    if (!patient.value) fields.patient_id = [t("live.new.check.patient")];
     const plan = [...rows.children].map((li, i) => {
       const r = li.parts.reps.input.value.trim();
       const s = li.parts.speed.input.value.trim().replace(",", ".");
       const reps = Number(r);
       const speed = Number(s);
       if (!r || !Number.isInteger(reps) || reps < 1 || reps > 100)
-        fields[`exercises.${i}.repetitions`] = ["enter a whole number from 1 to 100"];
+        fields[`exercises.${i}.repetitions`] = [t("live.new.check.repetitions")];
       if (!s || !Number.isFinite(speed) || speed <= 0 || speed > 4)
-        fields[`exercises.${i}.speed`] = ["enter a speed above 0 and at most 4"];
+        fields[`exercises.${i}.speed`] = [t("live.new.check.speed")];
       const p = li.parts.rest.input.value.trim().replace(",", ".") || "0";
       const rest_s = Number(p);
       if (!Number.isFinite(rest_s) || rest_s < 0 || rest_s > 60)
-        fields[`exercises.${i}.rest_s`] = ["enter a rest from 0 to 60 seconds"];
+        fields[`exercises.${i}.rest_s`] = [t("live.new.check.rest")];
       return { exercise_id: li.parts.select.input.value, repetitions: reps, speed, rest_s };
     });
     const body = {
@@ -245,14 +243,14 @@ export async function render(main, _params, query) {
     if (mode.value === "assistive") {
       const a = Number(assistance.value.trim().replace(",", "."));
       if (!assistance.value.trim() || !Number.isFinite(a) || a < 0 || a > 1)
-        fields.assistance = ["enter a share from 0 to 1"];
+        fields.assistance = [t("live.new.check.assistance")];
       body.assistance = a;
     }
     if (plant.value === "hardware") {
-      if (!host.value.trim()) fields["plant.host"] = ["enter the robot's host"];
+      if (!host.value.trim()) fields["plant.host"] = [t("live.new.check.host")];
       const p = Number(port.value);
       if (!port.value || !Number.isInteger(p) || p < 1 || p > 65535)
-        fields["plant.port"] = ["enter a port from 1 to 65535"];
+        fields["plant.port"] = [t("live.new.check.port")];
       body.plant = { kind: "hardware", host: host.value.trim(), port: p };
       if (stale.value) body.plant.stale_ms = Number(stale.value);
     }
@@ -263,12 +261,12 @@ export async function render(main, _params, query) {
     event.preventDefault();
     const { body, fields } = collect();
     if (Object.keys(fields).length) {
-      showErrors(form, alert, new ApiError(0, "Please check the form.", fields));
+      showErrors(form, alert, new ApiError(0, t("error.status.422"), fields));
       return;
     }
     clearErrors(form, alert);
     submit.disabled = true;
-    submit.textContent = "Checking the plan…";
+    submit.textContent = t("live.new.checking");
     try {
       const s = await post("/sessions", body);
       location.hash = `#/sessions/${s.id}`;
@@ -284,13 +282,20 @@ export async function render(main, _params, query) {
       showErrors(form, alert, e);
     } finally {
       submit.disabled = false;
-      submit.textContent = "Create session";
+      submit.textContent = t("live.new.create");
     }
   });
 
   const noPatients = patients.length
     ? null
-    : h("p", { class: "empty" }, "There is no patient yet: ", h("a", { href: "#/patients/new" }, "add one"), " first.");
-  clear(main, h("h1", {}, "New session"), noPatients, form);
+    : h("p", { class: "empty" }, ...withLink(t("live.new.noPatients"), h("a", { href: "#/patients/new" }, t("live.new.addOne"))));
+  clear(main, h("h1", {}, t("live.new.title")), noPatients, form);
   patient.focus();
+}
+
+// A sentence with a link in it ("There is no patient yet: {link} first."): its parts
+// around the link, in the language's own order.
+function withLink(sentence, link) {
+  const [before, after = ""] = sentence.split("{link}");
+  return [before, link, after];
 }
