@@ -6,8 +6,7 @@ French strings are checked exactly.
 
 What is not these pages' words is left out of the check by name (``data=``): the test's
 own patient code, the library's exercise name, the server's messages (a field's error,
-the assessment's instruction, a plan's end), and what other parts of the dashboard put
-on the record page (its events timeline and safety summary, timeline.js). Sessions run
+the assessment's instruction, a plan's end). Sessions run
 to their end on the simulated plant (``fast`` clock), as in ``test_course``.
 """
 
@@ -21,11 +20,6 @@ from .conftest import Api, Tab, english_in, expect, new_code, patient_body
 from .test_course import _run
 
 pytestmark = pytest.mark.e2e
-
-
-def _texts(page: Any, selector: str) -> tuple[str, ...]:
-    """The visible text of every element matching ``selector`` (to leave out)."""
-    return tuple(t for t in page.locator(selector).all_inner_texts() if t.strip())
 
 
 def test_the_patient_list_and_form_in_french(french: Tab, api: Api) -> None:
@@ -196,6 +190,4 @@ def test_progress_report_history_and_record_in_french(french: Tab, api: Api) -> 
     expect(page.get_by_role("button", name="Signer le dossier", exact=True)).to_be_enabled()
     expect(page.get_by_role("heading", name="Dossier clinique", exact=True)).to_be_visible()
     expect(page.locator(".session-dates")).to_contain_text("Commencée")
-    # the events timeline and the safety summary are timeline.js's words
-    others = _texts(page, "ol.timeline") + _texts(page, ".summary div:last-child dd")
-    assert english_in(page, data=(*data, *others)) == []
+    assert english_in(page, data=data) == []  # the events timeline and safety summary too

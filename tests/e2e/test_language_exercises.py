@@ -156,9 +156,7 @@ def test_teach_and_replay_in_french(french: Tab, api: Api) -> None:
     expect(saved).to_contain_text(f"« {name} » enregistré : ", timeout=60_000)  # fitted first
     expect(saved).to_contain_text("Il convient à ce patient.")
     expect(saved.get_by_role("link", name="Ouvrir l'exercice", exact=True)).to_be_visible()
-    # STOP's help beside it is estop.js's words (the live pages' part, checked with them)
-    stop_help = (page.locator("#estop-help").inner_text(),)
-    assert english_in(page, data=_library_words(api) + _codes(api) + stop_help) == []
+    assert english_in(page, data=_library_words(api) + _codes(api)) == []  # STOP's help too
     french.screenshot("teach-fr-1280x800")
     assert not french.page_errors and not french.outside_urls()
 
