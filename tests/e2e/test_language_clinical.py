@@ -12,8 +12,6 @@ to their end on the simulated plant (``fast`` clock), as in ``test_course``.
 
 from __future__ import annotations
 
-from typing import Any
-
 import pytest
 
 from .conftest import Api, Tab, english_in, expect, new_code, patient_body
