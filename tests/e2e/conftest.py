@@ -373,6 +373,14 @@ class Tab:
         return out
 
 
+def readme_image(shot: Path, name: str) -> None:
+    """Keep ``shot`` as the README's ``docs/img/<name>`` when asked
+    (``EXOREHAB_UPDATE_SCREENSHOTS=1``): the README's screenshots are the tests'."""
+    if os.environ.get("EXOREHAB_UPDATE_SCREENSHOTS") == "1":
+        (ROOT / "docs" / "img").mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(shot, ROOT / "docs" / "img" / name)
+
+
 def _safe(nodeid: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", nodeid.split("::", 1)[-1])[:120]
 

@@ -9,15 +9,13 @@ timeouts (bounded)."""
 
 from __future__ import annotations
 
-import os
 import re
-import shutil
 
 import pytest
 
 from plant.human import ISOMETRIC_MAX_TORQUE, PASSIVE_ROM_DEG, TRUE_ROM_DEG
 
-from .conftest import ROOT, Api, Tab, expect, login, new_code
+from .conftest import Api, Tab, expect, login, new_code, readme_image
 
 pytestmark = pytest.mark.e2e
 
@@ -46,9 +44,7 @@ def test_active_rom_assessment_then_accept(ui: Tab, api: Api) -> None:
     assert abs(upper - TRUE_ROM_DEG[3][1]) < 5.0 and abs(lower - TRUE_ROM_DEG[3][0]) < 5.0
     table.scroll_into_view_if_needed()
     shot = ui.screenshot("assessment-1280x800")
-    if os.environ.get("EXOREHAB_UPDATE_SCREENSHOTS") == "1":
-        (ROOT / "docs" / "img").mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(shot, ROOT / "docs" / "img" / "ui-assessment.png")
+    readme_image(shot, "ui-assessment.png")
     page.get_by_role("button", name="Accept this range of motion").click()
     expect(page.locator("#assess-accepted")).to_be_visible()
     after = api.ok("GET", f"/patients/{pid}")

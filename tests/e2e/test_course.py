@@ -12,16 +12,24 @@ Playwright timeout or a bounded loop.
 
 from __future__ import annotations
 
-import os
 import re
-import shutil
 import time
 from datetime import datetime
 from typing import Any
 
 import pytest
 
-from .conftest import ROOT, START_S, USERNAME, Api, Tab, expect, login, new_code, patient_body
+from .conftest import (
+    START_S,
+    USERNAME,
+    Api,
+    Tab,
+    expect,
+    login,
+    new_code,
+    patient_body,
+    readme_image,
+)
 
 pytestmark = pytest.mark.e2e
 
@@ -141,9 +149,7 @@ def test_a_course_of_therapy_notes_sign_off_progress_and_report(ui: Tab, api: Ap
     shot = ui.screenshot("progress-1280x800")
     full = shot.with_name(shot.stem + "-full.png")  # the trends and the comparison
     page.screenshot(path=str(full), full_page=True)
-    if os.environ.get("EXOREHAB_UPDATE_SCREENSHOTS") == "1":
-        (ROOT / "docs" / "img").mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(full, ROOT / "docs" / "img" / "ui-progress.png")
+    readme_image(full, "ui-progress.png")
 
     # a period without these sessions: none listed
     page.get_by_label("To", exact=True).fill("2000-01-01")

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import pytest
 
-from .conftest import Api, Tab, english_in, expect, new_code, patient_body
+from .conftest import Api, Tab, english_in, expect, new_code, patient_body, readme_image
 from .test_course import _run
 
 pytestmark = pytest.mark.e2e
@@ -148,6 +148,9 @@ def test_progress_report_history_and_record_in_french(french: Tab, api: Api) -> 
     expect(page.locator("table.course-sessions")).to_contain_text("1,5 / 10")
     expect(page.get_by_role("heading", name="Deux séances côte à côte", exact=True)).to_be_visible()
     assert english_in(page, data=data) == []
+    full = french.screenshot("progress-fr-1280x800")
+    page.screenshot(path=str(full), full_page=True)
+    readme_image(full, "ui-progress-fr.png")
 
     # the course report
     french.goto(f"#/patients/{pid}/report")

@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import csv
 import io
-import os
 import re
-import shutil
 import time
 from typing import Any
 
@@ -22,7 +20,6 @@ import pytest
 
 from .conftest import (
     REPETITIONS,
-    ROOT,
     START_S,
     Api,
     Tab,
@@ -33,6 +30,7 @@ from .conftest import (
     live_running,
     login,
     new_code,
+    readme_image,
     start,
     state,
     wait_streaming,
@@ -139,9 +137,7 @@ def test_main_flow_login_patient_session_viewer_plots_stop(ui: Tab, api: Api) ->
     dismiss_viewer_notices(ui)  # for the picture: SwiftShader's notice, not the product's
     shot = ui.screenshot("live-1280x800")
     page.screenshot(path=str(shot.with_name(shot.stem + "-full.png")), full_page=True)
-    if os.environ.get("EXOREHAB_UPDATE_SCREENSHOTS") == "1":
-        (ROOT / "docs" / "img").mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(shot, ROOT / "docs" / "img" / "ui-live.png")
+    readme_image(shot, "ui-live.png")
 
     stop = page.locator("#estop")
     expect(stop).to_have_text("STOP")

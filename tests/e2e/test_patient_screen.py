@@ -11,14 +11,12 @@ from __future__ import annotations
 
 import base64
 import json
-import os
 import re
-import shutil
 from typing import TYPE_CHECKING, Any
 
 import pytest
 
-from .conftest import ARTIFACTS, ROOT, Api, Tab, expect, live_running
+from .conftest import ARTIFACTS, Api, Tab, expect, live_running, readme_image
 from .test_csp import _watch as watch_csp
 
 if TYPE_CHECKING:
@@ -102,9 +100,7 @@ def test_the_patient_screen_follows_the_session(ui: Tab, api: Api) -> None:
 
     shot = ARTIFACTS / f"{ui.name}-patient-screen.png"
     patient.screenshot(path=str(shot))
-    if os.environ.get("EXOREHAB_UPDATE_SCREENSHOTS") == "1":
-        (ROOT / "docs" / "img").mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(shot, ROOT / "docs" / "img" / "patient-screen.png")
+    readme_image(shot, "patient-screen.png")
 
     api.ok("POST", f"/sessions/{sid}/pause")
     expect(words).to_have_text("Rest now")
