@@ -497,17 +497,24 @@ def english_in(page: Any, data: tuple[str, ...] = ()) -> list[str]:
     return sorted({m.lower() for m in ENGLISH.findall(text)})
 
 
+@contextlib.contextmanager
+def reading(api: Api, language: str) -> Iterator[None]:
+    """The therapist's account reads ``language`` meanwhile (PATCH /users/me), then the
+    clinic's again (the e2e server is shared by every test)."""
+    api.ok("PATCH", "/users/me", json={"language": language})
+    try:
+        yield
+    finally:
+        api.ok("PATCH", "/users/me", json={"language": None})
+
+
 @pytest.fixture
 def french(ui: Tab, api: Api) -> Iterator[Tab]:
-    """``ui`` signed in as the therapist whose account reads French (PATCH /users/me),
-    back to the clinic's language afterwards (the e2e server is shared)."""
-    api.ok("PATCH", "/users/me", json={"language": "fr"})
-    try:
+    """``ui`` signed in as the therapist whose account reads French."""
+    with reading(api, "fr"):
         login(ui)
         expect(ui.page.locator("html")).to_have_attribute("lang", "fr")
         yield ui
-    finally:
-        api.ok("PATCH", "/users/me", json={"language": None})
 
 
 def state(tab: Tab) -> Any:
@@ -515,9 +522,10 @@ def state(tab: Tab) -> Any:
 
 
 def start(tab: Tab) -> None:
-    """Press Start on the live view; returns once ``#session-state`` reads ``running``."""
-    tab.page.get_by_role("button", name="Start", exact=True).click()
-    expect(state(tab)).to_have_text("running", timeout=START_S * 1000)
+    """Press Start on the live view; returns once ``#session-state`` is ``running``
+    (in whatever language the page speaks: its ``data-state``)."""
+    tab.page.locator("button[data-action=start]").click()
+    expect(state(tab)).to_have_attribute("data-state", "running", timeout=START_S * 1000)
 
 
 def open_live(tab: Tab, session_id: int) -> None:

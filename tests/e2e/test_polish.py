@@ -13,7 +13,7 @@ the desktop size (1280×800) and at tablet width (820×1180, an iPad Air held up
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import pytest
 
@@ -26,6 +26,7 @@ from .conftest import (
     inside,
     live_running,
     login,
+    reading,
     state,
     wait_streaming,
 )
@@ -39,9 +40,15 @@ TABLET_WIDE = (820, 1180)
 JOINTS = 7
 
 
-def test_desktop_live_view_shows_all_seven_error_plots_without_scrolling(ui: Tab, api: Api) -> None:
+@pytest.mark.parametrize("language", ["en", "fr"])
+def test_desktop_live_view_shows_all_seven_error_plots_without_scrolling(
+    ui: Tab, api: Api, language: str
+) -> None:
+    """In either language (French words are longer: the frame and headings wrap)."""
     page = ui.page
-    live_running(ui, api)
+    with reading(api, language):
+        live_running(ui, api)
+        expect(page.locator("html")).to_have_attribute("lang", language)
     wait_streaming(ui)
     page.evaluate("() => window.scrollTo(0, 0)")
     plots = page.locator("#error-plots .plot-err")
@@ -140,9 +147,23 @@ def test_the_session_form_drop_downs_show_their_whole_text(
     tab = open_page(viewport)
     page = tab.page
     api.patient()
-    login(tab)
-    tab.goto("#/sessions/new")
+    with reading(api, "fr"):  # French first: its words are the longer
+        login(tab)
+        tab.goto("#/sessions/new")
+        expect(page.locator("form.session-form select[name=controller]")).to_be_visible()
+        assert _clipped_selects(page) == {}, "French"
+    page.locator("#language").select_option("en")
     expect(page.get_by_label("Controller", exact=True)).to_be_visible()
+    assert _clipped_selects(page) == {}, "English"
+    # plain words first; the engineering name beside the chosen controller
+    controller = page.get_by_label("Controller", exact=True)
+    expect(controller.locator("option:checked")).to_have_text("Adaptive (paper)")
+    expect(page.locator(".field", has=controller).locator(".hint")).to_contain_text("RBF-FTSMC")
+    assert page.evaluate("() => document.documentElement.scrollWidth") <= viewport[0]
+
+
+def _clipped_selects(page: Any) -> dict[str, Any]:
+    """The session form's drop-downs whose options are cut off."""
     selects = page.locator("form.session-form select")
     assert selects.count() >= 5
     clipped = {}
@@ -152,12 +173,7 @@ def test_the_session_form_drop_downs_show_their_whole_text(
             cut = sel.evaluate(SELECT_FITS)
             if cut:
                 clipped[sel.get_attribute("name") or str(i)] = cut
-    assert not clipped, f"options cut off in their drop-down: {clipped}"
-    # plain words first; the engineering name beside the chosen controller
-    controller = page.get_by_label("Controller", exact=True)
-    expect(controller.locator("option:checked")).to_have_text("Adaptive (paper)")
-    expect(page.locator(".field", has=controller).locator(".hint")).to_contain_text("RBF-FTSMC")
-    assert page.evaluate("() => document.documentElement.scrollWidth") <= viewport[0]
+    return clipped
 
 
 def test_tablet_patient_codes_and_the_exercise_table_fit(
