@@ -46,6 +46,7 @@ from ..runtime.manager import RuntimeManager as _RuntimeManager
 from . import errors, migrate, openapi, workers
 from .db import make_engine, make_sessionmaker
 from .headers import SecurityHeadersMiddleware, origin_of
+from .i18n import N_, LanguageMiddleware, tr
 from .limits import BodyLimitMiddleware, InflightLimit, Slots
 from .logs import REQUEST_ID_HEADER, RequestIdMiddleware
 from .metrics import CONTENT_TYPE, Metrics, scrape_allowed
@@ -173,7 +174,9 @@ def create_app(
     from .headers import host_header, viewer_origin
     from .routers import viewer
 
-    app.state.streams = Slots("live streams", settings.max_streams_per_user, settings.max_streams)
+    app.state.streams = Slots(
+        N_("live streams"), settings.max_streams_per_user, settings.max_streams
+    )
     app.state.viewer = ViewerProcess(
         (lambda: runtime.endpoint) if isinstance(runtime, _RuntimeManager) else None,
         max_views=settings.max_views,
@@ -210,6 +213,8 @@ def create_app(
     # outermost: the client address (and scheme) from the trusted proxies only, for
     # everything inside (sign-in throttling, the access log); `exorehab serve` runs
     # uvicorn without its own proxy headers, so this is the one place that decides
+    # the request's language (Accept-Language) for every message made inside
+    app.add_middleware(LanguageMiddleware)
     app.add_middleware(ProxyHeadersMiddleware, trusted_hosts=settings.trusted_proxies)
     errors.install(app)
     # the 3D views first: POST /sessions/{id}/view-token is not one of the sessions
@@ -290,7 +295,7 @@ def metrics(
     if credentials is None or not scrape_allowed(
         credentials.credentials, state.settings, state.sessionmaker
     ):
-        raise HTTPException(401, "not authenticated", headers={"WWW-Authenticate": "Bearer"})
+        raise HTTPException(401, tr("not authenticated"), headers={"WWW-Authenticate": "Bearer"})
     return Response(state.metrics.render(), media_type=CONTENT_TYPE)
 
 

@@ -6,11 +6,17 @@
 - ``plant.InvalidParameter`` escaping elsewhere → 422 with its message;
 - ``IntegrityError`` (a duplicate, or a reference still in use) → 409;
 - ``DataError`` (a value the database cannot hold) → 422;
+- the messages are in the request's language (``i18n``): in French, pydantic's own
+  messages are worded again from their ``type`` and ``ctx`` (``lang_fr.PYDANTIC``;
+  a type not there keeps pydantic's English); English is pydantic's, unchanged;
 - anything else is caught by ``logs.RequestIdMiddleware``: 500 with the request id,
   logged without the exception's message (it may quote patient data).
 """
 
 from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -19,6 +25,8 @@ from sqlalchemy.exc import DataError, IntegrityError
 
 from plant import InvalidParameter
 
+from . import lang_fr
+from .i18n import current, tr
 from .validation import InputInvalid
 
 __all__ = ["install"]
@@ -37,7 +45,42 @@ async def _request_invalid(_request: Request, exc: Exception) -> JSONResponse:
     JSON-serialisable (a NaN that pydantic refused would turn the 422 into a 500)."""
     assert isinstance(exc, RequestValidationError)
     detail = [{k: e[k] for k in ("loc", "msg", "type") if k in e} for e in exc.errors()]
+    if current() == "fr":
+        for out, error in zip(detail, exc.errors(), strict=True):
+            out["msg"] = pydantic_french(error)
     return JSONResponse({"detail": detail}, status_code=422)
+
+
+def pydantic_french(error: Mapping[str, Any]) -> str:
+    """One pydantic error in French, from its ``type`` and ``ctx`` (numbers with a
+    decimal comma); pydantic's own (English) message for a type not in
+    ``lang_fr.PYDANTIC``. A validator's ``ValueError`` (``value_error``) is its message,
+    which the validator wrote with ``tr``."""
+    kind, ctx = str(error.get("type", "")), dict(error.get("ctx") or {})
+    if kind in ("value_error", "assertion_error") and "error" in ctx:
+        return str(ctx["error"])
+    template = lang_fr.PYDANTIC.get(kind)
+    if template is None:
+        return str(error.get("msg", ""))
+    words = {
+        k: format(v, "g").replace(".", ",")  # French's decimal comma
+        if isinstance(v, float)
+        else _expected(v)
+        if k == "expected"
+        else str(v)
+        for k, v in ctx.items()
+    }
+    try:
+        return template.format(**words)
+    except (KeyError, IndexError):  # a ctx pydantic words otherwise: its own message
+        return str(error.get("msg", ""))
+
+
+def _expected(value: Any) -> str:
+    """pydantic's ``expected`` ("'a', 'b' or 'c'") with French's « ou »."""
+    text = str(value)
+    head, sep, tail = text.rpartition(" or ")
+    return f"{head} ou {tail}" if sep else text
 
 
 async def _input_invalid(_request: Request, exc: Exception) -> JSONResponse:
@@ -51,10 +94,10 @@ async def _invalid_parameter(_request: Request, exc: Exception) -> JSONResponse:
 
 async def _integrity(_request: Request, _exc: Exception) -> JSONResponse:
     return JSONResponse(
-        {"detail": "the change conflicts with existing data (a duplicate, or a record in use)"},
+        {"detail": tr("the change conflicts with existing data (a duplicate, or a record in use)")},
         status_code=409,
     )
 
 
 async def _data(_request: Request, _exc: Exception) -> JSONResponse:
-    return JSONResponse({"detail": "a value cannot be stored (out of range)"}, status_code=422)
+    return JSONResponse({"detail": tr("a value cannot be stored (out of range)")}, status_code=422)

@@ -101,6 +101,7 @@ from ..runtime.plan import (
     spline_of,
 )
 from . import workers
+from .i18n import fmt, tr
 from .models import Exercise, Patient, TherapySession, User
 from .schemas import DECIMAL
 from .schemas_exercises import (
@@ -226,11 +227,15 @@ def find(session: Session, user: User, exercise_id: str) -> Entry | None:
 def not_found_message(exercise_id: str) -> str:
     spec = EXERCISES.get(exercise_id)
     if spec is not None and exercise_id not in builtin_specs():
-        return (
-            f"exercise {exercise_id!r} is for a {spec.dof}-DoF arm, not the "
-            f"{device_limits().n}-DoF {DEVICE}: it is not in the clinical library"
+        return tr(
+            "exercise {id} is for a {dof}-DoF arm, not the {n}-DoF {device}: it is not in "
+            "the clinical library",
+            id=repr(exercise_id),
+            dof=spec.dof,
+            n=device_limits().n,
+            device=DEVICE,
         )
-    return f"exercise {exercise_id!r} not found"
+    return tr("exercise {id} not found", id=repr(exercise_id))
 
 
 def new_slug() -> str:
@@ -267,9 +272,17 @@ def trajectory(entry: Entry, robot: Robot) -> Trajectory:
 
 def _check_plan(speed: float, repetitions: int) -> None:
     if not (math.isfinite(speed) and 0.0 < speed <= MAX_SPEED):
-        raise TrajectoryError(f"speed must be in (0, {MAX_SPEED:g}], got {speed!r}")
+        raise TrajectoryError(
+            tr("speed must be in (0, {max}], got {got}", max=fmt(MAX_SPEED), got=fmt(speed, ""))
+        )
     if not 1 <= repetitions <= MAX_REPETITIONS:
-        raise TrajectoryError(f"repetitions must be in 1..{MAX_REPETITIONS}, got {repetitions!r}")
+        raise TrajectoryError(
+            tr(
+                "repetitions must be in 1..{max}, got {got}",
+                max=MAX_REPETITIONS,
+                got=repr(repetitions),
+            )
+        )
 
 
 def _scaled(cycle: Trajectory, speed: float, repetitions: int) -> Trajectory:
@@ -429,7 +442,7 @@ def parse_csv(data: bytes) -> list[RawWaypoint]:
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as e:
-        msg = f"the file is not UTF-8 text (byte {e.start})"
+        msg = tr("the file is not UTF-8 text (byte {at})", at=e.start)
         raise InputInvalid([FieldError(where, msg)]) from None
     errors = _Errors()
     header_seen = False
@@ -445,31 +458,45 @@ def parse_csv(data: bytes) -> list[RawWaypoint]:
             if [c.lower() for c in cells] != list(CSV_COLUMNS):
                 errors.add(
                     loc,
-                    f"line {lineno}: the header must be {','.join(CSV_COLUMNS)} "
-                    f"(time [s], then joints J1..J7)",
+                    tr(
+                        "line {n}: the header must be {header} (time [s], then joints J1..J7)",
+                        n=lineno,
+                        header=",".join(CSV_COLUMNS),
+                    ),
                 )
                 break
             continue
         if len(out) >= MAX_WAYPOINTS:
-            errors.add(loc, f"line {lineno}: more than {MAX_WAYPOINTS} waypoints")
+            errors.add(loc, tr("line {n}: more than {max} waypoints", n=lineno, max=MAX_WAYPOINTS))
             break
         if len(cells) != len(CSV_COLUMNS):
             errors.add(
                 loc,
-                f"line {lineno}: expected {len(CSV_COLUMNS)} values (t, q1..q7), got {len(cells)}",
+                tr(
+                    "line {n}: expected {count} values (t, q1..q7), got {got}",
+                    n=lineno,
+                    count=len(CSV_COLUMNS),
+                    got=len(cells),
+                ),
             )
             continue
         bad = [name for name, c in zip(CSV_COLUMNS, cells, strict=True) if not DECIMAL.fullmatch(c)]
         if bad:
-            errors.add(loc, f"line {lineno}: {', '.join(bad)} not a finite decimal number")
+            errors.add(
+                loc,
+                tr("line {n}: {names} not a finite decimal number", n=lineno, names=", ".join(bad)),
+            )
             continue
         values = [float(c) for c in cells]
         if not all(math.isfinite(v) for v in values):  # e.g. 1e999
-            errors.add(loc, f"line {lineno}: a value is too large")
+            errors.add(loc, tr("line {n}: a value is too large", n=lineno))
             continue
-        out.append(RawWaypoint(loc, f"line {lineno}", values[0], values[1:]))
+        out.append(RawWaypoint(loc, tr("line {n}", n=lineno), values[0], values[1:]))
     if not header_seen:
-        errors.add(where, f"the file is empty: expected the header {','.join(CSV_COLUMNS)}")
+        errors.add(
+            where,
+            tr("the file is empty: expected the header {header}", header=",".join(CSV_COLUMNS)),
+        )
     errors.raise_any()
     return out
 
@@ -484,33 +511,54 @@ def check_custom(
     n = lim.n
     errors = _Errors()
     if len(raw) < 2:
-        errors.add(where, f"at least 2 waypoints are needed, got {len(raw)}")
+        errors.add(where, tr("at least 2 waypoints are needed, got {got}", got=len(raw)))
     if len(raw) > MAX_WAYPOINTS:
-        errors.add(where, f"at most {MAX_WAYPOINTS} waypoints, got {len(raw)}")
+        errors.add(where, tr("at most {max} waypoints, got {got}", max=MAX_WAYPOINTS, got=len(raw)))
     errors.raise_any()
     for w in raw:
         if len(w.q) != n:
-            errors.add(w.loc, f"{w.label}: expected {n} joint positions (J1..J{n}), got {len(w.q)}")
+            errors.add(
+                w.loc,
+                tr(
+                    "{where}: expected {n} joint positions (J1..J{n}), got {got}",
+                    where=w.label,
+                    n=n,
+                    got=len(w.q),
+                ),
+            )
         if not math.isfinite(w.t):
-            errors.add(w.loc, f"{w.label}: t is not a finite number")
+            errors.add(w.loc, tr("{where}: t is not a finite number", where=w.label))
         for j, v in enumerate(w.q):
             if not math.isfinite(v):
-                errors.add(w.loc, f"{w.label}: J{j + 1} is not a finite number")
+                errors.add(
+                    w.loc, tr("{where}: J{j} is not a finite number", where=w.label, j=j + 1)
+                )
     errors.raise_any()
     if raw[0].t != 0.0:
-        errors.add(raw[0].loc, f"{raw[0].label}: the first waypoint must be at t = 0 s")
+        errors.add(
+            raw[0].loc, tr("{where}: the first waypoint must be at t = 0 s", where=raw[0].label)
+        )
     for prev, w in itertools.pairwise(raw):
         if not w.t > prev.t:
             errors.add(
                 w.loc,
-                f"{w.label}: t = {w.t:g} s does not come after the previous waypoint's "
-                f"t = {prev.t:g} s (times must increase strictly)",
+                tr(
+                    "{where}: t = {t} s does not come after the previous waypoint's "
+                    "t = {before} s (times must increase strictly)",
+                    where=w.label,
+                    t=fmt(w.t),
+                    before=fmt(prev.t),
+                ),
             )
     if raw[-1].t > MAX_DURATION_S:
         errors.add(
             raw[-1].loc,
-            f"{raw[-1].label}: the exercise would last {raw[-1].t:g} s; "
-            f"at most {MAX_DURATION_S:g} s",
+            tr(
+                "{where}: the exercise would last {t} s; at most {max} s",
+                where=raw[-1].label,
+                t=fmt(raw[-1].t),
+                max=fmt(MAX_DURATION_S),
+            ),
         )
     errors.raise_any()
     lower = np.asarray(lim.lower_deg if units == "deg" else np.radians(lim.lower_deg))
@@ -521,14 +569,20 @@ def check_custom(
             bound = upper[j] if v > upper[j] + 1e-9 else lower[j] if v < lower[j] - 1e-9 else None
             if bound is None:
                 continue
-            said, edge = f"{v:g}{u}", f"{bound:.6g}{u}"
+            said, edge = fmt(v) + u, fmt(bound, ".6g") + u
             if units == "rad":  # and in degrees, as a person reads an angle
                 said += f" ({plain_degrees(math.degrees(v))})"
                 edge += f" ({plain_degrees(math.degrees(bound))})"
             errors.add(
                 w.loc,
-                f"{w.label} (t = {w.t:g} s): {joint_word(j + 1)}: {said} is past the "
-                f"device's limit of {edge}",
+                tr(
+                    "{where} (t = {t} s): {joint}: {value} is past the device's limit of {bound}",
+                    where=w.label,
+                    t=fmt(w.t),
+                    joint=joint_word(j + 1),
+                    value=said,
+                    bound=edge,
+                ),
                 ctx={"joint": j + 1, "value": v, "limit": float(bound), "unit": units},
             )
     errors.raise_any()
@@ -544,7 +598,7 @@ def check_custom(
         said = _message(violation, report, "device's")
         errors.add(
             where,
-            f"the spline through the waypoints breaks a device limit: {said}",
+            tr("the spline through the waypoints breaks a device limit: {why}", why=said),
             ctx={"joint": violation.joint, "limit": violation.limit, "t": violation.t},
         )
     errors.raise_any()

@@ -55,6 +55,8 @@ from typing import Any
 
 from starlette.exceptions import HTTPException
 
+from .i18n import fmt, tr
+
 __all__ = [
     "DEFAULT_MAX_BODY_BYTES",
     "ROUTE_BODY_LIMITS",
@@ -92,11 +94,15 @@ class BodyTooLarge(HTTPException):
 
 
 def _too_large(limit: int) -> str:
-    return f"the request body is larger than {limit} bytes ({_mib(limit)}), the limit here"
+    return tr(
+        "the request body is larger than {n} bytes ({size}), the limit here",
+        n=limit,
+        size=_mib(limit),
+    )
 
 
 def _mib(n: int) -> str:
-    return f"{n / (1 << 20):.3g} MiB" if n >= 1 << 20 else f"{n / 1024:.3g} KiB"
+    return fmt(n / (1 << 20), ".3g") + " MiB" if n >= 1 << 20 else fmt(n / 1024, ".3g") + " KiB"
 
 
 class BodyLimitMiddleware:
@@ -237,7 +243,9 @@ class InflightLimit:
 
 
 async def _answer_busy(send: Send, wait_s: float) -> None:
-    detail = f"the server is busy (no place for this request in {wait_s:g} s): try again"
+    detail = tr(
+        "the server is busy (no place for this request in {wait} s): try again", wait=fmt(wait_s)
+    )
     retry = str(max(1, math.ceil(wait_s / 10))).encode()
     await _answer(send, 503, detail, (b"retry-after", retry))
 
@@ -245,7 +253,8 @@ async def _answer_busy(send: Send, wait_s: float) -> None:
 class Slots:
     """At most ``per_user`` held by one user and ``total`` by everyone (thread-safe).
 
-    ``what`` names the thing in the refusals ("live streams", "3D views").
+    ``what`` names the thing in the refusals ("live streams"), an English template
+    (``i18n.N_``) the refusal translates.
     """
 
     def __init__(self, what: str, per_user: int, total: int) -> None:
@@ -260,14 +269,16 @@ class Slots:
         with self._lock:
             mine = self._held.get(user, 0)
             if mine >= self.per_user:
-                return (
-                    f"too many {self.what} open for this user (at most {self.per_user}): "
-                    f"close one and try again"
+                return tr(
+                    "too many {what} open for this user (at most {n}): close one and try again",
+                    what=tr(self.what),
+                    n=self.per_user,
                 )
             if sum(self._held.values()) >= self.total:
-                return (
-                    f"too many {self.what} open on this server (at most {self.total}): "
-                    f"try again later"
+                return tr(
+                    "too many {what} open on this server (at most {n}): try again later",
+                    what=tr(self.what),
+                    n=self.total,
                 )
             self._held[user] = mine + 1
             return None

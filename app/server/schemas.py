@@ -38,6 +38,8 @@ from pydantic import (
     model_validator,
 )
 
+from .i18n import N_, fmt, tr
+
 __all__ = [
     "DECIMAL",
     "INTEGER",
@@ -79,11 +81,11 @@ MAX_PAGE = 500
 
 def clean_text(value: str) -> str:
     if "\x00" in value:
-        raise ValueError("text must not contain NUL characters")
+        raise ValueError(tr("text must not contain NUL characters"))
     try:
         value.encode("utf-8")
     except UnicodeEncodeError:
-        raise ValueError("text must be valid Unicode (no unpaired surrogates)") from None
+        raise ValueError(tr("text must be valid Unicode (no unpaired surrogates)")) from None
     return value
 
 
@@ -100,13 +102,13 @@ def plain_number(pattern: re.Pattern[str], what: str) -> BeforeValidator:
 
     def check(value: Any) -> Any:
         if isinstance(value, str) and not pattern.fullmatch(value):
-            raise ValueError(f"must be {what} written with the digits 0-9")
+            raise ValueError(tr("must be {what} written with the digits 0-9", what=tr(what)))
         return value
 
     return BeforeValidator(check)
 
 
-_ASCII_INT = plain_number(INTEGER, "an integer")
+_ASCII_INT = plain_number(INTEGER, N_("an integer"))
 
 
 class StrictBody(BaseModel):
@@ -278,8 +280,11 @@ SearchQuery = Annotated[
 def _borg_cr10(value: float | None) -> float | None:
     if value is not None and value * 2 != round(value * 2):
         raise ValueError(
-            f"{value:g} is not on Borg's CR10 scale: give 0 to 10 in steps of 0.5 "
-            "(e.g. 0.5, 3 or 7.5)"
+            tr(
+                "{value} is not on Borg's CR10 scale: give 0 to 10 in steps of 0.5 "
+                "(e.g. 0.5, 3 or 7.5)",
+                value=fmt(value),
+            )
         )
     return value
 
@@ -390,4 +395,6 @@ class Readiness(BaseModel):
 def _refuse_nulls(model: BaseModel, fields: set[str]) -> None:
     nulls = sorted(f for f in fields if getattr(model, f) is None)
     if nulls:
-        raise ValueError(f"{', '.join(nulls)} cannot be null: leave the field out to keep it")
+        raise ValueError(
+            tr("{fields} cannot be null: leave the field out to keep it", fields=", ".join(nulls))
+        )

@@ -15,6 +15,7 @@ from typing import Annotated, Literal
 from fastapi import Path, Query
 from pydantic import AfterValidator, BaseModel, Field, FiniteFloat, StringConstraints
 
+from .i18n import N_
 from .schemas import DECIMAL, INTEGER, StrictBody, clean_text, plain_number
 
 __all__ = [
@@ -75,12 +76,12 @@ ExerciseIdPath = Annotated[
 SpeedQuery = Annotated[
     float,
     Query(gt=0.0, le=MAX_SPEED, description="time scale: 2 plays twice as fast"),
-    plain_number(DECIMAL, "a decimal number"),
+    plain_number(DECIMAL, N_("a decimal number")),
 ]
 RepetitionsQuery = Annotated[
     int,
     Query(ge=1, le=MAX_REPETITIONS, description="cycles in a row"),
-    plain_number(INTEGER, "an integer"),
+    plain_number(INTEGER, N_("an integer")),
 ]
 
 

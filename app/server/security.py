@@ -63,6 +63,7 @@ from starlette.websockets import WebSocketDisconnect, WebSocketState
 from zxcvbn import zxcvbn
 
 from .db import SessionDep
+from .i18n import current, tr
 from .models import User, normalise_username, utcnow
 from .schemas import MAX_ID
 from .settings import Settings
@@ -119,20 +120,27 @@ def check_password_policy(password: str, user_inputs: Sequence[str] = ()) -> Non
 
     ``user_inputs``: words that make it guessable here (the username)."""
     if len(password) < MIN_PASSWORD_LENGTH:
-        raise ValueError(f"password must have at least {MIN_PASSWORD_LENGTH} characters")
+        raise ValueError(tr("password must have at least {n} characters", n=MIN_PASSWORD_LENGTH))
     if len(password) > MAX_PASSWORD_LENGTH:
-        raise ValueError(f"password must have at most {MAX_PASSWORD_LENGTH} characters")
+        raise ValueError(tr("password must have at most {n} characters", n=MAX_PASSWORD_LENGTH))
     if not password.strip():
-        raise ValueError("password must not be blank")
+        raise ValueError(tr("password must not be blank"))
     with _zxcvbn_lock:
         estimate = zxcvbn(password[:STRENGTH_CHARS], user_inputs=list(user_inputs))
     if estimate["score"] < MIN_STRENGTH:
+        # zxcvbn's warning is English: a French answer gives the general reason
         why = str(estimate["feedback"].get("warning") or "").rstrip(".")
-        why = why[:1].lower() + why[1:] if why else "it follows a common pattern"
+        if why and current() == "en":
+            why = why[:1].lower() + why[1:]
+        else:
+            why = tr("it follows a common pattern")
         raise ValueError(
-            f"password is too easy to guess ({why}): choose a longer one, e.g. four or "
-            "more unrelated words, avoiding common passwords, names, keyboard rows, "
-            "repeats and the username"
+            tr(
+                "password is too easy to guess ({why}): choose a longer one, e.g. four or "
+                "more unrelated words, avoiding common passwords, names, keyboard rows, "
+                "repeats and the username",
+                why=why,
+            )
         )
 
 
@@ -299,25 +307,30 @@ def authenticate(
     try:
         claims = decode_token(token, settings)
     except jwt.ExpiredSignatureError:
-        raise TokenRefused("token expired: sign in again") from None
+        raise TokenRefused(tr("token expired: sign in again")) from None
     except jwt.InvalidTokenError:
-        raise TokenRefused("invalid token") from None
+        raise TokenRefused(tr("invalid token")) from None
     scope = claims.get("scope")
     if scope is not None and (
         api or scope != VIEW_SCOPE or view_of is None or claims.get("target") != view_of
     ):
-        raise TokenRefused("invalid token")
+        raise TokenRefused(tr("invalid token"))
     uid = _user_id(claims)
     user = session.get(User, uid) if uid is not None else None
     if user is None or not user.active:
-        raise TokenRefused("user unknown or deactivated")
+        raise TokenRefused(tr("user unknown or deactivated"))
     if claims.get("tv") != user.token_version:
-        raise TokenRefused("signed out (a sign-out, a password or role change): sign in again")
+        raise TokenRefused(tr("signed out (a sign-out, a password or role change): sign in again"))
     if act.idle(user):
         revoke_tokens(user)
         session.commit()
         minutes = settings.idle_timeout_min
-        raise TokenRefused(f"signed out after {minutes} minutes without activity: sign in again")
+        raise TokenRefused(
+            tr(
+                "signed out after {minutes} minutes without activity: sign in again",
+                minutes=minutes,
+            )
+        )
     if touch:
         act.seen(user, session)
     return user
@@ -380,7 +393,7 @@ async def guard_socket(
                 await task
     if websocket.client_state == WebSocketState.CONNECTED:
         with contextlib.suppress(RuntimeError, WebSocketDisconnect):
-            await websocket.close(code=SIGNED_OUT, reason="signed out: sign in again")
+            await websocket.close(code=SIGNED_OUT, reason=tr("signed out: sign in again"))
 
 
 def _bearer_user(*, touch: bool) -> Callable[..., User]:
@@ -414,7 +427,7 @@ user signed in (the idle timeout counts the user's own requests only)."""
 
 def get_admin_user(user: CurrentUser) -> User:
     if user.role != "admin":
-        raise HTTPException(403, "this needs the admin role")
+        raise HTTPException(403, tr("this needs the admin role"))
     return user
 
 

@@ -22,6 +22,9 @@ from typing import Any
 
 from plant import InvalidParameter, PatientProfile, load_robot
 
+from . import lang_fr
+from .i18n import N_, current, number, tr
+
 __all__ = [
     "DEVICE",
     "JOINT_NAMES",
@@ -155,12 +158,17 @@ def _rom_errors(lower: Sequence[float], upper: Sequence[float]) -> list[FieldErr
     errors = [
         FieldError(
             (name,),
-            f"the range of motion ({what}) needs {lim.n} values, one per joint "
-            f"J1 to J{lim.n}; got {len(v)}",
+            tr(
+                "the range of motion ({what}) needs {n} values, one per joint "
+                "J1 to J{n}; got {got}",
+                what=what,
+                n=lim.n,
+                got=len(v),
+            ),
         )
         for name, what, v in (
-            ("rom_lower_deg", "lowest angles", lower),
-            ("rom_upper_deg", "highest angles", upper),
+            ("rom_lower_deg", tr("lowest angles"), lower),
+            ("rom_upper_deg", tr("highest angles"), upper),
         )
         if len(v) != lim.n
     ]
@@ -175,8 +183,12 @@ def _rom_errors(lower: Sequence[float], upper: Sequence[float]) -> list[FieldErr
                 errors.append(
                     FieldError(
                         (name, i),
-                        f"{joint_word(i + 1)}: {plain_degrees(value)} is past the device's "
-                        f"limit of {plain_degrees(bound)}",
+                        tr(
+                            "{joint}: {value} is past the device's limit of {bound}",
+                            joint=joint_word(i + 1),
+                            value=plain_degrees(value),
+                            bound=plain_degrees(bound),
+                        ),
                         ctx={"joint": i + 1, "value_deg": value, "limit_deg": bound},
                     )
                 )
@@ -184,8 +196,13 @@ def _rom_errors(lower: Sequence[float], upper: Sequence[float]) -> list[FieldErr
             errors.append(
                 FieldError(
                     ("rom_lower_deg", i),
-                    f"{joint_word(i + 1)}: the range must start below where it ends "
-                    f"({plain_degrees(lo)} is not below {plain_degrees(hi)})",
+                    tr(
+                        "{joint}: the range must start below where it ends "
+                        "({lower} is not below {upper})",
+                        joint=joint_word(i + 1),
+                        lower=plain_degrees(lo),
+                        upper=plain_degrees(hi),
+                    ),
                     ctx={"joint": i + 1, "lower_deg": lo, "upper_deg": hi},
                 )
             )
@@ -193,22 +210,44 @@ def _rom_errors(lower: Sequence[float], upper: Sequence[float]) -> list[FieldErr
 
 
 def joint_word(joint: int) -> str:
-    """Joint ``joint`` (1-based) in plain words ("Elbow"); ``J9`` for one the device lacks."""
-    return JOINT_WORDS[joint - 1] if 1 <= joint <= len(JOINT_WORDS) else f"J{joint}"
+    """Joint ``joint`` (1-based) in plain words, in the request's language ("Elbow",
+    "Coude"); ``J9`` for one the device lacks."""
+    table = lang_fr.JOINT_WORDS if current() == "fr" else JOINT_WORDS
+    return table[joint - 1] if 1 <= joint <= len(table) else f"J{joint}"
 
 
 def plain_degrees(value: float, unit: str = "°", digits: int = 1) -> str:
     """A number as a person writes it: ``150°``, ``95.5°``, ``-10°`` (to ``digits``
-    decimals, trailing zeros dropped, never ``-0``); ``unit`` follows it."""
-    text = f"{value:.{digits}f}".rstrip("0").rstrip(".")
-    return ("0" if text in ("-0", "") else text) + unit
+    decimals, trailing zeros dropped, never ``-0``; French ``95,5°``: ``i18n.number``);
+    ``unit`` follows it."""
+    return number(value, digits) + unit
 
 
-_LIMIT_WORDS = {  # how a LimitViolation's limit reads in a message: (verb, unit, its name)
-    "velocity": ("moves at up to", "°/s", "speed limit"),  # (the plan's: speed_message)
-    "acceleration": ("accelerates at up to", "°/s²", "acceleration limit"),
-    "torque": ("needs up to", " N·m", "torque limit"),
+_LIMIT_WORDS = {  # how a LimitViolation's limit reads in a message (the plan's speed:
+    # speed_message); the template's {whose} is "patient's" or "device's"
+    "velocity": (
+        "°/s",
+        N_(
+            "{joint}: the exercise moves at up to {value}, over the {whose} speed limit of "
+            "{bound} {at}"
+        ),
+    ),
+    "acceleration": (
+        "°/s²",
+        N_(
+            "{joint}: the exercise accelerates at up to {value}, over the {whose} "
+            "acceleration limit of {bound} {at}"
+        ),
+    ),
+    "torque": (
+        " N·m",
+        N_(
+            "{joint}: the exercise needs up to {value}, over the {whose} torque limit of "
+            "{bound} {at}"
+        ),
+    ),
 }
+_LIMIT_OTHER = N_("{joint}: the exercise reaches {value}, over the {whose} limit of {bound} {at}")
 
 
 def limit_message(joint: int, limit: str, value: float, bound: float, t: float, whose: str) -> str:
@@ -217,17 +256,27 @@ def limit_message(joint: int, limit: str, value: float, bound: float, t: float, 
     ``limit`` is ``control.references.LimitViolation.limit``; angles ``value``/``bound``
     in rad (rad/s, rad/s²), torques in N·m; ``t`` [s]; ``whose`` the limit's owner
     ("patient's" or "device's")."""
-    name, at = joint_word(joint), f"(at {t:.2f} s)"
+    name, at = joint_word(joint), tr("(at {t} s)", t=number(t, 2, fixed=True))
+    whose = tr("patient's") if whose == "patient's" else tr("device's")
     if limit == "finite" or not (math.isfinite(value) and math.isfinite(bound)):
-        return f"{name}: the exercise's reference is not a finite number {at}"
+        return tr(
+            "{joint}: the exercise's reference is not a finite number {at}", joint=name, at=at
+        )
     if limit in ("lower position", "upper position"):
         reached, edge = apart(math.degrees(value), math.degrees(bound), "°")
-        return f"{name}: the exercise reaches {reached}, past the {whose} limit of {edge} {at}"
-    verb, unit, what = _LIMIT_WORDS.get(limit, ("reaches", "", "limit"))
+        return tr(
+            "{joint}: the exercise reaches {value}, past the {whose} limit of {bound} {at}",
+            joint=name,
+            value=reached,
+            whose=whose,
+            bound=edge,
+            at=at,
+        )
+    unit, template = _LIMIT_WORDS.get(limit, ("", _LIMIT_OTHER))
     if limit != "torque":
         value, bound = math.degrees(value), math.degrees(bound)
     shown, cap = apart(value, bound, unit)
-    return f"{name}: the exercise {verb} {shown}, over the {whose} {what} of {cap} {at}"
+    return tr(template, joint=name, value=shown, whose=whose, bound=cap, at=at)
 
 
 def apart(value: float, bound: float, unit: str) -> tuple[str, str]:
@@ -245,9 +294,14 @@ def speed_message(joint: int, peak: float, allowed: float, limit: float, t: floa
     (``app.runtime.plan.REFERENCE_SPEED_FRACTION``). ``joint`` is 1-based; ``peak`` (the
     joint's fastest), ``allowed`` (the headroom's maximum) and ``limit`` (the safety
     layer's) in rad/s; ``t`` [s] on the plan's clock, when it first goes over."""
-    return (
-        f"{joint_word(joint)}: the exercise would move at up to {math.degrees(peak):.1f}°/s "
-        f"(from {t:.2f} s); at most {math.degrees(allowed):.1f}°/s is allowed "
-        f"({allowed / limit:.0%} of the {math.degrees(limit):.0f}°/s safety limit: the arm "
-        "overshoots its reference), so play it slower"
+    return tr(
+        "{joint}: the exercise would move at up to {peak}°/s (from {t} s); at most "
+        "{allowed}°/s is allowed ({share}% of the {limit}°/s safety limit: the arm "
+        "overshoots its reference), so play it slower",
+        joint=joint_word(joint),
+        peak=number(math.degrees(peak), 1, fixed=True),
+        t=number(t, 2, fixed=True),
+        allowed=number(math.degrees(allowed), 1, fixed=True),
+        share=f"{allowed / limit * 100:.0f}",
+        limit=f"{math.degrees(limit):.0f}",
     )

@@ -60,6 +60,7 @@ from sqlalchemy import select
 
 from ...runtime.manager import IllegalTransition, LeaseConflict, RuntimeUnavailable
 from .. import audit
+from ..i18n import tr
 from ..models import Assessment, Patient, TherapySession, utcnow
 from ..schemas import Degrees, IdPath, StrictBody
 from ..security import CurrentUser, SessionDep
@@ -98,16 +99,20 @@ class AssessmentCreate(StrictBody):
 def _check_joints(joints: list[int]) -> None:
     """The joints in words: at least one, each the device's, each once (422)."""
     n = len(JOINT_WORDS)
-    every = f"1 ({JOINT_WORDS[0]}) to {n} ({JOINT_WORDS[-1]})"
+    every = tr("1 ({first}) to {n} ({last})", first=joint_word(1), n=n, last=joint_word(n))
     if not joints:
-        raise InputInvalid.one("joints", f"choose at least one joint to assess: {every}")
+        raise InputInvalid.one(
+            "joints", tr("choose at least one joint to assess: {every}", every=every)
+        )
     errors: list[FieldError] = []
     for i, j in enumerate(joints):
         if not 1 <= j <= n:
-            msg = f"{j} is not one of the device's joints: {every}"
+            msg = tr("{j} is not one of the device's joints: {every}", j=j, every=every)
             errors.append(FieldError(("joints", i), msg, ctx={"joint": j}))
         elif joints.index(j) != i:
-            msg = f"{joint_word(j)} (J{j}) is named twice: name each joint once"
+            msg = tr(
+                "{joint} (J{j}) is named twice: name each joint once", joint=joint_word(j), j=j
+            )
             errors.append(FieldError(("joints", i), msg, ctx={"joint": j}))
     if errors:
         raise InputInvalid(errors)
@@ -268,7 +273,7 @@ def _refresh(db: Any, a: Assessment, patient: Patient, rt: Any) -> AssessmentPub
 def owned_assessment(assessment_id: IdPath, patient: OwnedPatient, db: SessionDep) -> Assessment:
     a = db.get(Assessment, assessment_id)
     if a is None or a.patient_id != patient.id:
-        raise HTTPException(404, f"assessment {assessment_id} not found")
+        raise HTTPException(404, tr("assessment {id} not found", id=assessment_id))
     return a
 
 
@@ -332,7 +337,9 @@ def start_assessment(
     except (IllegalTransition, LeaseConflict) as exc:
         raise HTTPException(409, str(exc)) from None
     except RuntimeUnavailable as exc:
-        raise HTTPException(503, f"the control runtime could not start it: {exc}") from None
+        raise HTTPException(
+            503, tr("the control runtime could not start it: {why}", why=exc)
+        ) from None
     fresh = db.get(Assessment, aid)
     assert fresh is not None
     return _refresh(db, fresh, patient, rt)
@@ -375,10 +382,15 @@ def accept_assessment(
     if a.kind not in ROM_KINDS:
         raise HTTPException(
             409,
-            "a strength assessment proposes no range of motion: its results are kept as they are",
+            tr(
+                "a strength assessment proposes no range of motion: its results are kept as "
+                "they are"
+            ),
         )
     if a.proposed_lower_deg is None or a.proposed_upper_deg is None:
-        raise HTTPException(409, "this assessment has no results to accept (it has not completed)")
+        raise HTTPException(
+            409, tr("this assessment has no results to accept (it has not completed)")
+        )
     lower = list(body.rom_lower_deg if body.rom_lower_deg is not None else a.proposed_lower_deg)
     upper = list(body.rom_upper_deg if body.rom_upper_deg is not None else a.proposed_upper_deg)
     merged = {

@@ -35,6 +35,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from .. import audit
+from ..i18n import N_, tr
 from ..models import User
 from ..ratelimit import LoginLimiter, Throttled
 from ..schemas import Token, clean_text
@@ -55,9 +56,13 @@ from ..security import (
 
 router = APIRouter(prefix="/auth", tags=["auth"])
 
-FAILED = HTTPException(
-    401, "incorrect username or password", headers={"WWW-Authenticate": "Bearer"}
-)
+
+def _failed() -> HTTPException:
+    return HTTPException(
+        401, tr("incorrect username or password"), headers={"WWW-Authenticate": "Bearer"}
+    )
+
+
 log = logging.getLogger("exorehab.auth")
 
 
@@ -70,14 +75,14 @@ def _printable(username: str) -> str:
 
 
 def _too_many(throttled: Throttled, attempts: str) -> HTTPException:
-    where = (
-        "for this account from this address"
+    template = (
+        N_("too many {attempts} for this account from this address: try again in {wait} s")
         if throttled.scope == "account"
-        else "from this address"
+        else N_("too many {attempts} from this address: try again in {wait} s")
     )
     return HTTPException(
         429,
-        f"too many {attempts} {where}: try again in {throttled.retry_after_s} s",
+        tr(template, attempts=tr(attempts), wait=throttled.retry_after_s),
         headers={"Retry-After": str(throttled.retry_after_s)},
     )
 
@@ -175,7 +180,7 @@ def login(
     request: Request,
 ) -> Token:
     account = normalise_username(form.username)
-    refuse_if_throttled(request, account, "failed sign-ins")
+    refuse_if_throttled(request, account, N_("failed sign-ins"))
     name = _printable(form.username)
     user = None
     if name == form.username and len(form.username) <= 64 and len(account) <= 64:
@@ -191,7 +196,7 @@ def login(
             reason = "wrong password" if not password_ok else "deactivated"
         detail = {"username": name, "reason": reason, "address": client_address(request)}
         count_failure(request, session, user, account, name, "auth.login_failed", detail)
-        raise FAILED
+        raise _failed()
     count_success(request, account)
     if needs_rehash(user.password_hash):
         user.password_hash = hash_password(form.password)

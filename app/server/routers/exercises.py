@@ -43,6 +43,7 @@ from plant import IKError, load_robot
 from ...runtime.plan import reference_speed_limit
 from .. import audit
 from .. import exercises as service
+from ..i18n import tr
 from ..models import Exercise, Patient, User
 from ..schemas import MAX_ID, LimitQuery, OffsetQuery, Page
 from ..schemas_exercises import (
@@ -202,7 +203,7 @@ def upload_exercise(
     """
     data = file.file.read(service.MAX_CSV_BYTES + 1)
     if len(data) > service.MAX_CSV_BYTES:
-        raise HTTPException(413, f"the file is larger than {service.MAX_CSV_BYTES} bytes")
+        raise HTTPException(413, tr("the file is larger than {n} bytes", n=service.MAX_CSV_BYTES))
     return _store(
         session,
         user,
@@ -286,12 +287,21 @@ def read_exercise(entry: VisibleExercise) -> ExerciseDetail:
 def delete_exercise(entry: VisibleExercise, user: CurrentUser, session: SessionDep) -> Response:
     if entry.row is None:
         raise HTTPException(
-            403, f"exercise {entry.id!r} is built in (part of the library): it cannot be deleted"
+            403,
+            tr(
+                "exercise {id} is built in (part of the library): it cannot be deleted",
+                id=repr(entry.id),
+            ),
         )
     used = service.sessions_using(session, entry.id)
     if used:
         raise HTTPException(
-            409, f"exercise {entry.id!r} is used by {used} session(s), which are kept as records"
+            409,
+            tr(
+                "exercise {id} is used by {n} session(s), which are kept as records",
+                id=repr(entry.id),
+                n=used,
+            ),
         )
     audit.record(
         session,
@@ -309,7 +319,7 @@ def _patient(session: Session, user: User, patient_id: int) -> Patient:
     """The patient, if ``user`` may see it; 404 otherwise."""
     patient = session.get(Patient, patient_id)
     if patient is None or (user.role != "admin" and patient.therapist_id != user.id):
-        raise HTTPException(404, f"patient {patient_id} not found")
+        raise HTTPException(404, tr("patient {id} not found", id=patient_id))
     return patient
 
 
@@ -334,7 +344,13 @@ def validate_exercise(
         return service.validate_for_patient(entry, patient, speed, repetitions)
     except (TrajectoryError, IKError) as e:
         raise HTTPException(
-            422, f"exercise {entry.id!r} cannot be played for patient {patient_id}: {e}"
+            422,
+            tr(
+                "exercise {id} cannot be played for patient {patient}: {why}",
+                id=repr(entry.id),
+                patient=patient_id,
+                why=e,
+            ),
         ) from None
 
 
@@ -370,7 +386,13 @@ def fit_exercise(
         fitted = service.fit_for_patient(entry, patient)
     except (TrajectoryError, IKError) as e:
         raise HTTPException(
-            422, f"exercise {entry.id!r} cannot be fitted to patient {patient_id}: {e}"
+            422,
+            tr(
+                "exercise {id} cannot be fitted to patient {patient}: {why}",
+                id=repr(entry.id),
+                patient=patient_id,
+                why=e,
+            ),
         ) from None
     raw = [
         service.RawWaypoint(("waypoints", i), f"waypoints[{i}]", float(t), np.degrees(q).tolist())
@@ -381,8 +403,12 @@ def fit_exercise(
         session,
         user,
         raw,
-        name=f"{name} (fitted to {patient.code})"[:128],
-        description=f"{name}, scaled into the range of motion of patient {patient.code}",
+        name=tr("{name} (fitted to {code})", name=name, code=patient.code)[:128],
+        description=tr(
+            "{name}, scaled into the range of motion of patient {code}",
+            name=name,
+            code=patient.code,
+        ),
         units="deg",
         bc=fitted.bc,
         source="json",

@@ -30,6 +30,7 @@ from sqlalchemy.orm import Session
 from ...runtime.manager import RuntimeManager, RuntimeUnavailable, SessionEnded
 from .. import audit
 from .. import exercises as ex
+from ..i18n import tr
 from ..models import Patient, TherapySession, User
 from ..schemas import (
     IdPath,
@@ -72,7 +73,7 @@ def owned_patient(patient_id: IdPath, user: CurrentUser, session: SessionDep) ->
     """The patient, if ``user`` may see it; otherwise 404, as if it did not exist."""
     patient = session.get(Patient, patient_id)
     if patient is None or (user.role != "admin" and patient.therapist_id != user.id):
-        raise HTTPException(404, f"patient {patient_id} not found")
+        raise HTTPException(404, tr("patient {id} not found", id=patient_id))
     return patient
 
 
@@ -84,10 +85,10 @@ def _owner(session: Session, user: User, therapist_id: int | None) -> int:
     if therapist_id is None or therapist_id == user.id:
         return user.id
     if user.role != "admin":
-        raise HTTPException(403, "a therapist can only own patients themself")
+        raise HTTPException(403, tr("a therapist can only own patients themself"))
     owner = session.get(User, therapist_id)
     if owner is None or not owner.active:
-        raise InputInvalid.one("therapist_id", f"no active user with id {therapist_id}")
+        raise InputInvalid.one("therapist_id", tr("no active user with id {id}", id=therapist_id))
     return owner.id
 
 
@@ -99,8 +100,13 @@ def _code_free(
         select(Patient.id).where(Patient.therapist_id == owner, Patient.code == code)
     ).first()
     if taken is not None and taken != patient_id:
-        whose = "you already have" if owner == user.id else f"user {owner} already has"
-        raise HTTPException(409, f"{whose} a patient with code {code!r}")
+        if owner == user.id:
+            raise HTTPException(
+                409, tr("you already have a patient with code {code}", code=repr(code))
+            )
+        raise HTTPException(
+            409, tr("user {id} already has a patient with code {code}", id=owner, code=repr(code))
+        )
 
 
 def _last_session() -> Any:
@@ -240,8 +246,12 @@ def _tighten_live(
         except RuntimeUnavailable as exc:
             raise HTTPException(
                 503,
-                f"session {sid} is live and did not confirm the narrowed range of motion "
-                f"({exc}); the edit was not saved: stop the session, then edit again",
+                tr(
+                    "session {id} is live and did not confirm the narrowed range of motion "
+                    "({why}); the edit was not saved: stop the session, then edit again",
+                    id=sid,
+                    why=exc,
+                ),
             ) from None
         waits = [
             j + 1
@@ -335,7 +345,12 @@ def delete_patient(patient: OwnedPatient, user: CurrentUser, session: SessionDep
     )
     if sessions:
         raise HTTPException(
-            409, f"patient {patient.id} has {sessions} session(s), which are kept as records"
+            409,
+            tr(
+                "patient {id} has {n} session(s), which are kept as records",
+                id=patient.id,
+                n=sessions,
+            ),
         )
     audit.record(session, user, "patient.delete", f"patient:{patient.id}", {"code": patient.code})
     session.delete(patient)
@@ -439,10 +454,15 @@ def patient_progress(
     included; each session's ``date`` too."""
     for name, day in (("from", date_from), ("to", date_to)):
         if day is not None and not FIRST_DAY <= day <= LAST_DAY:
-            raise InputInvalid.one(name, f"{day} is not a day of a course of therapy")
+            raise InputInvalid.one(name, tr("{day} is not a day of a course of therapy", day=day))
     if date_from is not None and date_to is not None and date_from > date_to:
         raise InputInvalid.one(
-            "to", f"the last day ({date_to}) is before the first day ({date_from})"
+            "to",
+            tr(
+                "the last day ({last}) is before the first day ({first})",
+                last=date_to,
+                first=date_from,
+            ),
         )
     zone = settings.clinic_zone
     query = select(TherapySession).where(

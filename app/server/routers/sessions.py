@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import math
+from collections.abc import Iterable
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
@@ -71,6 +72,7 @@ from ...runtime.telemetry import GROUPS, read_telemetry
 from .. import audit
 from .. import exercises as ex
 from ..broadcast import Broadcasts, Read, Row, pump
+from ..i18n import N_, tr, words
 from ..models import Patient, TherapySession, User, utcnow
 from ..schemas import (
     MAX_ID,
@@ -199,7 +201,7 @@ class SessionPublic(BaseModel):
 def _runtime(request: Request) -> RuntimeManager:
     rt = request.app.state.runtime
     if not isinstance(rt, RuntimeManager):
-        raise HTTPException(503, "the control runtime is not configured on this server")
+        raise HTTPException(503, tr("the control runtime is not configured on this server"))
     return rt
 
 
@@ -209,7 +211,7 @@ RuntimeDep = Annotated[RuntimeManager, Depends(_runtime)]
 def owned_session(session_id: IdPath, user: CurrentUser, db: SessionDep) -> TherapySession:
     row = db.get(TherapySession, session_id)
     if row is None or (user.role != "admin" and row.therapist_id != user.id):
-        raise HTTPException(404, f"session {session_id} not found")
+        raise HTTPException(404, tr("session {id} not found", id=session_id))
     return row
 
 
@@ -281,18 +283,28 @@ def checked_host(plant: dict[str, Any], settings: Settings, resolver: Resolver) 
             resolver,
         )
     except TargetRefused as exc:
-        raise HTTPException(422, f"plant: {exc}") from None
+        raise HTTPException(422, tr("plant: {why}", why=exc)) from None
+
+
+def _unknown(status: int, template: str, name: str, names: Iterable[str]) -> HTTPException:
+    """``name`` is none of ``names``: ``template`` (``{name}``, ``{names}``) says so."""
+    return HTTPException(status, tr(template, name=repr(name), names=", ".join(names)))
 
 
 def _validate_gains(controller: str, gains: dict[str, Any]) -> None:
     if controller not in CONTROLLER_NAMES:
-        raise HTTPException(
-            422, f"unknown controller {controller!r}; choose one of {', '.join(CONTROLLER_NAMES)}"
+        raise _unknown(
+            422,
+            N_("unknown controller {name}; choose one of {names}"),
+            controller,
+            CONTROLLER_NAMES,
         )
     try:
         with_overrides(default_gains(controller, 7), **gains)
     except InvalidGain as exc:
-        raise HTTPException(422, f"invalid gains for {controller}: {exc}") from None
+        raise HTTPException(
+            422, tr("invalid gains for {controller}: {why}", controller=controller, why=exc)
+        ) from None
 
 
 @router.post("", status_code=201, response_model=SessionPublic)
@@ -306,20 +318,27 @@ def create_session(
 ) -> SessionPublic:
     patient = db.get(Patient, body.patient_id)
     if patient is None or (user.role != "admin" and patient.therapist_id != user.id):
-        raise HTTPException(404, f"patient {body.patient_id} not found")
+        raise HTTPException(404, tr("patient {id} not found", id=body.patient_id))
     if body.plant.kind == "hardware":
         if not body.plant.host or body.plant.port is None:
             raise HTTPException(
                 422,
-                'a hardware plant needs "host" and "port" (the robot target or its '
-                "emulator: exorehab emulator --port P)",
+                tr(
+                    'a hardware plant needs "host" and "port" (the robot target or its '
+                    "emulator: exorehab emulator --port P)"
+                ),
             )
         if body.clock != "realtime":
-            raise HTTPException(422, 'a hardware plant runs in real time: use "clock": "realtime"')
+            raise HTTPException(
+                422, tr('a hardware plant runs in real time: use "clock": "realtime"')
+            )
         if body.plant.patient_capability is not None:
             raise HTTPException(
                 422,
-                "patient_capability is the simulated patient's: a real patient moves as they can",
+                tr(
+                    "patient_capability is the simulated patient's: a real patient moves as "
+                    "they can"
+                ),
             )
         checked_host(body.plant.model_dump(), settings, resolver)
     _validate_gains(body.controller, body.gains)
@@ -327,14 +346,19 @@ def create_session(
     for i, item in enumerate(body.exercises):
         entry = ex.find(db, user, item.exercise_id)
         if entry is None:
-            raise HTTPException(422, f"exercises[{i}]: unknown exercise {item.exercise_id!r}")
+            raise HTTPException(
+                422,
+                tr("exercises[{i}]: unknown exercise {id}", i=i, id=repr(item.exercise_id)),
+            )
         try:
             report = ex.validate_for_patient(entry, patient, item.speed, item.repetitions)
         except TrajectoryError as exc:
             raise HTTPException(422, f"exercises[{i}] ({item.exercise_id}): {exc}") from None
         problems += [f"{item.exercise_id}: {v.message}" for v in report.violations]
     if problems:
-        raise HTTPException(422, "the plan does not fit this patient: " + "; ".join(problems))
+        raise HTTPException(
+            422, tr("the plan does not fit this patient: {why}", why="; ".join(problems))
+        )
     row = TherapySession(
         patient_id=patient.id,
         therapist_id=patient.therapist_id,
@@ -396,9 +420,9 @@ def get_session(row: OwnedSession, request: Request) -> SessionPublic:
 ENDED = ("completed", "stopped", "faulted", "aborted")
 """States after which a session's post-session scores and sign-off may be recorded."""
 SCORE_WORDS = {
-    "pain_after": "pain after the session",
-    "fatigue": "fatigue",
-    "signed_off": "the sign-off",
+    "pain_after": N_("pain after the session"),
+    "fatigue": N_("fatigue"),
+    "signed_off": N_("the sign-off"),
 }
 
 
@@ -428,19 +452,28 @@ def update_session(
     if row.signed_off_at is not None and sent:
         raise HTTPException(
             409,
-            f"session {row.id} was signed off by {row.signed_off_by} at "
-            f"{row.signed_off_at.isoformat(timespec='minutes')} (UTC): its record is final "
-            "and cannot be changed",
+            tr(
+                "session {id} was signed off by {who} at {at} (UTC): its record is final "
+                "and cannot be changed",
+                id=row.id,
+                who=row.signed_off_by,
+                at=row.signed_off_at.isoformat(timespec="minutes"),
+            ),
         )
     after = [name for name in (*POST_SESSION, "signed_off") if name in sent]
     if after:
         state = _public(row, rtm).state
         if state not in ENDED:
-            what = " and ".join(SCORE_WORDS[n] for n in after)
+            what = tr(" and ").join(tr(SCORE_WORDS[n]) for n in after)
             raise HTTPException(
                 409,
-                f"{what} can be recorded once the session has ended; session {row.id} is "
-                f"{state} (pain before the session and notes can be recorded now)",
+                tr(
+                    "{what} can be recorded once the session has ended; session {id} is "
+                    "{state} (pain before the session and notes can be recorded now)",
+                    what=what,
+                    id=row.id,
+                    state=words("state", state),
+                ),
             )
     changed = [n for n in ("notes", *SESSION_SCORES) if n in sent and sent[n] != getattr(row, n)]
     if changed:
@@ -485,7 +518,9 @@ def _spec(
     for item in row.exercises:
         entry = ex.find(db, user, item["exercise_id"])
         if entry is None:
-            raise HTTPException(409, f"exercise {item['exercise_id']!r} no longer exists")
+            raise HTTPException(
+                409, tr("exercise {id} no longer exists", id=repr(item["exercise_id"]))
+            )
         definition = dict(entry.row.definition) if entry.row is not None else None
         plan.append(
             PlanItem(
@@ -525,7 +560,7 @@ def _launch_spec(
     else the row's)."""
     if not row.exercises:  # an assessment's run (routers.assessments): no plan
         raise HTTPException(
-            409, "this was an assessment's run, which is not restarted: start a new one"
+            409, tr("this was an assessment's run, which is not restarted: start a new one")
         )
     known = rt.get(row.id)
     q = (known.status.get("q") if known is not None else None) or (row.loop_health or {}).get("q")
@@ -557,34 +592,43 @@ def set_assistance(
     change is audited (``session.assistance``, from and to) and is an ``assistance``
     event of the session's timeline (who, when, "50 % → 70 %"), marked on its plots."""
     if row.therapist_id != user.id:
-        raise HTTPException(403, "only the session's own therapist changes its assistance")
+        raise HTTPException(403, tr("only the session's own therapist changes its assistance"))
     if row.mode != "assistive":
         raise HTTPException(
             409,
-            f"session {row.id} is {row.mode}: only an assistive session has an assistance level",
+            tr(
+                "session {id} is {mode}: only an assistive session has an assistance level",
+                id=row.id,
+                mode=words("mode", row.mode),
+            ),
         )
     proc = rt.live(row.id)
     if proc is None or proc.state not in ("armed", "running", "paused"):
         state = proc.state if proc is not None else row.state
         raise HTTPException(
-            409, f"the assistance changes while the session is live; session {row.id} is {state}"
+            409,
+            tr(
+                "the assistance changes while the session is live; session {id} is {state}",
+                id=row.id,
+                state=words("state", state),
+            ),
         )
     sid, who, uid = row.id, user.username, user.id
     try:
         got = rt.assistance(sid, body.level, who=who, user_id=uid)
     except SessionEnded:
         raise HTTPException(
-            409, f"session {sid} has ended: its assistance no longer changes"
+            409, tr("session {id} has ended: its assistance no longer changes", id=sid)
         ) from None
     except IllegalTransition as exc:
         raise HTTPException(409, str(exc)) from None
     except RuntimeUnavailable as exc:
         raise HTTPException(
-            503, f"the control runtime could not change the assistance: {exc}"
+            503, tr("the control runtime could not change the assistance: {why}", why=exc)
         ) from None
     fresh = db.get(TherapySession, sid)
     if fresh is None:
-        raise HTTPException(404, f"session {sid} not found")
+        raise HTTPException(404, tr("session {id} not found", id=sid))
     fresh.loop_health = {**(fresh.loop_health or {}), "assistance": got["level"]}
     audit.record(
         db,
@@ -616,7 +660,7 @@ def act(
     and makes them idempotent (concurrent starts: one control process, every answer the
     running session). The runtime's own checks win over this one (its state is fresh)."""
     if action not in ACTIONS:
-        raise HTTPException(404, f"unknown action {action!r}; actions: {', '.join(ACTIONS)}")
+        raise _unknown(404, N_("unknown action {name}; actions: {names}"), action, ACTIONS)
     proc = rt.live(row.id)
     known = rt.get(row.id)
     if proc is not None:
@@ -631,17 +675,25 @@ def act(
     if state not in ACTIONS[action]:
         raise HTTPException(
             409,
-            f"cannot {action} a session that is {state}; {action} is "
-            f"allowed when {' or '.join(ACTIONS[action])}",
+            tr(
+                "cannot {action} a session that is {state}; {action} is allowed when {states}",
+                action=words("action", action),
+                state=words("state", state),
+                states=tr(" or ").join(words("state", s) for s in ACTIONS[action]),
+            ),
         )
     if action in ("start", "rearm") and row.signed_off_at is not None:
         # the sign-off made the record final (PATCH /sessions/{id}); stopping is
         # always allowed, running it again is a new session
         raise HTTPException(
             409,
-            f"session {row.id} was signed off by {row.signed_off_by} on "
-            f"{row.signed_off_at:%Y-%m-%d %H:%M} UTC: its record is final, so it is not "
-            "run again; plan a new session",
+            tr(
+                "session {id} was signed off by {who} on {at} UTC: its record is final, so "
+                "it is not run again; plan a new session",
+                id=row.id,
+                who=row.signed_off_by,
+                at=f"{row.signed_off_at:%Y-%m-%d %H:%M}",
+            ),
         )
     spec = None
     if action in ("start", "rearm") and proc is None:
@@ -667,7 +719,7 @@ def act(
                 # when the process had ended before (a loaded CI run found this 503)
                 again = db.get(TherapySession, sid)
                 if again is None:
-                    raise HTTPException(404, f"session {sid} not found") from None
+                    raise HTTPException(404, tr("session {id} not found", id=sid)) from None
                 spec = _launch_spec(again, db, user, rt, resolver)
                 db.close()
                 rt.launch(spec, action, state, who=who, user_id=uid)
@@ -677,11 +729,16 @@ def act(
         raise HTTPException(409, str(exc)) from None
     except RuntimeUnavailable as exc:
         raise HTTPException(
-            503, f"the control runtime could not {action} the session: {exc}"
+            503,
+            tr(
+                "the control runtime could not {action} the session: {why}",
+                action=words("action", action),
+                why=exc,
+            ),
         ) from None
     fresh = db.get(TherapySession, sid)
     if fresh is None:  # deleted (with its patient) meanwhile
-        raise HTTPException(404, f"session {sid} not found")
+        raise HTTPException(404, tr("session {id} not found", id=sid))
     return _public(fresh, rt)
 
 
@@ -771,10 +828,10 @@ def session_telemetry(
     """
     rt = request.app.state.runtime
     if not isinstance(rt, RuntimeManager):
-        raise HTTPException(503, "the control runtime is not configured on this server")
+        raise HTTPException(503, tr("the control runtime is not configured on this server"))
     path = rt.telemetry_path(row.id)
     if not path.with_suffix(".json").exists():
-        raise HTTPException(404, f"session {row.id} has no telemetry yet")
+        raise HTTPException(404, tr("session {id} has no telemetry yet", id=row.id))
     _cols, rows = read_telemetry(path)
     n = 7
     table: dict[str, Any] = {

@@ -45,6 +45,7 @@ from ...runtime.manager import IllegalTransition, LeaseConflict, RuntimeManager,
 from ...runtime.telemetry import read_telemetry
 from .. import audit, workers
 from .. import exercises as service
+from ..i18n import N_, fmt, tr
 from ..models import Patient, TherapySession
 from ..schemas import StrictBody
 from ..schemas_exercises import (
@@ -161,7 +162,8 @@ def start_teach(
         entry = service.find(db, user, body.demonstration)
         if entry is None:
             raise InputInvalid.one(
-                "demonstration", f"no exercise {body.demonstration!r} to demonstrate"
+                "demonstration",
+                tr("no exercise {id} to demonstrate", id=repr(body.demonstration)),
             )
         definition = dict(entry.row.definition) if entry.row is not None else None
         demo = {"exercise_id": entry.id, "definition": definition}
@@ -193,7 +195,9 @@ def start_teach(
     except (IllegalTransition, LeaseConflict) as exc:
         raise HTTPException(409, str(exc)) from None
     except RuntimeUnavailable as exc:
-        raise HTTPException(503, f"the control runtime could not start it: {exc}") from None
+        raise HTTPException(
+            503, tr("the control runtime could not start it: {why}", why=exc)
+        ) from None
     known = rt.get(sid)
     return TeachPublic(
         session_id=sid,
@@ -211,7 +215,7 @@ def _recorded(rt: RuntimeManager, row: TherapySession) -> tuple[np.ndarray, np.n
     positions; 404 when there is none yet."""
     path = rt.telemetry_path(row.id)
     if not path.with_suffix(".json").exists():
-        raise HTTPException(404, f"session {row.id} has no recording yet")
+        raise HTTPException(404, tr("session {id} has no recording yet", id=row.id))
     _cols, rows = read_telemetry(path)
     q = rows[:, 2:9]
     keep = np.isfinite(q).all(axis=1) & np.isfinite(rows[:, 0])
@@ -220,7 +224,7 @@ def _recorded(rt: RuntimeManager, row: TherapySession) -> tuple[np.ndarray, np.n
         order = np.concatenate([[True], np.diff(t) > 0])
         t, q = t[order], q[order]
     if t.size < 2:
-        raise HTTPException(404, f"session {row.id} has no recording yet")
+        raise HTTPException(404, tr("session {id} has no recording yet", id=row.id))
     return t, q
 
 
@@ -250,36 +254,54 @@ def read_recording(row: OwnedSession, rt: RuntimeDep) -> RecordingPublic:
 def _window(t: np.ndarray, start: float, end: float) -> np.ndarray:
     """The samples of the trim ``[start, end]``; ``InputInvalid`` naming the field."""
     first, last = float(t[0]), float(t[-1])
-    where = f"the recording runs from {first:.2f} s to {last:.2f} s"
+    where = tr(
+        "the recording runs from {first} s to {last} s",
+        first=fmt(first, ".2f"),
+        last=fmt(last, ".2f"),
+    )
     errors: list[FieldError] = []
+
+    def wrong(field: str, template: str, t: float) -> None:
+        errors.append(FieldError((field,), tr(template, t=fmt(t), where=where)))
+
     if start < first - EDGE_S:
-        errors.append(FieldError(("start_s",), f"{start:g} s is before the recording: {where}"))
+        wrong("start_s", N_("{t} s is before the recording: {where}"), start)
     if start > last + EDGE_S:
-        errors.append(FieldError(("start_s",), f"{start:g} s is after the recording: {where}"))
+        wrong("start_s", N_("{t} s is after the recording: {where}"), start)
     if end > last + EDGE_S:
-        errors.append(FieldError(("end_s",), f"{end:g} s is after the recording ends: {where}"))
+        wrong("end_s", N_("{t} s is after the recording ends: {where}"), end)
     if end < first - EDGE_S:
-        errors.append(FieldError(("end_s",), f"{end:g} s is before the recording: {where}"))
+        wrong("end_s", N_("{t} s is before the recording: {where}"), end)
     if not errors and end <= start:
         errors.append(
             FieldError(
                 ("end_s",),
-                f"the end ({end:g} s) must come after the start ({start:g} s)",
+                tr(
+                    "the end ({end} s) must come after the start ({start} s)",
+                    end=fmt(end),
+                    start=fmt(start),
+                ),
             )
         )
     elif not errors and end - start < MIN_WINDOW_S:
         errors.append(
             FieldError(
                 ("end_s",),
-                f"from {start:g} s to {end:g} s is {end - start:.2f} s: an exercise needs "
-                f"at least {MIN_WINDOW_S:g} s of the recording",
+                tr(
+                    "from {start} s to {end} s is {length} s: an exercise needs at least "
+                    "{min} s of the recording",
+                    start=fmt(start),
+                    end=fmt(end),
+                    length=fmt(end - start, ".2f"),
+                    min=fmt(MIN_WINDOW_S),
+                ),
             )
         )
     if errors:
         raise InputInvalid(errors)
     inside = np.flatnonzero((t >= start - 1e-9) & (t <= end + 1e-9))
     if inside.size < 2:  # pragma: no cover - the length check above needs > 50 samples
-        raise InputInvalid.one("end_s", "the window holds no recorded movement")
+        raise InputInvalid.one("end_s", tr("the window holds no recorded movement"))
     return inside
 
 
@@ -326,7 +348,7 @@ def save_recording(
     patient's limits, saved as a custom exercise (at rest at both ends)."""
     rt = request.app.state.runtime
     if not isinstance(rt, RuntimeManager):
-        raise HTTPException(503, "the control runtime is not configured on this server")
+        raise HTTPException(503, tr("the control runtime is not configured on this server"))
     t, q = _recorded(rt, row)
     idx = _window(t, body.start_s, body.end_s)
     patient = _patient(db, row)
@@ -344,7 +366,9 @@ def save_recording(
             limits.acceleration,
         )
     except TrajectoryError as e:
-        raise InputInvalid.one("start_s", f"this recording cannot be an exercise: {e}") from None
+        raise InputInvalid.one(
+            "start_s", tr("this recording cannot be an exercise: {why}", why=e)
+        ) from None
     raw = [
         service.RawWaypoint(("waypoints", i), f"waypoints[{i}]", float(tt), np.degrees(qq).tolist())
         for i, (tt, qq) in enumerate(zip(ts, qs, strict=True))
@@ -355,7 +379,12 @@ def save_recording(
         raw,
         name=body.name,
         description=body.description
-        or f"Recorded in session {row.id} ({body.start_s:g}–{body.end_s:g} s), smoothed",
+        or tr(
+            "Recorded in session {id} ({start}–{end} s), smoothed",
+            id=row.id,
+            start=fmt(body.start_s),
+            end=fmt(body.end_s),
+        ),
         units="deg",
         bc="clamped",
         source="json",

@@ -30,6 +30,7 @@ from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 
 from .. import audit
+from ..i18n import N_, tr
 from ..models import User, normalise_username
 from ..schemas import (
     IdPath,
@@ -102,7 +103,9 @@ def list_users(
 @router.post("", status_code=201, responses={409: {"description": "username taken"}})
 def create_user(body: UserCreate, admin: AdminUser, session: SessionDep) -> UserPublic:
     _password_ok(body.password, body.username)
-    taken = HTTPException(409, f"username {body.username!r} is taken (names ignore case)")
+    taken = HTTPException(
+        409, tr("username {name} is taken (names ignore case)", name=repr(body.username))
+    )
     key = normalise_username(body.username)
     if session.scalars(select(User.id).where(User.username_key == key)).first():
         raise taken
@@ -137,13 +140,13 @@ def update_user(
         user.role == "admin" and user.active and (body.active is False or body.role == "therapist")
     )
     if removes_admin and user.id == admin.id:
-        raise HTTPException(409, "you cannot deactivate or demote yourself; ask another admin")
+        raise HTTPException(409, tr("you cannot deactivate or demote yourself; ask another admin"))
     if removes_admin:
         admins = session.scalar(
             select(func.count()).select_from(User).where(User.role == "admin", User.active)
         )
         if (admins or 0) <= 1:
-            raise HTTPException(409, "this is the last active admin")
+            raise HTTPException(409, tr("this is the last active admin"))
     if body.password is not None:
         _password_ok(body.password, user.username)
         user.password_hash = hash_password(body.password)
@@ -193,7 +196,7 @@ def change_my_password(
     sign-in is). Every earlier token of the user is revoked; the answer is a new token
     for this device."""
     account = user.username_key
-    refuse_if_throttled(request, account, "wrong current passwords")
+    refuse_if_throttled(request, account, N_("wrong current passwords"))
     if len(body.current_password) > MAX_PASSWORD_LENGTH or not verify_password(
         user.password_hash, body.current_password
     ):
@@ -201,7 +204,7 @@ def change_my_password(
         count_failure(
             request, session, user, account, user.username, "user.password_failed", detail
         )
-        raise HTTPException(403, "the current password is wrong")
+        raise HTTPException(403, tr("the current password is wrong"))
     count_success(request, account)
     _password_ok(body.new_password, user.username, "new_password")
     user.password_hash = hash_password(body.new_password)
@@ -214,5 +217,5 @@ def change_my_password(
 def _get(session: SessionDep, user_id: int) -> User:
     user = session.get(User, user_id)
     if user is None:
-        raise HTTPException(404, f"user {user_id} not found")
+        raise HTTPException(404, tr("user {id} not found", id=user_id))
     return user
