@@ -34,6 +34,12 @@ WORDS: dict[str, dict[str, str]] = {
         "active": "active",
         "assistive": "assistée",
     },
+    "part": {  # what an assessment asks the patient to relax ("Relâchez {part}")
+        "shoulder": "l'épaule",
+        "elbow": "le coude",
+        "forearm": "l'avant-bras",
+        "wrist": "le poignet",
+    },
     "action": {  # what a session's action does ("impossible de {action} …")
         "start": "démarrer",
         "pause": "mettre en pause",
@@ -286,6 +292,23 @@ MESSAGES: dict[str, str] = {
     "{joint} (J{j}) is named twice: name each joint once": (
         "{joint} (J{j}) est nommée deux fois : nommez chaque articulation une fois"
     ),
+    "up (+)": "vers le haut (+)",
+    "down (−)": "vers le bas (−)",
+    "Relax your {part}: the robot moves it slowly {way}{which}": (
+        "Relâchez {part} : le robot l'amène lentement {way}{which}"
+    ),
+    "Relax your {part}: the robot brings it back{which}": (
+        "Relâchez {part} : le robot l'amène au point de départ{which}"
+    ),
+    "Relax your {part}: the robot moves it to the test position{which}": (
+        "Relâchez {part} : le robot l'amène à la position de test{which}"
+    ),
+    "{joint}: push up as hard as you can": "{joint} : poussez vers le haut aussi fort que possible",
+    "{joint}: push down as hard as you can": (
+        "{joint} : poussez vers le bas aussi fort que possible"
+    ),
+    "{joint}: rest": "{joint} : repos",
+    "{joint}: move as far as you can, {way}": "{joint} : bougez aussi loin que possible, {way}",
     "assessment {id} not found": "évaluation {id} introuvable",
     "a strength assessment proposes no range of motion: its results are kept as they are": (
         "une évaluation de la force ne propose pas d'amplitude articulaire : ses résultats "

@@ -338,3 +338,36 @@ def test_a_weak_password_in_french(client, team) -> None:
     )
     [err] = client.post(url, json=body, headers=team.alice.headers).json()["detail"]
     assert err["msg"].startswith("password is too easy to guess (")
+
+
+@pytest.mark.parametrize(
+    ("phase", "french"),
+    [
+        (
+            {"joint": 3, "direction": 1, "action": "passive"},
+            "Relâchez le coude : le robot l'amène lentement vers le haut (+)",
+        ),
+        (
+            {"joint": 6, "direction": 0, "action": "position"},
+            "Relâchez le poignet : le robot l'amène à la position de test (Flexion du poignet)",
+        ),
+        (
+            {"joint": 1, "direction": -1, "action": "return"},
+            "Relâchez l'épaule : le robot l'amène au point de départ (Flexion de l'épaule)",
+        ),
+        (
+            {"joint": 3, "direction": -1, "action": "push"},
+            "Coude : poussez vers le bas aussi fort que possible",
+        ),
+        ({"joint": 3, "direction": 1}, "Coude : bougez aussi loin que possible, vers le haut (+)"),
+        ({"joint": 3, "direction": 0, "action": "rest"}, "Coude : repos"),
+    ],
+)
+def test_an_assessments_instructions_in_french(phase: dict, french: str) -> None:
+    from app.server.routers.assessments import _instruction
+
+    token = i18n.use("fr")
+    try:
+        assert _instruction(phase) == french
+    finally:
+        i18n._language.reset(token)

@@ -60,7 +60,7 @@ from sqlalchemy import select
 
 from ...runtime.manager import IllegalTransition, LeaseConflict, RuntimeUnavailable
 from .. import audit
-from ..i18n import tr
+from ..i18n import N_, tr, words
 from ..models import Assessment, Patient, TherapySession, utcnow
 from ..schemas import Degrees, IdPath, StrictBody
 from ..security import CurrentUser, SessionDep
@@ -190,20 +190,29 @@ def _instruction(phase: dict[str, Any] | None) -> str | None:
         return None
     j, d = int(phase["joint"]), int(phase["direction"])
     name, action = joint_word(j + 1), phase.get("action", "move")
-    way = "up (+)" if d > 0 else "down (−)"
-    part = name.split()[0].lower()  # "elbow", "shoulder", "wrist"…: what to relax
-    which = "" if part == name.lower() else f" ({name})"
+    way = tr("up (+)") if d > 0 else tr("down (−)")
+    # what to relax: "elbow", "shoulder", "wrist"… (the English word's first word)
+    english = JOINT_WORDS[j] if 0 <= j < len(JOINT_WORDS) else name
+    part = english.split()[0].lower()
+    which = "" if part == english.lower() else f" ({name})"
+    part = words("part", part)
     if action == "passive":
-        return f"Relax your {part}: the robot moves it slowly {way}{which}"
-    if action == "return":
-        return f"Relax your {part}: the robot brings it back{which}"
-    if action == "position":
-        return f"Relax your {part}: the robot moves it to the test position{which}"
-    if action == "push":
-        return f"{name}: push {'up' if d > 0 else 'down'} as hard as you can"
-    if action == "rest" or d == 0:
-        return f"{name}: rest"
-    return f"{name}: move as far as you can, {way}"
+        template = N_("Relax your {part}: the robot moves it slowly {way}{which}")
+    elif action == "return":
+        template = N_("Relax your {part}: the robot brings it back{which}")
+    elif action == "position":
+        template = N_("Relax your {part}: the robot moves it to the test position{which}")
+    elif action == "push":
+        template = (
+            N_("{joint}: push up as hard as you can")
+            if d > 0
+            else N_("{joint}: push down as hard as you can")
+        )
+    elif action == "rest" or d == 0:
+        template = N_("{joint}: rest")
+    else:
+        template = N_("{joint}: move as far as you can, {way}")
+    return tr(template, part=part, way=way, which=which, joint=name)
 
 
 def proposal(
