@@ -19,20 +19,30 @@ from collections.abc import Mapping
 from typing import Any
 
 from fastapi import FastAPI, Request
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from sqlalchemy.exc import DataError, IntegrityError
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from plant import InvalidParameter
 
 from . import lang_fr
-from .i18n import current, tr
+from .i18n import N_, current, tr
 from .validation import InputInvalid
 
 __all__ = ["install"]
 
 
+_FRAMEWORK = (  # the framework's own details (FastAPI's, Starlette's), said again by tr
+    N_("Not authenticated"),
+    N_("Not Found"),
+    N_("Method Not Allowed"),
+)
+
+
 def install(app: FastAPI) -> None:
+    app.add_exception_handler(StarletteHTTPException, _http)
     app.add_exception_handler(RequestValidationError, _request_invalid)
     app.add_exception_handler(InputInvalid, _input_invalid)
     app.add_exception_handler(InvalidParameter, _invalid_parameter)
@@ -81,6 +91,16 @@ def _expected(value: Any) -> str:
     text = str(value)
     head, sep, tail = text.rpartition(" or ")
     return f"{head} ou {tail}" if sep else text
+
+
+async def _http(request: Request, exc: Exception) -> Response:
+    """FastAPI's own answer to an ``HTTPException``, its framework-made detail (a
+    missing bearer token's "Not authenticated", a 404 of no route) in the request's
+    language; the API's own details are already (``tr``)."""
+    assert isinstance(exc, StarletteHTTPException)
+    if exc.detail in _FRAMEWORK:
+        exc = StarletteHTTPException(exc.status_code, tr(exc.detail), exc.headers)
+    return await http_exception_handler(request, exc)
 
 
 async def _input_invalid(_request: Request, exc: Exception) -> JSONResponse:

@@ -53,6 +53,9 @@ WORDS: dict[str, dict[str, str]] = {
 MESSAGES: dict[str, str] = {
     # the server and its limits
     "not authenticated": "non authentifié",
+    "Not authenticated": "non authentifié",
+    "Not Found": "introuvable",
+    "Method Not Allowed": "méthode non permise",
     "the change conflicts with existing data (a duplicate, or a record in use)": (
         "la modification contredit des données existantes (un doublon, ou un "
         "enregistrement utilisé)"

@@ -262,6 +262,12 @@ def test_a_401_reason_in_french_starts_with_deconnecte(client, team, app) -> Non
     assert r.json()["detail"] == "signed out (a sign-out, a password or role change): sign in again"
     bad = {"Authorization": "Bearer nonsense", **FR}
     assert client.get(PATIENTS, headers=bad).json()["detail"] == "jeton invalide"
+    none = client.get(PATIENTS, headers=FR)  # no token: FastAPI's own 401, in French
+    assert (none.status_code, none.json()["detail"]) == (401, "non authentifié")
+    assert none.headers["WWW-Authenticate"] == "Bearer"
+    assert client.get(PATIENTS).json()["detail"] == "Not authenticated"
+    assert client.get("/api/v1/no-such", headers=FR).json()["detail"] == "introuvable"
+    assert client.get("/api/v1/no-such").json()["detail"] == "Not Found"
 
 
 def test_a_wrong_password_in_french(client, team) -> None:
