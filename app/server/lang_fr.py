@@ -82,6 +82,7 @@ MESSAGES: dict[str, str] = {
     "the control runtime could not start it: {why}": (
         "le système de commande n'a pas pu la démarrer : {why}"
     ),
+    "the 3D view's listener is not running": "le serveur de la vue 3D ne tourne pas",
     # sign-in, tokens, users
     "incorrect username or password": "nom d'utilisateur ou mot de passe incorrect",
     "failed sign-ins": "connexions échouées",

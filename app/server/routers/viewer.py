@@ -80,6 +80,7 @@ from ...viewer.common import SessionSetup, ViewerBusy, ViewerError
 from ...viewer.remote import LOST_REASON, Handle, ViewerProcess
 from .. import exercises as ex
 from ..headers import ViewerHeadersMiddleware, dashboard_origins, host_header, viewer_origin
+from ..i18n import tr
 from ..limits import TOO_MANY
 from ..logs import RequestIdMiddleware
 from ..models import User
@@ -274,7 +275,7 @@ def viewer_url(request: Request) -> str:
     port = listener.port if listener is not None and listener.running else 0
     origin = viewer_origin("", port, host_header(request.scope))
     if origin is None:
-        raise HTTPException(503, "the 3D view's listener is not running")
+        raise HTTPException(503, tr("the 3D view's listener is not running"))
     return origin
 
 
