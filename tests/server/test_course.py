@@ -99,14 +99,23 @@ def test_serve_refuses_to_start_with_an_unknown_time_zone(tmp_path, monkeypatch,
 
 
 def test_the_dashboard_learns_the_clinic_time_zone(tmp_path, database_url) -> None:
-    settings = Settings(data_dir=tmp_path / "d", database_url=database_url, clinic_tz="Asia/Tokyo")
+    settings = Settings(
+        data_dir=tmp_path / "d",
+        database_url=database_url,
+        clinic_tz="Asia/Tokyo",
+        clinic_language="fr",
+    )
     with TestClient(create_app(settings, runtime=None)) as client:
         assert client.get(f"{API}/clinic").status_code == 401  # signed in only
         from .conftest import add_user
 
         uid = add_user(client.app, "carol", "therapist")
         r = client.get(f"{API}/clinic", headers=token_headers(client.app, uid))
-        assert r.status_code == 200 and r.json() == {"time_zone": "Asia/Tokyo"}
+        assert r.status_code == 200 and r.json() == {
+            "time_zone": "Asia/Tokyo",
+            "language": "fr",  # the default of accounts that have not chosen
+            "languages": ["en", "fr"],
+        }
 
 
 # -- patients: new fields, search, sort, last session ----------------------------------

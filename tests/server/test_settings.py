@@ -78,3 +78,12 @@ def test_production_refuses_a_wildcard_cors_origin(tmp_path):
 def test_an_explicit_short_key_is_refused_in_development_too(tmp_path):
     with pytest.raises(ValidationError, match="at least 32"):
         Settings(data_dir=tmp_path, secret_key="0123456789abcdef")
+
+
+def test_the_clinics_language_is_english_or_french(tmp_path, monkeypatch):
+    assert Settings(data_dir=tmp_path).clinic_language == "en"
+    monkeypatch.setenv("EXOREHAB_CLINIC_LANGUAGE", "fr")
+    assert Settings(data_dir=tmp_path).clinic_language == "fr"
+    monkeypatch.setenv("EXOREHAB_CLINIC_LANGUAGE", "de")
+    with pytest.raises(ValidationError, match="clinic_language"):
+        Settings(data_dir=tmp_path)
