@@ -51,6 +51,7 @@ __all__ = [
     "IllegalTransition",
     "LeaseConflict",
     "LiveSession",
+    "Refusal",
     "RuntimeManager",
     "RuntimeUnavailable",
     "SessionEnded",
@@ -83,15 +84,25 @@ def loop_health(old: dict[str, Any] | None, status: dict[str, Any]) -> dict[str,
     }
 
 
-class IllegalTransition(Exception):
+class Refusal(Exception):
+    """The runtime's refusal: its words, and ``facts`` (its parts, for a caller who
+    words it in another language): an illegal transition's ``action``, ``state`` and
+    ``allowed`` states; a lease conflict's ``target``, ``holder`` and ``state``."""
+
+    def __init__(self, message: str = "", facts: dict[str, Any] | None = None) -> None:
+        super().__init__(message)
+        self.facts: dict[str, Any] = dict(facts or {})
+
+
+class IllegalTransition(Refusal):
     """An action not allowed in the session's state (the API answers 409)."""
 
 
-class LeaseConflict(Exception):
+class LeaseConflict(Refusal):
     """The session's robot is leased by another session (the API answers 409)."""
 
 
-class RuntimeUnavailable(Exception):
+class RuntimeUnavailable(Refusal):
     """The runtime or the control process could not do it (the API answers 503)."""
 
 
@@ -101,7 +112,7 @@ class SessionEnded(RuntimeUnavailable):
     a re-arm is then a new launch (``app.server.routers.sessions.act``)."""
 
 
-_ERRORS: dict[str, type[Exception]] = {
+_ERRORS: dict[str, type[Refusal]] = {
     "illegal": IllegalTransition,
     "conflict": LeaseConflict,
     "ended": SessionEnded,
@@ -353,7 +364,8 @@ class RuntimeManager:
             self._waiting.pop(rid, None)
         if not msg.get("ok"):
             err = _ERRORS.get(str(msg.get("code")), RuntimeUnavailable)
-            raise err(str(msg.get("error")))
+            facts = msg.get("facts")
+            raise err(str(msg.get("error")), facts if isinstance(facts, dict) else None)
         return msg
 
     def launch(

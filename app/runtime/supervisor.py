@@ -103,18 +103,24 @@ def process_cpu_seconds(pid: int | None) -> float | None:
 
 
 class RuntimeError_(Exception):
-    """A request the runtime refuses: ``code`` (protocol.CODES) and words."""
+    """A request the runtime refuses: ``code`` (protocol.CODES), words, and ``facts``
+    (the refusal's parts, for whoever words it in another language)."""
 
-    def __init__(self, code: str, message: str) -> None:
+    def __init__(self, code: str, message: str, **facts: Any) -> None:
         super().__init__(message)
         self.code = code
+        self.facts = facts
 
 
 def _illegal(action: str, state: str) -> RuntimeError_:
+    allowed = list(ACTIONS[action])
     return RuntimeError_(
         "illegal",
         f"cannot {action} a session that is {state}; {action} is allowed when "
-        f"{' or '.join(ACTIONS[action])}",
+        f"{' or '.join(allowed)}",
+        action=action,
+        state=state,
+        allowed=allowed,
     )
 
 
@@ -384,6 +390,8 @@ class Client:
             reply = {"re": rid, "ok": True, **out}
         except RuntimeError_ as exc:
             reply = {"re": rid, "ok": False, "code": exc.code, "error": str(exc)}
+            if exc.facts:
+                reply["facts"] = exc.facts
         except Exception as exc:  # never leave a request unanswered
             log.exception("runtime request failed")
             reply = {"re": rid, "ok": False, "code": "unavailable", "error": repr(exc)}
@@ -608,6 +616,9 @@ class Supervisor:
                     "conflict",
                     f"the robot at {target} is in use by session {exc.holder} ({state}); "
                     "stop that session first",
+                    target=target,
+                    holder=exc.holder,
+                    state=state,
                 ) from None
             try:
                 old = self.sessions.pop(sid, None)

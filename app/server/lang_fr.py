@@ -28,6 +28,7 @@ WORDS: dict[str, dict[str, str]] = {
         "stopped": "arrêtée",
         "faulted": "arrêtée par un défaut",
         "aborted": "interrompue",
+        "ending": "en train de finir",  # a lease's holder whose process is ending
     },
     "mode": {  # a session's mode ("la séance 3 est {mode}")
         "passive": "passive",
@@ -385,6 +386,10 @@ MESSAGES: dict[str, str] = {
     "run again; plan a new session": (
         "la séance {id} a été validée par {who} le {at} UTC : son dossier est définitif, "
         "elle ne se relance donc pas ; planifiez une nouvelle séance"
+    ),
+    "the robot at {target} is in use by session {holder} ({state}); stop that session first": (
+        "le robot à {target} est utilisé par la séance {holder} ({state}) ; arrêtez d'abord "
+        "cette séance"
     ),
     "the control runtime could not {action} the session: {why}": (
         "le système de commande n'a pas pu {action} la séance : {why}"

@@ -556,6 +556,7 @@ def test_a_command_or_an_edit_that_meets_an_ended_process_is_answered_ended(capp
     with pytest.raises(RuntimeError_) as err:
         capped.command(3, "pause")
     assert err.value.code == "illegal"  # a stopped session is not paused
+    assert err.value.facts == {"action": "pause", "state": "stopped", "allowed": ["running"]}
     with pytest.raises(RuntimeError_) as err:
         capped.limits(3, [-10.0] * 7, [10.0] * 7)
     assert err.value.code == "ended"

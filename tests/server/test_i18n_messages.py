@@ -377,3 +377,37 @@ def test_an_assessments_instructions_in_french(phase: dict, french: str) -> None
         assert _instruction(phase) == french
     finally:
         i18n._language.reset(token)
+
+
+def test_the_runtimes_refusals_are_worded_from_their_facts() -> None:
+    """The control runtime refuses in English words and facts; the API answers in the
+    request's language from the facts (the words only when there are none)."""
+    from app.runtime.manager import IllegalTransition, LeaseConflict, RuntimeUnavailable
+    from app.server.i18n import N_
+    from app.server.routers.sessions import refusal
+
+    illegal = IllegalTransition(
+        "cannot pause a session that is stopped; pause is allowed when running",
+        {"action": "pause", "state": "stopped", "allowed": ["running"]},
+    )
+    held = LeaseConflict("words", {"target": "udp:10.0.0.5:9000", "holder": 7, "state": "paused"})
+    could_not = N_("the control runtime could not start it: {why}")
+    token = i18n.use("fr")
+    try:
+        r = refusal(illegal, could_not)
+        assert r.status_code == 409
+        assert r.detail.startswith("impossible de mettre en pause une séance arrêtée ;")
+        r = refusal(held, could_not)
+        assert r.status_code == 409 and r.detail == (
+            "le robot à udp:10.0.0.5:9000 est utilisé par la séance 7 (en pause) ; "
+            "arrêtez d'abord cette séance"
+        )
+        r = refusal(RuntimeUnavailable("it broke"), could_not)
+        assert r.status_code == 503 and r.detail.endswith(" : it broke")
+        assert refusal(IllegalTransition("bare words"), could_not).detail == "bare words"
+    finally:
+        i18n._language.reset(token)
+    assert refusal(illegal, could_not).detail == str(illegal)  # English: the same words
+    assert refusal(held, could_not).detail == (
+        "the robot at udp:10.0.0.5:9000 is in use by session 7 (paused); stop that session first"
+    )

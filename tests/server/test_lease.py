@@ -40,6 +40,14 @@ def test_a_second_session_on_a_leased_robot_is_409_naming_the_holder(
     r = client.post(f"/api/v1/sessions/{second}/start", headers=bob.headers)
     assert r.status_code == 409, r.text
     assert f"session {first}" in r.json()["detail"] and "in use" in r.json()["detail"]
+    # the same refusal for a therapist reading French: the runtime's facts, in words
+    fr = {**bob.headers, "Accept-Language": "fr"}
+    r = client.post(f"/api/v1/sessions/{second}/start", headers=fr)
+    assert r.status_code == 409, r.text
+    assert r.json()["detail"] == (
+        f"le robot à udp:127.0.0.1:{emulator.port} est utilisé par la séance {first} (en cours) ; "
+        "arrêtez d'abord cette séance"
+    )
     s = client.get(f"/api/v1/sessions/{second}", headers=bob.headers).json()
     assert s["state"] == "idle" and not s["live"]
     live = client.get(f"/api/v1/sessions/{first}", headers=alice.headers).json()

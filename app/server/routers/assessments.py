@@ -58,7 +58,7 @@ from fastapi import APIRouter, Depends, HTTPException, Request
 from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy import select
 
-from ...runtime.manager import IllegalTransition, LeaseConflict, RuntimeUnavailable
+from ...runtime.manager import Refusal
 from .. import audit
 from ..i18n import N_, tr, words
 from ..models import Assessment, Patient, TherapySession, utcnow
@@ -73,7 +73,7 @@ from ..validation import (
     validate_patient,
 )
 from .patients import OwnedPatient, _tighten_live
-from .sessions import RuntimeDep, _spec
+from .sessions import RuntimeDep, _spec, refusal
 
 router = APIRouter(prefix="/patients/{patient_id}/assessments", tags=["assessments"])
 
@@ -343,12 +343,8 @@ def start_assessment(
     aid, who, uid = a.id, user.username, user.id
     try:
         rt.launch(spec, "start", "idle", who=who, user_id=uid)
-    except (IllegalTransition, LeaseConflict) as exc:
-        raise HTTPException(409, str(exc)) from None
-    except RuntimeUnavailable as exc:
-        raise HTTPException(
-            503, tr("the control runtime could not start it: {why}", why=exc)
-        ) from None
+    except Refusal as exc:
+        raise refusal(exc, N_("the control runtime could not start it: {why}")) from None
     fresh = db.get(Assessment, aid)
     assert fresh is not None
     return _refresh(db, fresh, patient, rt)

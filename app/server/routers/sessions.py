@@ -54,6 +54,7 @@ from ...runtime.manager import (
     ACTIONS,
     IllegalTransition,
     LeaseConflict,
+    Refusal,
     RuntimeManager,
     RuntimeUnavailable,
     SessionEnded,
@@ -620,12 +621,9 @@ def set_assistance(
         raise HTTPException(
             409, tr("session {id} has ended: its assistance no longer changes", id=sid)
         ) from None
-    except IllegalTransition as exc:
-        raise HTTPException(409, str(exc)) from None
-    except RuntimeUnavailable as exc:
-        raise HTTPException(
-            503, tr("the control runtime could not change the assistance: {why}", why=exc)
-        ) from None
+    except Refusal as exc:
+        could_not = N_("the control runtime could not change the assistance: {why}")
+        raise refusal(exc, could_not) from None
     fresh = db.get(TherapySession, sid)
     if fresh is None:
         raise HTTPException(404, tr("session {id} not found", id=sid))
@@ -673,15 +671,7 @@ def act(
     else:
         state = row.state
     if state not in ACTIONS[action]:
-        raise HTTPException(
-            409,
-            tr(
-                "cannot {action} a session that is {state}; {action} is allowed when {states}",
-                action=words("action", action),
-                state=words("state", state),
-                states=tr(" or ").join(words("state", s) for s in ACTIONS[action]),
-            ),
-        )
+        raise HTTPException(409, _illegal_words(action, state, ACTIONS[action]))
     if action in ("start", "rearm") and row.signed_off_at is not None:
         # the sign-off made the record final (PATCH /sessions/{id}); stopping is
         # always allowed, running it again is a new session
@@ -725,17 +715,9 @@ def act(
                 rt.launch(spec, action, state, who=who, user_id=uid)
         else:
             raise RuntimeUnavailable("the session has no live control process")
-    except (IllegalTransition, LeaseConflict) as exc:
-        raise HTTPException(409, str(exc)) from None
-    except RuntimeUnavailable as exc:
-        raise HTTPException(
-            503,
-            tr(
-                "the control runtime could not {action} the session: {why}",
-                action=words("action", action),
-                why=exc,
-            ),
-        ) from None
+    except Refusal as exc:
+        could_not = N_("the control runtime could not {action} the session: {why}")
+        raise refusal(exc, could_not, action=words("action", action)) from None
     fresh = db.get(TherapySession, sid)
     if fresh is None:  # deleted (with its patient) meanwhile
         raise HTTPException(404, tr("session {id} not found", id=sid))
@@ -1014,3 +996,40 @@ async def _stream(
             await pump(sub, websocket.send_text)
     except (WebSocketDisconnect, RuntimeError):
         return
+
+
+def _illegal_words(action: str, state: str, allowed: Iterable[str]) -> str:
+    """ "cannot pause a session that is completed; …" in the request's language."""
+    return tr(
+        "cannot {action} a session that is {state}; {action} is allowed when {states}",
+        action=words("action", action),
+        state=words("state", state),
+        states=tr(" or ").join(words("state", s) for s in allowed),
+    )
+
+
+def refusal(exc: Refusal, could_not: str, **params: Any) -> HTTPException:
+    """The API's answer when the control runtime refuses or fails: 409 for an action
+    the session's state does not allow, or a robot another session holds (worded in
+    the request's language from the refusal's facts); 503 otherwise, ``could_not``
+    (an ``N_`` template with ``{why}`` and ``params``) saying what could not be done.
+    The one mapping of every caller of the runtime (sessions, assessments, teach)."""
+    facts = exc.facts
+    if isinstance(exc, IllegalTransition):
+        if {"action", "state", "allowed"} <= facts.keys():
+            return HTTPException(
+                409, _illegal_words(facts["action"], facts["state"], facts["allowed"])
+            )
+        return HTTPException(409, str(exc))
+    if isinstance(exc, LeaseConflict):
+        if {"target", "holder", "state"} <= facts.keys():
+            text = tr(
+                "the robot at {target} is in use by session {holder} ({state}); stop that "
+                "session first",
+                target=facts["target"],
+                holder=facts["holder"],
+                state=words("state", facts["state"]),
+            )
+            return HTTPException(409, text)
+        return HTTPException(409, str(exc))
+    return HTTPException(503, tr(could_not, why=exc, **params))

@@ -41,7 +41,7 @@ from control.smoothing import fit_into_limits, smooth
 from control.trajectories import TrajectoryError
 from plant import load_robot
 
-from ...runtime.manager import IllegalTransition, LeaseConflict, RuntimeManager, RuntimeUnavailable
+from ...runtime.manager import Refusal, RuntimeManager
 from ...runtime.telemetry import read_telemetry
 from .. import audit, workers
 from .. import exercises as service
@@ -59,7 +59,7 @@ from ..security import CurrentUser, SessionDep
 from ..validation import DEVICE, FieldError, InputInvalid
 from .exercises import _store
 from .patients import OwnedPatient
-from .sessions import OwnedSession, RuntimeDep, _spec
+from .sessions import OwnedSession, RuntimeDep, _spec, refusal
 
 __all__ = ["router", "smooth_and_fit"]
 
@@ -192,12 +192,8 @@ def start_teach(
     sid, who, uid = row.id, user.username, user.id
     try:
         rt.launch(spec, "start", "idle", who=who, user_id=uid)
-    except (IllegalTransition, LeaseConflict) as exc:
-        raise HTTPException(409, str(exc)) from None
-    except RuntimeUnavailable as exc:
-        raise HTTPException(
-            503, tr("the control runtime could not start it: {why}", why=exc)
-        ) from None
+    except Refusal as exc:
+        raise refusal(exc, N_("the control runtime could not start it: {why}")) from None
     known = rt.get(sid)
     return TeachPublic(
         session_id=sid,
