@@ -100,7 +100,7 @@ from ..runtime.plan import (
     repeat_and_scale,
     spline_of,
 )
-from . import workers
+from . import i18n, lang_fr, workers
 from .i18n import fmt, tr
 from .models import Exercise, Patient, TherapySession, User
 from .schemas import DECIMAL
@@ -340,6 +340,16 @@ def _builtin_figures(exercise_id: str) -> dict[str, Any]:
     return _figures(cycle, report)
 
 
+def builtin_words(spec: ExerciseSpec) -> tuple[str, str]:
+    """A built-in's name and description in the request's language (the library's own
+    words are English; ``lang_fr.WORDS["exercise"]`` and ``["exercise-description"]``
+    hold the French). A custom exercise keeps the words it was saved with."""
+    if i18n.current() == "fr":
+        name = lang_fr.WORDS["exercise"].get(spec.id, spec.name)
+        return name, lang_fr.WORDS["exercise-description"].get(spec.id, spec.description)
+    return spec.name, spec.description
+
+
 def summary(entry: Entry) -> ExerciseSummary:
     return ExerciseSummary(**_summary_fields(entry))
 
@@ -347,10 +357,11 @@ def summary(entry: Entry) -> ExerciseSummary:
 def _summary_fields(entry: Entry) -> dict[str, Any]:
     if entry.spec is not None:
         spec = entry.spec
+        name, description = builtin_words(spec)
         return {
             "id": spec.id,
-            "name": spec.name,
-            "description": spec.description,
+            "name": name,
+            "description": description,
             "kind": "builtin",
             "dof": spec.dof,
             **_builtin_figures(spec.id),

@@ -19,6 +19,33 @@ JOINT_WORDS = (  # static/js/lang/fr.js "joint.word.0".."joint.word.6"
 )
 
 WORDS: dict[str, dict[str, str]] = {
+    # the built-in library's names and descriptions (control.trajectories.EXERCISES),
+    # by exercise id (exercises.builtin_words)
+    "exercise": {
+        "elbow-flexion": "Flexion/extension du coude",
+        "shoulder-flexion": "Flexion verticale de l'épaule",
+        "shoulder-rotation": "Rotation interne/externe de l'épaule",
+        "forearm-pronation": "Pronation/supination de l'avant-bras",
+        "wrist-flexion": "Flexion/extension du poignet",
+        "diagonal-reaching": "Atteinte en diagonale",
+        "drinking": "Tâche de boire",
+        "cartesian-square": "Carré cartésien",
+        "seed-2dof-steps": "Échelons lisses de l'article, 2 DDL",
+    },
+    "exercise-description": {
+        "elbow-flexion": "J4 10° ↔ 100°, bras le long du tronc ; minimum-jerk, cycle de 10 s.",
+        "shoulder-flexion": "J2 0° ↔ 90°, coude presque tendu (J4 10°) ; minimum-jerk, 10 s.",
+        "shoulder-rotation": "J3 0 → +40° → −40° → 0, coude à 90° ; minimum-jerk, 8 s.",
+        "forearm-pronation": "J5 0 → +60° → −60° → 0, coude à 90° ; vitesse de croisière, 8 s.",
+        "wrist-flexion": "J7 0 → +40° → −40° → 0, coude à 90° ; vitesse de croisière, 6 s.",
+        "diagonal-reaching": "J1 0→60°, J2 0→75°, J4 90→10° ensemble, puis retour ; "
+        "minimum-jerk, 12 s.",
+        "drinking": "J2 30°, J5 45° maintenus ; J4 20° → 120° → 20° (main à la bouche) ; "
+        "minimum-jerk, 10 s.",
+        "cartesian-square": "La poignée trace un carré de 0,15 m dans le plan frontal (IK sur "
+        "J1, J2, J4), 16 s.",
+        "seed-2dof-steps": "Éq. 51-52 de l'article source, pour le bras plan à deux segments, 5 s.",
+    },
     "state": {  # a session's state, in a sentence ("la séance 3 est {state}")
         "idle": "prévue",
         "armed": "armée",

@@ -121,12 +121,7 @@ def test_progress_report_history_and_record_in_french(french: Tab, api: Api) -> 
     assert first["state"] == second["state"] == "completed", (first, second)
     api.ok("PATCH", f"/sessions/{first['id']}", json={"pain_after": 3})
     api.ok("PATCH", f"/sessions/{second['id']}", json={"pain_before": 3, "pain_after": 1.5})
-    exercise = api.ok("GET", "/exercises/elbow-flexion")["name"]  # the library's words
-    ends = tuple(
-        api.ok("GET", f"/sessions/{s['id']}/metrics").get("end_reason") or ""
-        for s in (first, second)
-    )
-    data = (code, exercise, *filter(None, ends))
+    data = (code,)  # the library's and the server's words are French too
 
     # progress: the trends, the sessions, two side by side
     french.goto(f"#/patients/{pid}/progress")

@@ -2,8 +2,9 @@
 exercise (its plot, the check against a patient and the fitted copy), the editor (with
 a value that is not a number), teach and replay (the fast clock), the users page for
 an admin who reads French, and the login page after choosing French there. No English
-word shows (``english_in``, less the server's own data: exercise names and
-descriptions, patient codes, usernames, the server's validation messages), and a few
+word shows (``english_in``, less the data people typed: custom exercises' names and
+descriptions, patient codes, usernames; the built-ins and the server's messages are
+French), and a few
 exact French strings per page. Also: the admin chooses an account's language on the
 users page, and the API shows it. Waits are Playwright timeouts (bounded)."""
 
@@ -32,8 +33,9 @@ pytestmark = pytest.mark.e2e
 
 
 def _library_words(api: Api) -> tuple[str, ...]:
-    """The library's names and descriptions (the server's data, in English)."""
-    items = api.ok("GET", "/exercises?limit=500")["items"]
+    """The custom exercises' names and descriptions (data as their authors typed it;
+    the built-ins' are in the reader's language)."""
+    items = [x for x in api.ok("GET", "/exercises?limit=500")["items"] if x["kind"] == "custom"]
     return tuple(
         sorted(
             {w for x in items for w in (x["name"], x["description"]) if w}, key=len, reverse=True
@@ -91,15 +93,14 @@ def test_the_library_an_exercise_and_the_editor_in_french(french: Tab, api: Api)
         "POST",
         f"/exercises/elbow-flexion/validate?patient_id={patient['id']}&speed=1&repetitions=1",
     )
-    messages = tuple(v["message"] for v in check["violations"])
-    assert messages
-    assert english_in(page, data=_library_words(api) + _codes(api) + messages) == []
+    assert check["violations"]  # the server's messages are in French too
+    assert english_in(page, data=_library_words(api) + _codes(api)) == []
     page.get_by_role("button", name="Faire une copie adaptée à ce patient", exact=True).click()
     fitted = page.locator("#fit-result")
     expect(fitted).to_contain_text("Il convient à ce patient.")
     expect(fitted).to_contain_text(re.compile(r"Coude : de 10° à 100° devient de \d+° à \d+°"))
     expect(fitted.get_by_role("link", name="L'ouvrir", exact=True)).to_be_visible()
-    assert english_in(page, data=_library_words(api) + _codes(api) + messages) == []
+    assert english_in(page, data=_library_words(api) + _codes(api)) == []
     french.screenshot("exercise-fr-1280x800")
 
     # the editor, and a value that is not a number

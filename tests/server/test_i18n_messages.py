@@ -411,3 +411,20 @@ def test_the_runtimes_refusals_are_worded_from_their_facts() -> None:
     assert refusal(held, could_not).detail == (
         "the robot at udp:10.0.0.5:9000 is in use by session 7 (paused); stop that session first"
     )
+
+
+def test_the_built_in_library_reads_french(client, team):
+    from control.trajectories import EXERCISES
+    from app.server import lang_fr
+
+    # every built-in has its French name and description
+    assert set(lang_fr.WORDS["exercise"]) == set(EXERCISES)
+    assert set(lang_fr.WORDS["exercise-description"]) == set(EXERCISES)
+    fr = {**team.alice.headers, "Accept-Language": "fr"}
+    got = client.get("/api/v1/exercises/elbow-flexion", headers=fr).json()
+    assert got["name"] == "Flexion/extension du coude"
+    assert got["description"].startswith("J4 10° ↔ 100°, bras le long du tronc")
+    listed = client.get("/api/v1/exercises", headers=fr).json()["items"]
+    assert {x["id"]: x["name"] for x in listed}["drinking"] == "Tâche de boire"
+    en = client.get("/api/v1/exercises/elbow-flexion", headers=team.alice.headers).json()
+    assert en["name"] == "Elbow flexion/extension"

@@ -428,7 +428,7 @@ def _exercise_names(session: Session, user: User, rows: list[TherapySession]) ->
     for xid in {item["exercise_id"] for row in rows for item in row.exercises}:
         entry = ex.find(session, user, xid)
         if entry is not None and entry.spec is not None:
-            names[xid] = entry.spec.name
+            names[xid] = ex.builtin_words(entry.spec)[0]
         elif entry is not None and entry.row is not None:
             names[xid] = entry.row.name
     return names
