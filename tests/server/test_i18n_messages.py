@@ -414,8 +414,8 @@ def test_the_runtimes_refusals_are_worded_from_their_facts() -> None:
 
 
 def test_the_built_in_library_reads_french(client, team):
-    from control.trajectories import EXERCISES
     from app.server import lang_fr
+    from control.trajectories import EXERCISES
 
     # every built-in has its French name and description
     assert set(lang_fr.WORDS["exercise"]) == set(EXERCISES)
