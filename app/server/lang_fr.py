@@ -424,6 +424,9 @@ MESSAGES: dict[str, str] = {
     "session {id} has no telemetry yet": "la séance {id} n'a pas encore de télémétrie",
     # teaching by demonstration
     "no exercise {id} to demonstrate": "aucun exercice {id} à démontrer",
+    "a demonstration is the simulated arm's: on the robot, your hands guide it": (
+        "une démonstration est celle du bras simulé : sur le robot, vos mains le guident"
+    ),
     "session {id} has no recording yet": "la séance {id} n'a pas encore d'enregistrement",
     "the recording runs from {first} s to {last} s": "l'enregistrement va de {first} s à {last} s",
     "{t} s is before the recording: {where}": "{t} s est avant l'enregistrement : {where}",

@@ -38,7 +38,7 @@ def test_record_trim_smooth_and_save_a_demonstrated_movement(ui: Tab, api: Api) 
     page.locator("#trim-name").fill("Elbow, demonstrated")
     page.get_by_role("button", name="Save as a custom exercise").click()
     saved = page.locator("#teach-saved")
-    expect(saved).to_contain_text("Saved “Elbow, demonstrated”")
+    expect(saved).to_contain_text("Saved “Elbow, demonstrated”", timeout=60_000)  # fitted first
     expect(saved).to_contain_text("It fits this patient")
     trim.scroll_into_view_if_needed()
     ui.screenshot("teach-1280x800")  # into the artifacts, to look at
@@ -52,3 +52,31 @@ def test_record_trim_smooth_and_save_a_demonstrated_movement(ui: Tab, api: Api) 
     assert page.locator("#editor-waypoints tbody tr").count() > 50
     expect(page.locator("#editor-plot")).to_have_attribute("data-drawn", "path")
     assert not ui.page_errors and not ui.outside_urls()
+
+
+def test_teaching_on_the_robot_asks_for_its_address_and_has_no_demonstration(
+    ui: Tab, api: Api
+) -> None:
+    """The teach form's place to run: the robot's fields (as the session form's), the
+    clock held to real time, no demonstration (hands guide the robot); a missing
+    address is refused next to its field before anything is sent, and the server's
+    check of the address (outside the allowed networks) comes back in words."""
+    patient = api.patient(new_code("TEACHR"))
+    page = ui.page
+    from_the_library(ui, "Record a movement", "Record a movement (teach and replay)")
+    page.locator("#teach-patient").select_option(str(patient["id"]))
+    page.locator("#teach-clock").select_option("fast")
+    expect(page.get_by_label("Robot host", exact=True)).to_be_hidden()
+    page.locator("select[name=plant]").select_option("hardware")
+    expect(page.locator("#teach-clock")).to_have_value("realtime")
+    expect(page.locator("#teach-demo")).to_be_disabled()
+    expect(page.locator("#teach-demo")).to_have_value("")
+    page.get_by_role("button", name="Start recording").click()
+    host = page.get_by_label("Robot host", exact=True)
+    expect(host).to_have_attribute("aria-invalid", "true")
+    before = api.ok("GET", "/sessions")["total"]
+    host.fill("203.0.113.5")  # TEST-NET-3: outside the allowed networks
+    page.get_by_label("Robot port", exact=True).fill("9000")
+    page.get_by_role("button", name="Start recording").click()
+    expect(page.locator("form .alert")).to_contain_text("203.0.113.5")
+    assert api.ok("GET", "/sessions")["total"] == before  # nothing was started

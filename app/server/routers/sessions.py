@@ -308,6 +308,30 @@ def _validate_gains(controller: str, gains: dict[str, Any]) -> None:
         ) from None
 
 
+def check_plant(plant: PlantSpec, clock: str, settings: Any, resolver: Any) -> None:
+    """A hardware plant's ``host`` and ``port`` are given, the clock is real time, the
+    host is in the allowed networks; the simulated patient's settings are refused for
+    it. 422 saying which (a session's and a teach run's plant alike)."""
+    if plant.kind != "hardware":
+        return
+    if not plant.host or plant.port is None:
+        raise HTTPException(
+            422,
+            tr(
+                'a hardware plant needs "host" and "port" (the robot target or its '
+                "emulator: exorehab emulator --port P)"
+            ),
+        )
+    if clock != "realtime":
+        raise HTTPException(422, tr('a hardware plant runs in real time: use "clock": "realtime"'))
+    if plant.patient_capability is not None:
+        raise HTTPException(
+            422,
+            tr("patient_capability is the simulated patient's: a real patient moves as they can"),
+        )
+    checked_host(plant.model_dump(), settings, resolver)
+
+
 @router.post("", status_code=201, response_model=SessionPublic)
 def create_session(
     body: SessionCreate,
@@ -320,28 +344,7 @@ def create_session(
     patient = db.get(Patient, body.patient_id)
     if patient is None or (user.role != "admin" and patient.therapist_id != user.id):
         raise HTTPException(404, tr("patient {id} not found", id=body.patient_id))
-    if body.plant.kind == "hardware":
-        if not body.plant.host or body.plant.port is None:
-            raise HTTPException(
-                422,
-                tr(
-                    'a hardware plant needs "host" and "port" (the robot target or its '
-                    "emulator: exorehab emulator --port P)"
-                ),
-            )
-        if body.clock != "realtime":
-            raise HTTPException(
-                422, tr('a hardware plant runs in real time: use "clock": "realtime"')
-            )
-        if body.plant.patient_capability is not None:
-            raise HTTPException(
-                422,
-                tr(
-                    "patient_capability is the simulated patient's: a real patient moves as "
-                    "they can"
-                ),
-            )
-        checked_host(body.plant.model_dump(), settings, resolver)
+    check_plant(body.plant, body.clock, settings, resolver)
     _validate_gains(body.controller, body.gains)
     problems: list[str] = []
     for i, item in enumerate(body.exercises):

@@ -7,8 +7,10 @@ recording, trimmed and smoothed, becomes a custom exercise.
   is transparent (``control.assessment.TransparentMode(all_free=True)``: the robot's
   own dynamics compensated, the arm goes where the hands guiding it take it) under the
   same safety layer as a therapy session, on the *patient's* range of motion, with
-  STOP, the timeline and the 100 Hz telemetry of every session. It ends after
-  ``duration_s`` (or at Stop). On the simulated arm, ``demonstration`` (an exercise's
+  STOP, the timeline and the 100 Hz telemetry of every session, on the simulated arm
+  or (``plant``: ``{"kind": "hardware", "host", "port"}``, checked as a session's) the
+  robot over the hardware link. It ends after ``duration_s`` (or at Stop). On the
+  simulated arm, ``demonstration`` (an exercise's
   id) is played by a simulated therapist's hand (``plant.human.TherapistHand``), for
   tests and demonstrations; the run then lasts as long as that, unless told.
   The run's row carries ``loop_health["teach"]`` (what was asked) and, once it has
@@ -55,11 +57,11 @@ from ..schemas_exercises import (
     ExerciseName,
     ExerciseValidation,
 )
-from ..security import CurrentUser, SessionDep
+from ..security import CurrentUser, SessionDep, SettingsDep
 from ..validation import DEVICE, FieldError, InputInvalid
 from .exercises import _store
 from .patients import OwnedPatient
-from .sessions import OwnedSession, RuntimeDep, _spec, refusal
+from .sessions import OwnedSession, PlantSpec, ResolverDep, RuntimeDep, _spec, check_plant, refusal
 
 __all__ = ["router", "smooth_and_fit"]
 
@@ -79,6 +81,14 @@ sample and rounding): further is "beyond the recording"."""
 
 class TeachCreate(StrictBody):
     clock: Literal["realtime", "fast"] = "realtime"
+    plant: PlantSpec = Field(
+        default_factory=lambda: PlantSpec(
+            kind="sim", host=None, port=None, stale_ms=None, patient_capability=None
+        ),
+        description="the simulated arm (default), or the robot over the hardware link "
+        '({"kind": "hardware", "host", "port"}, as a session\'s: the therapist\'s hands '
+        "guide the real arm)",
+    )
     duration_s: float | None = Field(
         None, ge=2.0, le=600.0, description="how long the run records at most [s] (default 60)"
     )
@@ -154,9 +164,21 @@ def _patient(db: Any, row: TherapySession) -> Patient:
     },
 )
 def start_teach(
-    body: TeachCreate, patient: OwnedPatient, user: CurrentUser, db: SessionDep, rt: RuntimeDep
+    body: TeachCreate,
+    patient: OwnedPatient,
+    user: CurrentUser,
+    db: SessionDep,
+    rt: RuntimeDep,
+    settings: SettingsDep,
+    resolver: ResolverDep,
 ) -> TeachPublic:
-    """Start a teach run on the simulated arm (answers once it runs)."""
+    """Start a teach run on the simulated arm or the robot (answers once it runs)."""
+    check_plant(body.plant, body.clock, settings, resolver)
+    if body.plant.kind == "hardware" and body.demonstration is not None:
+        raise InputInvalid.one(
+            "demonstration",
+            tr("a demonstration is the simulated arm's: on the robot, your hands guide it"),
+        )
     demo: dict[str, Any] | None = None
     if body.demonstration is not None:
         entry = service.find(db, user, body.demonstration)
@@ -174,7 +196,7 @@ def start_teach(
         exercises=[],
         controller=CONTROLLER,
         gains={},
-        plant={"kind": "sim"},
+        plant=body.plant.model_dump(exclude_none=True),
         clock=body.clock,
         state="idle",
     )
@@ -184,7 +206,7 @@ def start_teach(
     db.flush()
     audit.record(db, user, "teach.start", f"session:{row.id}", {"patient_id": patient.id, **asked})
     spec = dataclasses.replace(
-        _spec(row, db, user, rt),
+        _spec(row, db, user, rt, resolver=resolver),
         mode="teach",
         teach={"duration_s": body.duration_s, "demonstration": demo},
     )

@@ -6,6 +6,7 @@ import { ApiError, getAll, post } from "../api.js";
 import { clear, clearErrors, failure, field, h, num, options, pageTitle, showErrors } from "../dom.js";
 import { CONTROLLER_IDS, controllerDetail, controllerWords, MODE_IDS, modeWords } from "../words.js";
 import { t } from "../i18n.js";
+import { plantFields } from "../plant_fields.js";
 
 const modes = () => MODE_IDS.map((id) => [id, t(`mode.name.${id}`)]);
 
@@ -51,27 +52,7 @@ export async function render(main, _params, query) {
     ],
     "realtime",
   );
-  const plant = options(
-    h("select", { name: "plant" }),
-    [
-      ["sim", t("live.new.plant.sim")],
-      ["hardware", t("live.new.plant.hardware")],
-    ],
-    "sim",
-  );
-  const host = h("input", { name: "host", autocomplete: "off", spellcheck: "false" });
-  const port = h("input", { name: "port", type: "number", min: "1", max: "65535", step: "1" });
-  const stale = h("input", { name: "stale_ms", type: "number", min: "5", max: "100", step: "1" });
-  const hardware = h(
-    "div",
-    { class: "grid", hidden: true },
-    field(t("live.new.host"), host, { field: "plant.host", hint: t("live.new.hostHint") }).wrap,
-    field(t("live.new.port"), port, { field: "plant.port" }).wrap,
-    field(t("live.new.stale"), stale, {
-      field: "plant.stale_ms",
-      hint: t("live.new.staleHint"),
-    }).wrap,
-  );
+  const place = plantFields(clock);
 
   const rows = h("ol", { class: "plan" });
   const total = h("p", { class: "hint", role: "status" });
@@ -155,11 +136,6 @@ export async function render(main, _params, query) {
   addButton.addEventListener("click", () => addRow().parts.select.input.focus());
   const showAssist = () => (assistanceField.wrap.hidden = mode.value !== "assistive");
   mode.addEventListener("change", showAssist);
-  plant.addEventListener("change", () => {
-    hardware.hidden = plant.value !== "hardware";
-    if (plant.value === "hardware") clock.value = "realtime";
-    clock.querySelector('option[value="fast"]').disabled = plant.value === "hardware";
-  });
 
   // short names in the lists (they fit the closed drop-down); what they mean under them
   const modeField = field(t("live.new.mode"), mode, { field: "mode", hint: modeWords(mode.value) });
@@ -204,9 +180,9 @@ export async function render(main, _params, query) {
         { class: "grid" },
         controllerField.wrap,
         field(t("live.new.clock"), clock, { field: "clock", hint: t("live.new.clockHint") }).wrap,
-        field(t("live.new.plant"), plant, { field: "plant.kind" }).wrap,
+        place.choice,
       ),
-      hardware,
+      place.robot,
     ),
     alert,
     h("div", { class: "actions" }, submit),
@@ -238,21 +214,13 @@ export async function render(main, _params, query) {
       exercises: plan,
       controller: controller.value,
       clock: clock.value,
-      plant: { kind: plant.value },
+      plant: place.read(fields),
     };
     if (mode.value === "assistive") {
       const a = Number(assistance.value.trim().replace(",", "."));
       if (!assistance.value.trim() || !Number.isFinite(a) || a < 0 || a > 1)
         fields.assistance = [t("live.new.check.assistance")];
       body.assistance = a;
-    }
-    if (plant.value === "hardware") {
-      if (!host.value.trim()) fields["plant.host"] = [t("live.new.check.host")];
-      const p = Number(port.value);
-      if (!port.value || !Number.isInteger(p) || p < 1 || p > 65535)
-        fields["plant.port"] = [t("live.new.check.port")];
-      body.plant = { kind: "hardware", host: host.value.trim(), port: p };
-      if (stale.value) body.plant.stale_ms = Number(stale.value);
     }
     return { body, fields };
   }

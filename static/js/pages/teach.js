@@ -9,10 +9,11 @@
 // The API: POST /patients/{id}/teach, GET /sessions/{id}, POST /sessions/{id}/stop,
 // GET and POST /sessions/{id}/recording (app/server/routers/teach.py).
 
-import { get, getAll, post } from "../api.js";
+import { ApiError, get, getAll, post } from "../api.js";
 import { clear, clearErrors, DEG, failure, field, h, JOINT_COLOURS, num, options, pageTitle, showErrors, STATE_WORDS } from "../dom.js";
 import { noteSession, noteState, placeEstop } from "../estop.js";
 import { t } from "../i18n.js";
+import { plantFields } from "../plant_fields.js";
 import { linesOptions, makePlot } from "../plots.js";
 import { JOINT_WORDS } from "../words.js";
 
@@ -51,6 +52,12 @@ export async function render(main, _params, query) {
     [["", t("exercises.teach.noDemo")], ...library.map((x) => [x.id, x.name])],
     "elbow-flexion",
   );
+  // the simulated arm, or the robot (then the therapist's hands guide it: no demonstration)
+  const place = plantFields(clock);
+  place.select.addEventListener("change", () => {
+    demo.disabled = place.isRobot();
+    if (place.isRobot()) demo.value = "";
+  });
   const duration = h("input", { name: "duration_s", type: "text", inputmode: "decimal", id: "teach-duration" });
   const startBtn = h("button", { type: "submit", id: "teach-start" }, t("exercises.teach.start"));
   const stopBtn = h("button", { type: "button", class: "secondary", id: "teach-stop", hidden: true }, t("exercises.teach.stop"));
@@ -65,9 +72,11 @@ export async function render(main, _params, query) {
       { class: "grid" },
       field(t("exercises.teach.patient"), patient, { field: "patient" }).wrap,
       field(t("exercises.teach.clock"), clock).wrap,
-      field(t("exercises.teach.demo"), demo, { hint: t("exercises.teach.demoHint") }).wrap,
+      place.choice,
+      field(t("exercises.teach.demo"), demo, { field: "demonstration", hint: t("exercises.teach.demoHint") }).wrap,
       field(t("exercises.teach.duration"), duration, { field: "duration_s", hint: t("exercises.teach.durationHint") }).wrap,
     ),
+    place.robot,
     h("div", { class: "actions" }, startBtn, stopBtn),
     startAlert,
     status,
@@ -119,7 +128,13 @@ export async function render(main, _params, query) {
       startError(new Error(t("exercises.teach.choosePatient")));
       return;
     }
-    const body = { clock: clock.value };
+    const fields = {};
+    const body = { clock: clock.value, plant: place.read(fields) };
+    if (Object.keys(fields).length) {
+      showErrors(startForm, startAlert, new ApiError(0, t("error.status.422"), fields));
+      return;
+    }
+    clearErrors(startForm, startAlert);
     if (demo.value) body.demonstration = demo.value;
     const d = duration.value.trim().replace(",", ".");
     if (d) body.duration_s = Number(d);
