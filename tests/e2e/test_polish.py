@@ -130,13 +130,16 @@ def test_the_live_plan_says_speed(ui: Tab, api: Api) -> None:
     assert " at 1," not in (plan.text_content() or "") + ","
 
 
-SELECT_FITS = """(sel) => {
-  // every option's text fits the closed select (its width less padding and arrow)
+SELECT_FITS = """(sel, skip) => {
+  // every option's text fits the closed select (its width less padding and arrow), but
+  // those of `skip` (values): names people typed, whose length is theirs
   const cs = getComputedStyle(sel);
   const ctx = document.createElement("canvas").getContext("2d");
   ctx.font = `${cs.fontWeight} ${cs.fontSize} ${cs.fontFamily}`;
   const room = sel.clientWidth - parseFloat(cs.paddingLeft) - parseFloat(cs.paddingRight) - 20;
-  return [...sel.options].filter((o) => ctx.measureText(o.text).width > room).map((o) => o.text);
+  return [...sel.options]
+    .filter((o) => !skip.includes(o.value) && ctx.measureText(o.text).width > room)
+    .map((o) => o.text);
 }"""
 
 
@@ -151,10 +154,10 @@ def test_the_session_form_drop_downs_show_their_whole_text(
         login(tab)
         tab.goto("#/sessions/new")
         expect(page.locator("form.session-form select[name=controller]")).to_be_visible()
-        assert _clipped_selects(page) == {}, "French"
+        assert _clipped_selects(page, api) == {}, "French"
     page.locator("#language").select_option("en")
     expect(page.get_by_label("Controller", exact=True)).to_be_visible()
-    assert _clipped_selects(page) == {}, "English"
+    assert _clipped_selects(page, api) == {}, "English"
     # plain words first; the engineering name beside the chosen controller
     controller = page.get_by_label("Controller", exact=True)
     expect(controller.locator("option:checked")).to_have_text("Adaptive (paper)")
@@ -162,15 +165,20 @@ def test_the_session_form_drop_downs_show_their_whole_text(
     assert page.evaluate("() => document.documentElement.scrollWidth") <= viewport[0]
 
 
-def _clipped_selects(page: Any) -> dict[str, Any]:
-    """The session form's drop-downs whose options are cut off."""
+def _clipped_selects(page: Any, api: Api) -> dict[str, Any]:
+    """The session form's drop-downs whose options are cut off: the dashboard's words
+    and the built-in library's names. Custom exercises are named by people (the other
+    tests on this server make some, with long names), so theirs are not checked."""
+    custom = [
+        x["id"] for x in api.ok("GET", "/exercises?limit=500")["items"] if x["kind"] == "custom"
+    ]
     selects = page.locator("form.session-form select")
     assert selects.count() >= 5
     clipped = {}
     for i in range(selects.count()):
         sel = selects.nth(i)
         if sel.is_visible():
-            cut = sel.evaluate(SELECT_FITS)
+            cut = sel.evaluate(SELECT_FITS, custom)
             if cut:
                 clipped[sel.get_attribute("name") or str(i)] = cut
     return clipped
