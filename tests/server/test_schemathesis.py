@@ -676,7 +676,14 @@ def test_chains_of_operations_hold_together(client: TestClient, family: str) -> 
     failures: list[str] = []
     done = [0]  # scenarios run to their end
     tours = [0]  # scenarios steered
-    base = stateful_schema.include(path_regex=paths).as_state_machine()
+    family = stateful_schema.include(path_regex=paths)
+    if "users|" not in paths:
+        # /users/me is each family's root for its GET (its links create the first
+        # records); changing one's own language (PATCH) is the users family's, and as
+        # one more rule in every machine it drew calls away from their chains (a CI
+        # run's exercises family then never reached GET /exercises/{id} with a 2xx)
+        family = family.exclude(method="PATCH", path_regex=r"/users/me$")
+    base = family.as_state_machine()
     links = _links(base)
     linked = [goal for goal in must_cover if _candidates(links, goal)]
     actions = {action for op, action in linked if op == ACT and action}
