@@ -231,6 +231,15 @@ LINKS: list[tuple[str, str, str, str, dict[str, Any]]] = [
         {"requestBody": _reach("sf-{$response.body#/id}")},
     ),
     (
+        # read back what was made (the family's goal): as a link of its own, not left to
+        # the draws (CI runs 54 and 55 never reached it with a 2xx on the loaded VM)
+        "post /exercises",
+        "201",
+        "ReadNewExercise",
+        "get /exercises/{exercise_id}",
+        {"parameters": {"path.exercise_id": "$response.body#/id"}},
+    ),
+    (
         "post /exercises",
         "201",
         "ValidateNewExercise",
