@@ -117,7 +117,7 @@ class RuntimeSync:
         elif ev == "status":
             self._status(int(msg["session"]), msg["status"], quiet=True)
         elif ev == "ended":
-            self._status(int(msg["session"]), msg["status"], quiet=False)
+            self._status(int(msg["session"]), msg["status"], quiet=False, ended=True)
         elif ev == "runtime_lost":
             self._abort_live(
                 "the control runtime ended while the session was {was}",
@@ -153,7 +153,10 @@ class RuntimeSync:
                 )
             db.commit()
 
-    def _status(self, sid: int, status: dict[str, Any], quiet: bool) -> None:
+    def _status(self, sid: int, status: dict[str, Any], quiet: bool, ended: bool = False) -> None:
+        """A status into the row. ``ended``: the process's last one (the runtime's
+        ``ended`` event); ``loop_health.process_ended`` then says the record holds it,
+        and a relaunch's first status clears it."""
         now = time.monotonic()
         if quiet and now - self._last_quiet.get(sid, 0.0) < QUIET_EVERY_S:
             return
@@ -167,6 +170,8 @@ class RuntimeSync:
                     setattr(row, key, status[key])
             if status.get("loop") is not None:
                 row.loop_health = loop_health(row.loop_health, status)
+            if ended or (row.loop_health or {}).get("process_ended"):
+                row.loop_health = {**(row.loop_health or {}), "process_ended": ended}
             if status.get("metrics") is not None:
                 row.metrics = status["metrics"]
             db.commit()

@@ -37,7 +37,11 @@ are missing, the scenarios' steps go there first (the tour, ``Chains``, at most
 any other step, only the choice of the next rule is the tour's (a patient and a session
 come from ``LINKS`` with whole bodies, then each action from the answer before, in an
 order the session's states allow: ``_next_action``). A link taken away, the goals it
-led to fail, by name.
+led to fail, by name. A family's ``must_reach`` (each operation with a 2xx at least
+once) becomes the tour's goal as well once the session goals are met, or where there
+are none: left to the draws, the same seed reached a family's read of what it made 6
+times in one process and never in another (the draws also follow the process's state:
+importing other test modules first changed them).
 """
 
 from __future__ import annotations
@@ -695,19 +699,34 @@ def test_chains_of_operations_hold_together(client: TestClient, family: str) -> 
     base = family.as_state_machine()
     links = _links(base)
     linked = [goal for goal in must_cover if _candidates(links, goal)]
+    # what must_reach asks, as the tour's goals too once the session goals are done
+    # or where there are none: left to the draws, a family's read of what it made was
+    # reached 0 to 6 times in ~500 calls, depending on nothing but the process's state
+    # (the exercises family never reached GET /exercises/{id} with a 2xx when this
+    # module was collected after tests/deploy, on every run; alone, 6 times a run)
+    to_reach: list[Goal] = [(label, None) for label in must_reach]
+    to_reach = [goal for goal in to_reach if _candidates(links, goal)]
+
+    def unreached() -> list[Goal]:
+        return [goal for goal in to_reach if not reached.get(goal[0])]
+
+    def tour_done() -> bool:
+        return all(map(coverage.covered, linked)) and not unreached()
+
     actions = {action for op, action in linked if op == ACT and action}
 
     class Chains(base):  # type: ignore[misc, valid-type]
-        """The chains. While some of ``must_cover`` is missing (at most TOUR_SCENARIOS
-        scenarios), a scenario's steps go there first (the tour) through the same rules,
-        links and generated inputs as any other step: only the choice of the next rule
-        is the tour's (:func:`_steered`). The tour follows one session of its own, the
-        scenario's first created, by its state as its answers give it."""
+        """The chains. While some of ``must_cover`` (then of ``must_reach``) is missing
+        (at most TOUR_SCENARIOS scenarios), a scenario's steps go there first (the
+        tour) through the same rules, links and generated inputs as any other step:
+        only the choice of the next rule is the tour's (:func:`_steered`). The tour
+        follows one session of its own, the scenario's first created, by its state as
+        its answers give it."""
 
         def setup(self) -> None:
             self.headers = _restore_admin(app, admin_id)
             self.sessions: list[int] = []
-            self.touring = tours[0] < TOUR_SCENARIOS and not all(map(coverage.covered, linked))
+            self.touring = tours[0] < TOUR_SCENARIOS and not tour_done()
             self.calls = 0  # in this scenario (hypothesis rejects some before their first)
             self.sid: int | None = None  # the tour's session
             self.state: str | None = None
@@ -724,6 +743,10 @@ def test_chains_of_operations_hold_together(client: TestClient, family: str) -> 
         def _plan(self) -> frozenset[str] | None:
             wanted = [goal for goal in linked if not coverage.covered(goal)]
             rules = self._ready(self._towards(wanted)) if self.touring and wanted else None
+            if not rules and self.touring:  # then what must_reach still lacks, in order
+                goal = unreached()[:1]  # (one at a time: a DELETE before the read, and
+                # the read gives the 404 it should)
+                rules = self._ready(goal, random_roots=False) or self._ready(goal)
             if not rules:  # all covered, or nothing to call towards them: free from here
                 self.touring = False
                 return None
@@ -752,13 +775,18 @@ def test_chains_of_operations_hold_together(client: TestClient, family: str) -> 
                 return [(CREATE, None)]
             return []
 
-        def _ready(self, goals: list[Goal]) -> frozenset[str]:
+        def _ready(self, goals: list[Goal], random_roots: bool = True) -> frozenset[str]:
             """The rules that call ``goals`` and have their input (an answer to take it
             from; a root has it always); otherwise those that would give it them,
-            nearest first. Sure links only, where there are any."""
+            nearest first. Sure links only, where there are any. Without
+            ``random_roots``, no root that needs an input (a generated body or id,
+            which the API mostly refuses: 91 of 117 random POST /exercises in one run),
+            only links and the roots that need nothing."""
             frontier = [link for goal in goals for link in _candidates(links, goal)]
             seen: set[str] = set()
             while frontier:
+                if not random_roots:
+                    frontier = [ln for ln in frontier if ln.source or _needs_nothing(ln.target)]
                 frontier = [ln for ln in frontier if ln.sure] or frontier
                 ready = {ln.rule for ln in frontier if ln.bundle is None or self.bundle(ln.bundle)}
                 if ready:

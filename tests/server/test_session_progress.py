@@ -17,14 +17,16 @@ from .test_sessions import _act, _patient, _session, _wait
 
 
 def _record(client, sid: int, timeout: float = 30.0) -> TherapySession:
-    """The stored row once the runtime's end of the session has reached it."""
+    """The stored row once the runtime's end of the session has reached it: the control
+    process's last status (``loop_health.process_ended``, stored by
+    ``app.server.runtime_sync`` after the runtime client has seen ``ended``)."""
     deadline = time.monotonic() + timeout
     while True:
         with client.app.state.sessionmaker() as db:
             row = db.get(TherapySession, sid)
             assert row is not None
             done = row.state == "completed" and (row.metrics or {}).get("repetitions")
-            if done and client.app.state.runtime.get(sid).ended.is_set():
+            if done and (row.loop_health or {}).get("process_ended"):
                 db.expunge(row)
                 return row
         assert time.monotonic() < deadline, "the session's end never reached the database"
