@@ -37,7 +37,7 @@ import numpy.typing as npt
 from plant import JointState, Robot
 
 from .base import InvalidGain, RefSample
-from .references import Limits
+from .references import PAUSE_RAMP_S, Limits, RateRamp
 from .trajectories import Trajectory
 
 __all__ = ["ActiveMode", "AssistiveMode", "PassiveMode", "ReferenceGenerator"]
@@ -420,6 +420,13 @@ class AssistiveMode(ReferenceGenerator):
     approach driven by effort would stall where it turns into the exercise: its chord
     points back while the patient pushes on). Sorted, not overlapping; O(1) per update
     (progress never goes back, so one pointer walks them).
+
+    :attr:`halted` (a pause): ``ṡ`` brakes from the rate it had, ``ṡ0``, to rest along
+    a smoothstep (:class:`control.references.RateRamp`) over ``max(PAUSE_RAMP_S,
+    1.875 ṡ0 / s̈_max)`` (its peak ``|s̈|`` is ``1.875 ṡ0 /`` that, within ``s̈_max``),
+    whatever the effort, and stays at rest; cleared, the rate comes back through the
+    progress filter (``τ_s``, ``s̈_max``) until it reaches the target, clocked interval
+    or not (one resumed in its middle is not at rest: no step there either).
     """
 
     def __init__(
@@ -453,6 +460,9 @@ class AssistiveMode(ReferenceGenerator):
         self.sdd = 0.0  # s̈ [1/s]
         self.effort = 0.0  # [N] last tangential force f_t
         self.tangent: Vec = np.zeros(3)  # last unit path direction (0 if undefined)
+        self._brake: RateRamp | None = None  # halted: ṡ's way to rest
+        self._braked_for = 0.0  # [s] into it
+        self._easing = False  # back from a halt: the rate filtered up to the target
 
     @property
     def assistance(self) -> float:
@@ -462,8 +472,21 @@ class AssistiveMode(ReferenceGenerator):
     def assistance(self, value: float) -> None:
         self._a = _check("assistance", value, 0.0, 1.0)
 
+    @property
+    def halted(self) -> bool:
+        return self._brake is not None
+
+    @halted.setter
+    def halted(self, value: bool) -> None:
+        if value and self._brake is None:
+            took = max(PAUSE_RAMP_S, 1.875 * self.sd / self.max_rate_change)
+            self._brake, self._braked_for = RateRamp(0.0, self.s, self.sd, 0.0, took), 0.0
+        elif not value and self._brake is not None:
+            self._brake, self._easing = None, True
+
     def reset(self, state: JointState) -> None:
         """Start at the exercise's beginning, moving at the no-effort rate ``a``."""
+        self._brake, self._easing = None, False
         self.s = 0.0
         self._next_clocked = 0
         self.sd = min(self._a, self.max_rate)
@@ -494,6 +517,8 @@ class AssistiveMode(ReferenceGenerator):
         if not dt > 0.0:
             q, dq, ddq = traj.evaluate(self.s)
             return RefSample(q, dq * self.sd, ddq * (self.sd * self.sd) + dq * self.sdd)
+        if self._brake is not None:
+            return self._braking(dt)
         q_here = traj.evaluate(self.s)[0]
         q_ahead = traj.evaluate(min(self.s + self.lookahead, T))[0]
         chord = self.robot.fk(q_ahead, self.frame) - self.robot.fk(q_here, self.frame)
@@ -509,7 +534,9 @@ class AssistiveMode(ReferenceGenerator):
         if self._is_clocked(self.s):
             # on the clock at once: the reference is at rest where a clocked interval
             # begins (a hold, or the rest-to-rest approach), so θ̇d = θd' ṡ steps nowhere
-            self.sd = rate = min(1.0, self.max_rate)
+            rate = min(1.0, self.max_rate)
+            if not self._easing:
+                self.sd = rate
         if self.s >= T:
             rate = 0.0
         sdd = (rate - self.sd) / self.tau_s
@@ -518,9 +545,23 @@ class AssistiveMode(ReferenceGenerator):
         if (rate - self.sd) * (rate - sd) < 0.0:  # do not overshoot the target rate
             sd = rate
             sdd = (sd - self.sd) / dt
+        if self._easing and sd >= rate:
+            self._easing = False
         s = self.s + dt * sd
         if s >= T:
             s, sd, sdd = T, 0.0, 0.0
         self.s, self.sd, self.sdd = s, sd, sdd
         q, dq, ddq = traj.evaluate(s)
+        return RefSample(q, dq * sd, ddq * (sd * sd) + dq * sdd)
+
+    def _braking(self, dt: float) -> RefSample:
+        """Halted: the progress along its brake (``halted``), then at rest."""
+        assert self._brake is not None
+        self._braked_for += dt
+        s, sd, sdd, _ = self._brake.at(self._braked_for)
+        T = self.trajectory.duration
+        if s >= T:
+            s, sd, sdd = T, 0.0, 0.0
+        self.s, self.sd, self.sdd = s, sd, sdd
+        q, dq, ddq = self.trajectory.evaluate(s)
         return RefSample(q, dq * sd, ddq * (sd * sd) + dq * sdd)

@@ -43,6 +43,7 @@ __all__ = [
     "LimitKind",
     "LimitViolation",
     "Limits",
+    "RateRamp",
     "RefSample",
     "ReferenceRejected",
     "ValidationReport",
@@ -54,6 +55,13 @@ __all__ = [
 ]
 
 Vec = npt.NDArray[np.float64]
+
+PAUSE_RAMP_S = 0.25
+"""How long a paused reference takes to come to rest, and a resumed one to be back on
+the clock [s] [E]: a reference stopped within one period steps its velocity, and the
+controller's velocity gains turn the step into a torque spike (measured on main, a
+passive elbow flexion paused mid-stroke: |Δτ| of 15.2 N·m in one period on J2 and
+12.3 N·m on J4, against at most 2.3 and 0.9 N·m a period while it ran)."""
 
 DEFAULT_APPROACH_SPEED = math.radians(20.0)
 """Peak joint speed of the approach move [rad/s] [E]: gentler than any exercise."""
@@ -422,3 +430,45 @@ def prepare_session_reference(
     ref = approach(exercise, q_measured, peak_speed=peak_speed)
     check_reference(ref, limits, model)
     return ref
+
+
+@dataclass(frozen=True)
+class RateRamp:
+    """A smooth change of the rate at which a trajectory ``θ(τ)`` is played, from
+    ``r0`` to ``r1`` over ``duration`` [s], from loop time ``t0`` [s] and trajectory time
+    ``tau0`` [s]. With ``x = (t − t0) / duration`` in [0, 1] and ``S`` the quintic
+    smoothstep ``10x³ − 15x⁴ + 6x⁵`` (``S' = S'' = 0`` at both ends)::
+
+        r(t) = r0 + (r1 − r0) S(x),   ṙ = (r1 − r0) S'(x) / duration
+        τ(t) = τ0 + duration (r0 x + (r1 − r0) ∫₀ˣ S),   ∫₀¹ S = 1/2
+
+    and the reference is ``q = θ(τ)``, ``q̇ = r θ'(τ)``, ``q̈ = r² θ''(τ) + ṙ θ'(τ)``
+    (:meth:`sample`): on the trajectory's own path, continuous in position, velocity and
+    acceleration at both ends when ``r0`` is the rate in force. A pause is ``r1 = 0``:
+    the reference comes to rest ``duration · r0 / 2`` of trajectory time further on; a
+    resume is ``r1 = 1``.
+    """
+
+    t0: float
+    tau0: float
+    r0: float
+    r1: float
+    duration: float = PAUSE_RAMP_S
+
+    def at(self, t: float) -> tuple[float, float, float, bool]:
+        """``(τ, r, ṙ, over)`` at loop time ``t`` [s]; after the ramp, its end values."""
+        x = min(1.0, max(0.0, (t - self.t0) / self.duration))
+        d = self.r1 - self.r0
+        x2 = x * x
+        smooth = x2 * x * (10.0 + x * (-15.0 + 6.0 * x))
+        integral = x2 * x2 * (2.5 + x * (-3.0 + x))
+        slope = 30.0 * x2 * (1.0 - x) ** 2 / self.duration
+        tau = self.tau0 + self.duration * (self.r0 * x + d * integral)
+        if x >= 1.0:  # its end rate exactly (r0 + d · 1 may round off it)
+            return tau, self.r1, 0.0, True
+        return tau, self.r0 + d * smooth, d * slope, False
+
+    @staticmethod
+    def sample(raw: RefSample, rate: float, rate_dot: float) -> RefSample:
+        """``raw`` (``θ, θ', θ''`` at τ, each (n,)) played at ``rate``: a new sample."""
+        return RefSample(raw.q.copy(), rate * raw.qd, rate * rate * raw.qdd + rate_dot * raw.qd)

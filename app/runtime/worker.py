@@ -8,15 +8,16 @@ commands and reads what it publishes. Every period (1 kHz)::
 
 Session states (the server checks legality before sending a command):
 ``armed`` (plant configured, brakes on) → ``running`` ⇄ ``paused`` → ``completed`` |
-``stopped`` | ``faulted``. ``stop`` holds the reference for ``HOLD_S`` then turns
-torque off; ``estop`` turns torque off within the period and latches; a safety fault
-holds, then turns torque off (``faulted``). ``rearm`` clears the latch and returns to
-``armed``: nothing moves until ``start``. A session left ``stopped`` or ``faulted``
-stays braked for ``braked_linger_s`` (``EXOREHAB_BRAKED_LINGER_S``), then its process
-ends; a later ``rearm`` starts a new one where the arm is. Braked frames are recorded
-for ``BRAKED_RECORD_S`` after torque off (and after each later change of state while
-braked, e.g. a re-arm) only: the record covers the exercise and its stop, not the
-linger.
+``stopped`` | ``faulted``. ``pause`` brakes the reference to rest and ``resume`` takes
+it back up, neither with a step (``SessionReference.pause``). ``stop`` holds the
+reference for ``HOLD_S`` then turns torque off; ``estop`` turns torque off within the
+period and latches; a safety fault holds, then turns torque off (``faulted``). ``rearm``
+clears the latch and returns to ``armed``: nothing moves until ``start``. A session left
+``stopped`` or ``faulted`` stays braked for ``braked_linger_s``
+(``EXOREHAB_BRAKED_LINGER_S``), then its process ends; a later ``rearm`` starts a new
+one where the arm is. Braked frames are recorded for ``BRAKED_RECORD_S`` after torque
+off (and after each later change of state while braked, e.g. a re-arm) only: the record
+covers the exercise and its stop, not the linger.
 
 **Completion and repetitions follow the measured arm** (``control.progress``): a
 repetition counts when the measured joints reached the exercise's turning points in
@@ -93,7 +94,7 @@ from control.modes import ActiveMode, AssistiveMode, PassiveMode
 from control.participation import ParticipationAccumulator, powers
 from control.performance import Envelope
 from control.progress import ItemPath, RepetitionCounter
-from control.references import Limits, approach
+from control.references import Limits, RateRamp, approach
 from control.trajectories import Piecewise, Trajectory
 from plant import (
     EtsMarseParams,
@@ -172,6 +173,8 @@ class SessionReference:
         self._shift = 0.0
         self._last: RefSample | None = None
         self._tau = 0.0
+        self._t_last = 0.0  # the loop time of the last update [s]
+        self._ramp: RateRamp | None = None  # passive: a pause's or resume's rate ramp
         self._t0 = 0.0
         self._narrowed: tuple[Vec, Vec] | None = None  # live limits so far [rad]
         self.assistance = float(spec.assistance)  # the assistive level in force, in [0, 1]
@@ -236,6 +239,7 @@ class SessionReference:
             self.mode.tighten(*self._narrowed)
         self._t0 = float(state.t)
         self._hold, self._paused_at, self._shift, self._tau = None, None, 0.0, 0.0
+        self._ramp = None
 
     def _reset_assessment(self, state: JointState) -> None:
         """Mode ``assessment``: the guided protocol (``control.assessment``), no plan."""
@@ -249,6 +253,7 @@ class SessionReference:
             self.mode.tighten(*self._narrowed)
         self._t0 = float(state.t)
         self._hold, self._paused_at, self._shift, self._tau = None, None, 0.0, 0.0
+        self._ramp = None
 
     def _reset_teach(self, state: JointState) -> None:
         """Mode ``teach``: every joint transparent (``TransparentMode(all_free=True)``)
@@ -264,6 +269,7 @@ class SessionReference:
             self.mode.tighten(*self._narrowed)
         self._t0 = float(state.t)
         self._hold, self._paused_at, self._shift, self._tau = None, None, 0.0, 0.0
+        self._ramp = None
 
     def _rest_now(self) -> bool:
         """Whether the plan is in a rest between repetitions (O(1) amortised)."""
@@ -276,7 +282,7 @@ class SessionReference:
                     self._rest_until = self._tau + item.rest_s
             if self._rest_until is not None and self._tau >= self._rest_until:
                 self._rest_until = None
-            self.mode.hold_still = self._rest_until is not None
+            self.mode.hold_still = self._rest_until is not None or self._paused_at is not None
             return self._rest_until is not None
         x = self.mode.s if self.spec.mode == "assistive" else self._tau
         rests = self.rests
@@ -298,12 +304,44 @@ class SessionReference:
             self.resting = self._rest_now()
             if not self.resting:  # a rest is no movement: nothing to count
                 self.counter.update(state.q)  # O(n): what the measured arm reached
+        self._t_last = t
         if self._hold is not None:
             return self._hold
-        self._tau = t - self._shift
+        if self._ramp is not None:
+            return self._ramped(t, dt, state)
+        # paused, a mode that brakes on its own (active, assistive) still runs; its
+        # moving time stands still
+        self._tau = (t if self._paused_at is None else self._paused_at) - self._shift
         ref = self.mode.update(self._t0 + self._tau, dt, state)
         self._last = ref
         return ref
+
+    def _ramped(self, t: float, dt: float, state: JointState) -> RefSample:
+        """Passive, pausing or resuming: the plan played at the ramp's rate (a new
+        sample each period of the ramp, ``PAUSE_RAMP_S``; none otherwise)."""
+        assert self._ramp is not None
+        tau, rate, rate_dot, over = self._ramp.at(t)
+        self._tau = tau
+        raw = self.mode.update(self._t0 + tau, dt, state)
+        if not over:
+            self._last = RateRamp.sample(raw, rate, rate_dot)
+            return self._last
+        self._ramp = None
+        if rate == 0.0:  # at rest on the plan's path: held there until resumed
+            self._last = raw
+            self.hold()
+            assert self._hold is not None
+            return self._hold
+        # on the clock again, from the dt grid (PassiveMode's table; < dt/2 of plan time)
+        self._shift = round((t - tau) / self.dt) * self.dt
+        self._last = raw
+        return raw
+
+    def _rate(self) -> float:
+        """The passive plan's playing rate in force (1 on the clock, 0 held)."""
+        if self._ramp is not None:
+            return self._ramp.at(self._t_last)[1]
+        return 0.0 if self._hold is not None else 1.0
 
     def hold(self) -> None:
         """Freeze the reference where it is, at rest."""
@@ -313,12 +351,33 @@ class SessionReference:
             self._hold = RefSample(last.q.copy(), z, z.copy())
 
     def pause(self, t: float) -> None:
-        self.hold()
+        """Come to rest without a step (``control.references.PAUSE_RAMP_S``): passive,
+        the plan slows to a stop on its path (:class:`RateRamp`); assistive, the progress
+        rate brakes to zero (``AssistiveMode.halted``); active, the admittance ignores
+        the push and brakes (``hold_still``). Any other mode holds at once."""
+        if self._paused_at is not None or self._hold is not None:
+            return
         self._paused_at = t
+        if self.spec.mode == "passive" and self._last is not None:
+            self._ramp = RateRamp(self._t_last, self._tau, self._rate(), 0.0)
+        elif isinstance(self.mode, AssistiveMode):
+            self.mode.halted = True
+        elif isinstance(self.mode, ActiveMode):
+            self.mode.hold_still = True
+        else:
+            self.hold()
 
     def resume(self, t: float) -> None:
-        if self._paused_at is not None:
+        """Back to the plan without a step: passive, the rate ramps up from where the
+        pause left it; assistive and active, their own laws take it from rest."""
+        if self._paused_at is None:
+            return
+        if self.spec.mode == "passive" and self._last is not None:
+            self._ramp = RateRamp(self._t_last, self._tau, self._rate(), 1.0)
+        else:
             self._shift += t - self._paused_at
+            if isinstance(self.mode, AssistiveMode):
+                self.mode.halted = False
         self._paused_at, self._hold = None, None
 
     @property

@@ -17,6 +17,7 @@ from starlette.websockets import WebSocketDisconnect
 
 from app.runtime.manager import ACTIONS, LiveSession
 from app.server.models import TherapySession
+from control.references import PAUSE_RAMP_S
 
 from .conftest import patient_body
 
@@ -239,14 +240,18 @@ def test_an_action_the_web_side_sends_to_a_process_that_just_ended_is_refused_fo
 
 
 def test_paused_session_holds_the_reference(client, team) -> None:
+    """Paused, the reference brakes to rest within PAUSE_RAMP_S (no step: see
+    tests/runtime/test_pause_smooth.py), then stands still."""
     alice = team.alice
     sid = _session(client, alice, _patient(client, alice), exercises=LONG)
     _act(client, alice, sid, "start")
     time.sleep(0.5)
     _act(client, alice, sid, "pause")
-    time.sleep(0.5)
+    time.sleep(1.0)
     _act(client, alice, sid, "stop")
     rows = [r for r in _telemetry(client, alice, sid) if r["state"] == "paused"]
+    t0 = float(rows[0]["t_s"])
+    rows = [r for r in rows if float(r["t_s"]) > t0 + PAUSE_RAMP_S + 0.01]
     assert len(rows) > 50
     q_ref = np.array([[float(r[f"q_ref_J{j}_rad"]) for j in range(1, 8)] for r in rows])
     assert np.abs(q_ref - q_ref[0]).max() < 1e-12  # the reference stands still
