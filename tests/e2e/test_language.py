@@ -3,6 +3,8 @@ the frame's picker changes it (kept for the account), and the frame speaks it.""
 
 from __future__ import annotations
 
+from typing import Any
+
 from .conftest import PASSWORD, USERNAME, Api, Tab, english_in, expect, login
 
 
@@ -18,17 +20,27 @@ def test_the_frame_speaks_the_users_language(french: Tab) -> None:
     assert english_in(page) == []
 
 
+def _choose(page: Any, code: str) -> None:
+    """Choose ``code`` in the frame's picker and wait for the account's PATCH to be
+    answered: the page shows the new language first (app.js), then tells the server."""
+    with page.expect_response(
+        lambda r: r.url.endswith("/api/v1/users/me") and r.request.method == "PATCH"
+    ) as answer:
+        page.locator("#language").select_option(code)
+    assert answer.value.status == 200, answer.value.text()
+
+
 def test_the_picker_changes_the_language_and_the_account_keeps_it(ui: Tab, api: Api) -> None:
     page = ui.page
     try:
         login(ui)
         expect(page.locator("html")).to_have_attribute("lang", "en")
-        page.locator("#language").select_option("fr")
+        _choose(page, "fr")
         expect(page.locator("#sign-out")).to_have_text("Se déconnecter")
         expect(page.locator("html")).to_have_attribute("lang", "fr")
         # kept for the account, not just this page
         assert api.ok("GET", "/users/me")["language"] == "fr"
-        page.locator("#language").select_option("en")
+        _choose(page, "en")
         expect(page.locator("#sign-out")).to_have_text("Sign out")
         assert api.ok("GET", "/users/me")["language"] == "en"
     finally:
