@@ -69,18 +69,23 @@ class EndingRuntime(RuntimeManager):
         raise SessionEnded("the session has no live control process")
 
 
-@pytest.fixture
-def stopped(client: TestClient, app: FastAPI, team: Team) -> tuple[EndingRuntime, int]:
-    """A stopped session whose braked process the web side still sees, and the runtime
-    in which it is ending."""
-    rt = EndingRuntime(app)
+def _new_session(client: TestClient, app: FastAPI, team: Team, rt: RuntimeManager) -> int:
+    """A new session of alice's, its actions relayed to ``rt``."""
     app.dependency_overrides[sessions_router._runtime] = lambda: rt
     r = client.post(PATIENTS, json=patient_body(), headers=team.alice.headers)
     assert r.status_code == 201, r.text
     body = {"patient_id": r.json()["id"], "exercises": ELBOW, "clock": "fast"}
     r = client.post(SESSIONS, json=body, headers=team.alice.headers)
     assert r.status_code == 201, r.text
-    sid = int(r.json()["id"])
+    return int(r.json()["id"])
+
+
+@pytest.fixture
+def stopped(client: TestClient, app: FastAPI, team: Team) -> tuple[EndingRuntime, int]:
+    """A stopped session whose braked process the web side still sees, and the runtime
+    in which it is ending."""
+    rt = EndingRuntime(app)
+    sid = _new_session(client, app, team, rt)
     with app.state.sessionmaker() as db:
         row = db.get(TherapySession, sid)
         assert row is not None
@@ -136,3 +141,59 @@ def test_a_range_edit_that_meets_the_process_ending_is_saved(
         app.state.runtime = None  # the app's own (none): the lifespan stops that one
     assert r.status_code == 200, r.text
     assert r.json()["rom_upper_deg"][3] == upper[3]
+
+
+class LaggingRuntime(EndingRuntime):
+    """A runtime whose answer to an action comes before its status event: the web
+    side's live status still says where the session was (a loaded CI run: a start
+    answered 'armed', the status event 'running' arriving a moment later)."""
+
+    def command(self, sid: int, action: str, *_a: Any, **_kw: Any) -> dict[str, Any]:
+        self.commands.append((sid, action))
+        return {"state": {"pause": "paused", "estop": "stopped"}[action], "latched": False}
+
+    def launch(
+        self, spec: Any, action: str = "start", from_state: str | None = None, **_kw: Any
+    ) -> dict[str, Any]:
+        self.launched.append((spec, action, from_state))
+        self.seen[spec.session_id] = _seen(spec.session_id, "armed")  # its last status
+        return {"state": "running", "latched": False}
+
+
+@pytest.mark.parametrize(
+    ("before", "action", "after"),
+    [("idle", "start", "running"), ("running", "pause", "paused"), ("running", "estop", "stopped")],
+)
+def test_an_action_answers_the_state_the_runtime_answered(
+    client: TestClient, app: FastAPI, team: Team, before: str, action: str, after: str
+) -> None:
+    rt = LaggingRuntime(app)
+    sid = _new_session(client, app, team, rt)
+    if before != "idle":
+        rt.seen[sid] = _seen(sid, before)  # live, and the status not yet changed
+
+    r = client.post(f"{SESSIONS}/{sid}/{action}", headers=team.alice.headers)
+    assert r.status_code == 200, r.text
+    assert r.json()["state"] == after
+    assert rt.get(sid).state == ("armed" if before == "idle" else before)  # still lagging
+
+
+def test_a_later_state_than_the_answer_is_kept(
+    client: TestClient, app: FastAPI, team: Team
+) -> None:
+    """A short session may have completed between the runtime's answer and the reply:
+    the newer state stands."""
+    rt = LaggingRuntime(app)
+    sid = _new_session(client, app, team, rt)
+    rt.seen[sid] = _seen(sid, "running")
+    answer = rt.command
+
+    def then_completed(s: int, action: str, *a: Any, **kw: Any) -> dict[str, Any]:
+        got = answer(s, action, *a, **kw)
+        rt.seen[s].status["state"] = "completed"  # its status event came first
+        return got
+
+    rt.command = then_completed  # type: ignore[method-assign]
+    r = client.post(f"{SESSIONS}/{sid}/pause", headers=team.alice.headers)
+    assert r.status_code == 200, r.text
+    assert r.json()["state"] == "completed"

@@ -698,12 +698,13 @@ def act(
     # and the journal's ingest (the soak bench's measurement)
     sid, who, uid = row.id, user.username, user.id
     db.close()
+    answer: dict[str, Any] = {}
     try:
         if spec is not None:
-            rt.launch(spec, action, state, who=who, user_id=uid)
+            answer = rt.launch(spec, action, state, who=who, user_id=uid)
         elif action == "estop" or proc is not None:
             try:
-                rt.command(sid, action, who=who, user_id=uid)  # estop: whatever the state
+                answer = rt.command(sid, action, who=who, user_id=uid)  # estop: any state
             except SessionEnded:
                 if action != "rearm":
                     raise
@@ -715,7 +716,7 @@ def act(
                     raise HTTPException(404, tr("session {id} not found", id=sid)) from None
                 spec = _launch_spec(again, db, user, rt, resolver)
                 db.close()
-                rt.launch(spec, action, state, who=who, user_id=uid)
+                answer = rt.launch(spec, action, state, who=who, user_id=uid)
         else:
             raise RuntimeUnavailable("the session has no live control process")
     except Refusal as exc:
@@ -724,7 +725,19 @@ def act(
     fresh = db.get(TherapySession, sid)
     if fresh is None:  # deleted (with its patient) meanwhile
         raise HTTPException(404, tr("session {id} not found", id=sid))
-    return _public(fresh, rt)
+    return _answered(_public(fresh, rt), answer, state)
+
+
+def _answered(out: SessionPublic, answer: dict[str, Any], before: str) -> SessionPublic:
+    """``out`` with the state the runtime answered the action with, where the live
+    status this side holds has not heard of it yet (the runtime's status event may
+    follow its answer: a loaded CI run answered a start with "armed"). Only a state from
+    before the action (the one it was taken from, or "armed", a launch's own step) is
+    replaced, never a later one (a short session may have completed since)."""
+    took = answer.get("state")
+    if out.live and isinstance(took, str) and out.state in (before, "armed"):
+        out.state = took
+    return out
 
 
 @router.get("/{session_id}/metrics")
