@@ -237,9 +237,7 @@ class SessionReference:
         self.mode.reset(state)
         if self._narrowed is not None:
             self.mode.tighten(*self._narrowed)
-        self._t0 = float(state.t)
-        self._hold, self._paused_at, self._shift, self._tau = None, None, 0.0, 0.0
-        self._ramp = None
+        self._clock_from(state)
 
     def _reset_assessment(self, state: JointState) -> None:
         """Mode ``assessment``: the guided protocol (``control.assessment``), no plan."""
@@ -251,9 +249,7 @@ class SessionReference:
         self.segments = [(0.0, self.duration, 0, self.duration)]
         if self._narrowed is not None:
             self.mode.tighten(*self._narrowed)
-        self._t0 = float(state.t)
-        self._hold, self._paused_at, self._shift, self._tau = None, None, 0.0, 0.0
-        self._ramp = None
+        self._clock_from(state)
 
     def _reset_teach(self, state: JointState) -> None:
         """Mode ``teach``: every joint transparent (``TransparentMode(all_free=True)``)
@@ -267,6 +263,10 @@ class SessionReference:
         self.mode.reset(state)
         if self._narrowed is not None:
             self.mode.tighten(*self._narrowed)
+        self._clock_from(state)
+
+    def _clock_from(self, state: JointState) -> None:
+        """The reference's clock from ``state``'s time: not paused, not held, no ramp."""
         self._t0 = float(state.t)
         self._hold, self._paused_at, self._shift, self._tau = None, None, 0.0, 0.0
         self._ramp = None
@@ -326,8 +326,8 @@ class SessionReference:
         if not over:
             self._last = RateRamp.sample(raw, rate, rate_dot)
             return self._last
-        self._ramp = None
-        if rate == 0.0:  # at rest on the plan's path: held there until resumed
+        ramp, self._ramp = self._ramp, None
+        if ramp.r1 == 0.0:  # at rest on the plan's path: held there until resumed
             self._last = raw
             self.hold()
             assert self._hold is not None
