@@ -150,7 +150,10 @@ class LaggingRuntime(EndingRuntime):
 
     def command(self, sid: int, action: str, *_a: Any, **_kw: Any) -> dict[str, Any]:
         self.commands.append((sid, action))
-        return {"state": {"pause": "paused", "estop": "stopped"}[action], "latched": False}
+        return {
+            "state": {"pause": "paused", "estop": "stopped"}[action],
+            "latched": action == "estop",
+        }
 
     def launch(
         self, spec: Any, action: str = "start", from_state: str | None = None, **_kw: Any
@@ -175,6 +178,9 @@ def test_an_action_answers_the_state_the_runtime_answered(
     r = client.post(f"{SESSIONS}/{sid}/{action}", headers=team.alice.headers)
     assert r.status_code == 200, r.text
     assert r.json()["state"] == after
+    # the latch comes with the answered state (an e-stop's reply said "stopped", not
+    # latched, in a loaded CI run on ecef319)
+    assert r.json()["latched"] == (action == "estop")
     assert rt.get(sid).state == ("armed" if before == "idle" else before)  # still lagging
 
 

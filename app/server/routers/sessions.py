@@ -733,10 +733,14 @@ def _answered(out: SessionPublic, answer: dict[str, Any], before: str) -> Sessio
     status this side holds has not heard of it yet (the runtime's status event may
     follow its answer: a loaded CI run answered a start with "armed"). Only a state from
     before the action (the one it was taken from, or "armed", a launch's own step) is
-    replaced, never a later one (a short session may have completed since)."""
+    replaced, never a later one (a short session may have completed since). The latch
+    comes with the state it was answered with: an e-stop answered "stopped", latched,
+    before its status event said so (loaded CI run on ecef319)."""
     took = answer.get("state")
     if out.live and isinstance(took, str) and out.state in (before, "armed"):
         out.state = took
+        if "latched" in answer:
+            out.latched = bool(answer["latched"])
     return out
 
 
