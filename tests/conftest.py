@@ -48,3 +48,32 @@ def patient_plant() -> Any:
         return plant
 
     return make
+
+
+def pytest_report_header(config: pytest.Config) -> str:
+    """What the real-time tests ran on: the real-time sessions' figures depend on
+    whether the control processes get SCHED_FIFO (a loaded run without it misses many
+    more periods: measured 165-191 a second over the link, against 23-37 with it)."""
+    return f"exorehab real-time: {realtime_report()}"
+
+
+def pytest_terminal_summary(terminalreporter: Any) -> None:
+    terminalreporter.write_line(f"exorehab real-time: {realtime_report()}")
+
+
+def realtime_report() -> str:
+    """SCHED_FIFO granted or refused here (asked in a child process), and the CPUs."""
+    import subprocess
+    import sys
+
+    from app.runtime.cpu import allowed_cpus
+
+    probe = "from plant.link import realtime_priority\nwith realtime_priority() as g: print(g)"
+    try:
+        out = subprocess.run(
+            [sys.executable, "-c", probe], capture_output=True, text=True, timeout=30
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError) as e:
+        out = f"unknown ({type(e).__name__})"
+    fifo = {"True": "SCHED_FIFO granted", "False": "SCHED_FIFO refused"}.get(out, out)
+    return f"{fifo}; CPUs {sorted(allowed_cpus())}"

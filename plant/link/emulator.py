@@ -554,6 +554,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="ask for SCHED_FIFO (needs privileges; falls back silently, see the ready line)",
     )
+    p.add_argument(
+        "--cpus",
+        type=parse_cpus,
+        default=None,
+        help="run only on these CPUs, e.g. 0 or 0,2-3 (the robot is another computer: on "
+        "one host, keep it off the CPU the control loop is pinned to)",
+    )
+
+
+def parse_cpus(text: str) -> set[int]:
+    """``"0,2-3"`` → ``{0, 2, 3}``; ``argparse.ArgumentTypeError`` in words otherwise."""
+    cpus: set[int] = set()
+    try:
+        for part in text.split(","):
+            lo, _, hi = part.strip().partition("-")
+            cpus.update(range(int(lo), int(hi or lo) + 1))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"CPUs as 0 or 0,2-3, not {text!r}") from None
+    if not cpus or min(cpus) < 0:
+        raise argparse.ArgumentTypeError(f"CPUs as 0 or 0,2-3, not {text!r}")
+    return cpus
 
 
 def run_from_args(args: argparse.Namespace) -> int:
@@ -570,6 +591,15 @@ def run_from_args(args: argparse.Namespace) -> int:
     )
     if args.exit_with_parent:
         emu.parent_pid = os.getppid()
+    if args.cpus is not None and hasattr(os, "sched_setaffinity"):
+        # before the loop starts (and before the ready line): on a shared host a target
+        # at SCHED_FIFO 50 on the control loop's CPU preempts that loop (40) every period;
+        # measured here, loaded, both real-time sessions over the link then faulted
+        try:
+            os.sched_setaffinity(0, args.cpus)
+        except OSError as e:
+            print(f"emulator: cannot run on CPUs {sorted(args.cpus)}: {e}", file=sys.stderr)
+            return 2
     rt = False
     if args.realtime and hasattr(os, "sched_setscheduler"):
         try:
@@ -584,6 +614,7 @@ def run_from_args(args: argparse.Namespace) -> int:
         "pid": os.getpid(),
         "t0": emu.t0,
         "realtime": rt,
+        "cpus": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
     }
     print(json.dumps(ready), flush=True)
     try:

@@ -234,6 +234,14 @@ def server() -> Iterator[Server]:
 # -- the API, for seeding and checking -----------------------------------------------
 
 
+CLIENT_LIMITS = httpx.Limits(keepalive_expiry=1.0)
+"""The tests' HTTP clients drop an idle connection well before the server does
+(uvicorn's keep-alive: 5 s; httpx's default expiry is also 5 s). At equal limits a
+request can go out on a connection the server is closing, and is reset: a loaded CI
+run saw httpx.ReadError, "Connection reset by peer", on a GET after the test had
+spent seconds in the browser."""
+
+
 class Api:
     """The server's HTTP API as the therapist (a token from ``/auth/token``)."""
 
@@ -247,7 +255,10 @@ class Api:
         assert r.status_code == 200, r.text
         self.token: str = r.json()["access_token"]
         self.client = httpx.Client(
-            base_url=server.api, headers={"Authorization": f"Bearer {self.token}"}, timeout=90
+            base_url=server.api,
+            headers={"Authorization": f"Bearer {self.token}"},
+            timeout=90,
+            limits=CLIENT_LIMITS,
         )
         self.started: list[int] = []
 

@@ -10,7 +10,7 @@ import sys
 import httpx
 import pytest
 
-from .conftest import ROOT, USERNAME, Api, Server, Tab, _env, expect, login, new_code
+from .conftest import CLIENT_LIMITS, ROOT, USERNAME, Api, Server, Tab, _env, expect, login, new_code
 
 pytestmark = pytest.mark.e2e
 
@@ -54,7 +54,7 @@ def _as_admin(server: Server) -> httpx.Client:
     r = _token(server, ADMIN, ADMIN_PASSWORD)
     assert r.status_code == 200, r.text
     headers = {"Authorization": f"Bearer {r.json()['access_token']}"}
-    return httpx.Client(base_url=server.api, headers=headers, timeout=30)
+    return httpx.Client(base_url=server.api, headers=headers, timeout=30, limits=CLIENT_LIMITS)
 
 
 def _user(client: httpx.Client, username: str) -> dict:

@@ -24,6 +24,8 @@ from typing import Any
 
 import pytest
 
+from app.runtime.cpu import allowed_cpus, resolve_rt_cpu
+
 ROOT = Path(__file__).resolve().parents[2]
 WAIT_S = 30.0  # the bound on every wait for an event (a reply, a brake, a fault)
 # an emulator's start (imports, robot model, compiled kernels: ~4 s idle) on a machine
@@ -68,12 +70,26 @@ def wait_for(pred: Any, what: str, timeout: float = WAIT_S, poll: float = 0.005)
         time.sleep(poll)
 
 
+def robot_cpus() -> set[int] | None:
+    """The CPUs the emulated robot runs on: every allowed one but the control loops'
+    (``EXOREHAB_RT_CPU=auto``), as a robot's own computer would be; None on one CPU.
+
+    On a shared 2-core host the emulator (SCHED_FIFO 50) on the loop's CPU preempts the
+    loop (40) every period: measured here with a CPU hog beside, both real-time
+    sessions of ``test_a_whole_session_completes_over_the_link`` then faulted (356 and
+    392 missed periods a second), where off it they completed (22-38 a second)."""
+    rt = resolve_rt_cpu("auto")
+    return None if rt is None else allowed_cpus() - {rt}
+
+
 class Emu:
-    """One emulator process and its control channel."""
+    """One emulator process and its control channel (off the control loops' CPU)."""
 
     def __init__(self, *args: str, port: int = 0) -> None:
         cmd = [sys.executable, "-m", "plant.link.emulator", "--port", str(port), "--realtime"]
         cmd += ["--exit-with-parent"]
+        if (cpus := robot_cpus()) is not None:
+            cmd += ["--cpus", ",".join(map(str, sorted(cpus)))]
         cmd += args
         self.proc = subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT, env=dict(os.environ)
@@ -93,6 +109,7 @@ class Emu:
         self.port: int = info["port"]
         self.control_port: int = info["control_port"]
         self.t0: float = info["t0"]
+        self.cpus: list[int] | None = info.get("cpus")
         self._ctl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._ctl.settimeout(0.5)
         self._id = 0

@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from app.runner import ControlLoop, Recorder
+from app.runtime.cpu import resolve_rt_cpu
 from app.safety import Safety, SafetyConfig
 from control.controllers import make_controller
 from control.modes import PassiveMode
@@ -33,7 +34,7 @@ from plant import JointCommand, JointState, Lifecycle, load_robot
 from plant.link import HardwarePlant, LinkClock, LinkError, realtime_priority
 from plant.link import protocol as P
 
-from .conftest import ROOT, WAIT_S, Emu, wait_for
+from .conftest import ROOT, WAIT_S, Emu, robot_cpus, wait_for
 
 ROBOT = load_robot("ets-marse")
 BAND_RAD = 0.05  # |q - q_ref| on every joint, every sample
@@ -134,6 +135,16 @@ def test_handshake_then_a_closed_loop_over_the_link_tracks(emulator: Any) -> Non
     # states came back and echoed the commands (the rate is the bench's rate_hz)
     assert stats["rx"] > 0 and stats["malformed"] == 0
     assert stats["rtt_samples"] > 0 and stats["rtt_p50_us"] is not None
+
+
+@pytest.mark.skipif(robot_cpus() is None, reason="one CPU: nothing to keep the robot off")
+def test_the_emulated_robot_runs_off_the_control_loops_cpu(emulator: Any) -> None:
+    """The fixture's robot is another computer: never on the CPU the control loops are
+    pinned to (its ready line reports the CPUs it runs on, read back from the kernel)."""
+    emu = emulator(*TOLERANT)
+    assert emu.cpus is not None and set(emu.cpus) == robot_cpus()
+    assert resolve_rt_cpu("auto") not in emu.cpus
+    assert set(os.sched_getaffinity(emu.pid)) == robot_cpus()
 
 
 def test_with_five_percent_loss_it_still_tracks_in_the_band(emulator: Any) -> None:

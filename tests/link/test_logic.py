@@ -10,6 +10,7 @@ with ``deadline=None``: hypothesis's default per-example deadline is a wall-cloc
 
 from __future__ import annotations
 
+import argparse
 import socket
 from collections.abc import Iterator
 
@@ -20,7 +21,7 @@ from hypothesis import strategies as st
 
 from plant import Lifecycle
 from plant.link import protocol as P
-from plant.link.emulator import WATCHDOG_S, Emulator, watchdog_due
+from plant.link.emulator import WATCHDOG_S, Emulator, parse_cpus, watchdog_due
 from plant.link.hardware import is_stale
 
 from .conftest import WAIT_S, FakeClock
@@ -321,3 +322,16 @@ def test_the_target_watchdog_is_configurable() -> None:
         assert not r.emu.enabled and r.emu.brake_t - c == pytest.approx(0.4997)
     finally:
         r.close()
+
+
+@pytest.mark.parametrize(
+    ("text", "cpus"), [("0", {0}), ("1,3", {1, 3}), ("0,2-4", {0, 2, 3, 4}), (" 2 - 3 ", {2, 3})]
+)
+def test_the_emulator_cpu_list_parses(text: str, cpus: set[int]) -> None:
+    assert parse_cpus(text) == cpus
+
+
+@pytest.mark.parametrize("text", ["", "a", "1,,2", "-1", "3-x"])
+def test_a_bad_emulator_cpu_list_is_refused_in_words(text: str) -> None:
+    with pytest.raises(argparse.ArgumentTypeError, match="CPUs as 0 or 0,2-3"):
+        parse_cpus(text)

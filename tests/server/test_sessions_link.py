@@ -138,7 +138,8 @@ def test_a_whole_session_completes_over_the_link(client, team, emulator) -> None
     assert _act(client, alice, sid, "start")["state"] == "running"
     # a bound, not a window: the session takes ~15 s of real time
     done = _wait(client, alice, sid, ("completed", "faulted", "stopped"), timeout=120)
-    assert done["state"] == "completed", done["fault"]
+    # the loop's figures with the fault: on whether it ran at SCHED_FIFO, its misses
+    assert done["state"] == "completed", (done["fault"], done["loop_health"])
     # a real-time loop: pinned to the CPU the deployment setting names (auto: the last)
     assert done["loop_health"]["cpu"] == resolve_rt_cpu("auto")
     m = client.get(f"/api/v1/sessions/{sid}/metrics", headers=alice.headers).json()
