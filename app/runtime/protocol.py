@@ -28,7 +28,7 @@ true, …}`` or ``{"re": id, "ok": false, "code": C, "error": "words"}`` with ``
   process (``action``: ``start`` | ``rearm``), taking the plant's lease first; answers
   ``{"state"}`` once armed (``start`` then runs it);
 - ``command {session, action, who, user_id}``: ``start`` | ``pause`` | ``resume`` |
-  ``stop`` | ``estop`` | ``rearm``; answers ``{"state", "latched"}``;
+  ``stop`` | ``estop`` | ``rearm``; answers ``{"state", "latched", "fault"}``;
 - ``limits {session, lower_deg, upper_deg}``: a patient's range of motion edited while
   the session's control process lives (7 finite numbers each): only the narrowing
   applies, at once (``app.safety.Safety.tighten``); answers ``{"state", "lower_deg",

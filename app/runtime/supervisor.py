@@ -112,6 +112,19 @@ class RuntimeError_(Exception):
         self.facts = facts
 
 
+def _took_effect(proc: Any, state: str | None = None) -> dict[str, Any]:
+    """An action's answer: the state it took effect in (``proc.state`` unless given),
+    with the latch and the fault of the same status. The web side's copy of the status
+    may lag the answer (its status event can follow it), so the answer carries all
+    three (``app.server.routers.sessions._answered``)."""
+    st = proc.status
+    return {
+        "state": proc.state if state is None else state,
+        "latched": bool(st.get("latched")),
+        "fault": st.get("fault"),
+    }
+
+
 def _illegal(action: str, state: str) -> RuntimeError_:
     allowed = list(ACTIONS[action])
     return RuntimeError_(
@@ -649,7 +662,7 @@ class Supervisor:
                 self.broadcast({"ev": "journal", "entry": entry}, must=True)
             if action == "start":
                 return self.command(sid, "start", who=who, user_id=user_id)
-            return {"state": proc.state, "latched": bool(proc.status.get("latched"))}
+            return _took_effect(proc)
 
     def _admit(self, spec: SessionSpec) -> None:
         """Refuse a real-time session beyond ``config.max_realtime`` live at once.
@@ -710,7 +723,7 @@ class Supervisor:
                 raise RuntimeError_("ended", "the session has no live control process")
             state = proc.state
             if state in EXPECT[action] and action != "rearm":
-                return {"state": state, "latched": bool(proc.status.get("latched"))}
+                return _took_effect(proc, state)
             if state not in ACTIONS[action]:
                 raise _illegal(action, state)
             if action == "rearm":  # braked → armed: it runs its loop again
@@ -722,7 +735,7 @@ class Supervisor:
             finally:
                 with self._lock:
                     self._admitting.discard(session_id)
-            return {"state": state, "latched": bool(proc.status.get("latched"))}
+            return _took_effect(proc, state)
 
     def limits(
         self, session_id: int, lower_deg: Any, upper_deg: Any, timeout: float = 12.0
@@ -821,13 +834,13 @@ class Supervisor:
             # its control process ended just now (the pipe is closed): it drives no
             # torque any more, which is what the stop asks; the watch records its end.
             # Found by the stateful API run (a 503 "could not estop: BrokenPipeError").
-            return {"state": proc.state, "latched": bool(proc.status.get("latched")), "live": False}
+            return {**_took_effect(proc), "live": False}
         # the control process latches and publishes in the period after the command;
         # on a loaded host that can take longer than a second (a loaded CI run saw it),
         # so the answer waits (bounded) for the latch itself, not for a fixed second.
         # Torque is off at the control process whether or not the answer waited.
         latched = proc.wait_until(lambda: bool(proc.status.get("latched")), ESTOP_CONFIRM_S)
-        return {"state": proc.state, "latched": latched, "live": True}
+        return {**_took_effect(proc), "latched": latched, "live": True}
 
     # ---------------------------------------------------------------- life
     def serve(self, ready_out: TextIO | None = None) -> None:

@@ -12,6 +12,7 @@ import socket
 import threading
 from datetime import timedelta
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import jwt
@@ -23,7 +24,7 @@ from app.runtime.journal import Journal, JournalBusy
 from app.runtime.lease import LeaseHeld, Leases, normalise_target
 from app.runtime.spec import PlanItem, SessionSpec, spec_from_dict, spec_to_dict
 from app.runtime.states import ACTIONS, EXPECT, transition_event
-from app.runtime.supervisor import RuntimeConfig, RuntimeError_, Supervisor
+from app.runtime.supervisor import RuntimeConfig, RuntimeError_, Supervisor, _took_effect
 from app.runtime.watch import Watchdog
 
 
@@ -587,3 +588,18 @@ def test_a_command_waits_for_a_process_recording_its_end_then_answers_for_that_e
     with pytest.raises(RuntimeError_) as err:
         capped.command(4, "pause")
     assert err.value.code == "illegal" and ending.end_recorded.waited == 1
+
+
+def test_an_actions_answer_carries_the_latch_and_fault_of_its_status() -> None:
+    """The web side's copy of the status can lag the answer: the answer itself says
+    where the action took effect, latched or not, and with what fault."""
+    proc = SimpleNamespace(
+        state="stopped", status={"latched": True, "fault": "emergency stop (alice)"}
+    )
+    assert _took_effect(proc) == {
+        "state": "stopped",
+        "latched": True,
+        "fault": "emergency stop (alice)",
+    }
+    proc.status = {}
+    assert _took_effect(proc, "running") == {"state": "running", "latched": False, "fault": None}

@@ -153,6 +153,7 @@ class LaggingRuntime(EndingRuntime):
         return {
             "state": {"pause": "paused", "estop": "stopped"}[action],
             "latched": action == "estop",
+            "fault": "emergency stop (alice)" if action == "estop" else None,
         }
 
     def launch(
@@ -178,9 +179,10 @@ def test_an_action_answers_the_state_the_runtime_answered(
     r = client.post(f"{SESSIONS}/{sid}/{action}", headers=team.alice.headers)
     assert r.status_code == 200, r.text
     assert r.json()["state"] == after
-    # the latch comes with the answered state (an e-stop's reply said "stopped", not
-    # latched, in a loaded CI run on ecef319)
+    # the latch and the fault come with the answered state (an e-stop's reply said
+    # "stopped", not latched, in a loaded CI run on ecef319)
     assert r.json()["latched"] == (action == "estop")
+    assert r.json()["fault"] == ("emergency stop (alice)" if action == "estop" else None)
     assert rt.get(sid).state == ("armed" if before == "idle" else before)  # still lagging
 
 

@@ -734,13 +734,15 @@ def _answered(out: SessionPublic, answer: dict[str, Any], before: str) -> Sessio
     follow its answer: a loaded CI run answered a start with "armed"). Only a state from
     before the action (the one it was taken from, or "armed", a launch's own step) is
     replaced, never a later one (a short session may have completed since). The latch
-    comes with the state it was answered with: an e-stop answered "stopped", latched,
-    before its status event said so (loaded CI run on ecef319)."""
+    and the fault come with the state they were answered with: an e-stop answered
+    "stopped", latched, before its status event said so (loaded CI run on ecef319)."""
     took = answer.get("state")
     if out.live and isinstance(took, str) and out.state in (before, "armed"):
         out.state = took
         if "latched" in answer:
             out.latched = bool(answer["latched"])
+        if "fault" in answer:
+            out.fault = answer["fault"]
     return out
 
 
