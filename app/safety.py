@@ -63,12 +63,14 @@ import dataclasses
 import enum
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from plant import JointState, Robot
+
+from .reasons import N_, Reason
 
 __all__ = ["Fault", "FaultCode", "Safety", "SafetyConfig", "SafetyState"]
 
@@ -97,9 +99,10 @@ class SafetyState(enum.Enum):
 @dataclass(frozen=True)
 class Fault:
     code: FaultCode
-    message: str  # plain words, for the therapist
+    message: str  # plain words, for the therapist (English: ``reason.english()``)
     t: float  # [s] when it was raised
     joint: int | None = None  # 0-based
+    reason: Reason | None = None  # the message as a template and values (app.reasons)
 
 
 @dataclass(frozen=True)
@@ -119,7 +122,6 @@ class SafetyConfig:
     hold_s: float = 0.3  # [s] controlled hold before torque off
     hold_kp: Vec | None = None  # [N·m/rad]; default: full torque at 0.2 rad
     hold_kd: Vec | None = None  # [N·m·s/rad]; default: kp / 20
-    joint_names: tuple[str, ...] = field(default=())
 
     @classmethod
     def for_robot(
@@ -146,7 +148,6 @@ class SafetyConfig:
             stale_periods=stale_periods,
             max_missed_per_s=max_missed_per_s,
             max_gap_s=max_gap_s,
-            joint_names=tuple(f"J{i + 1}" for i in range(robot.n)),
         )
 
 
@@ -158,7 +159,6 @@ class Safety:
         self.robot = robot
         self.n = robot.n
         self.dt = dt
-        self._names = c.joint_names or tuple(f"J{i + 1}" for i in range(self.n))
         self._kp = c.hold_kp if c.hold_kp is not None else c.torque_limit / 0.2
         self._kd = c.hold_kd if c.hold_kd is not None else self._kp / 20.0
         self._set_limits()
@@ -221,10 +221,21 @@ class Safety:
         return self.state is SafetyState.TORQUE_OFF
 
     def trip(
-        self, code: FaultCode, message: str, t: float, joint: int | None = None, hold: bool = True
+        self,
+        code: FaultCode,
+        message: str | Reason,
+        t: float,
+        joint: int | None = None,
+        hold: bool = True,
     ) -> None:
-        """Raise a fault: start the protective stop (latched). Idempotent once latched."""
-        f = Fault(code, message, t, joint)
+        """Raise a fault: start the protective stop (latched). Idempotent once latched.
+
+        ``message``: plain English words, or a :class:`app.reasons.Reason` (the web side
+        then writes it in the reader's language)."""
+        if isinstance(message, Reason):
+            f = Fault(code, message.english(), t, joint, message)
+        else:
+            f = Fault(code, message, t, joint)
         self.faults.append(f)
         if self.state is not SafetyState.NORMAL:
             return
@@ -241,7 +252,12 @@ class Safety:
         Unlike the other protective stops there is no powered hold: an e-stop must
         take effect within one control period, whatever the controller does.
         """
-        self.trip(FaultCode.ESTOP, f"emergency stop pressed by {who}", t, hold=False)
+        self.trip(
+            FaultCode.ESTOP,
+            Reason(N_("emergency stop pressed by {who}"), {"who": who}),
+            t,
+            hold=False,
+        )
 
     def rearm(self) -> None:
         """Clear the latch. Motion does not restart: the runtime waits for a start."""
@@ -273,12 +289,17 @@ class Safety:
         if missed * self.dt >= c.max_gap_s:
             self.trip(
                 FaultCode.DEADLINE,
-                f"the control loop stalled for {missed * self.dt * 1e3:.0f} ms",
+                Reason(
+                    N_("the control loop stalled for {ms} ms"),
+                    {"ms": round(missed * self.dt * 1e3)},
+                ),
                 t,
             )
         elif recent > c.max_missed_per_s:
             self.trip(
-                FaultCode.DEADLINE, f"the control loop missed {recent} periods within one second", t
+                FaultCode.DEADLINE,
+                Reason(N_("the control loop missed {n} periods within one second"), {"n": recent}),
+                t,
             )
 
     # ---------------------------------------------------------------- checks
@@ -291,7 +312,9 @@ class Safety:
             if self._stale_count >= self.config.stale_periods:
                 self.trip(
                     FaultCode.SENSOR_STALE,
-                    f"no fresh sensor data for {self._stale_count} control periods",
+                    Reason(
+                        N_("no fresh sensor data for {n} control periods"), {"n": self._stale_count}
+                    ),
                     t,
                     hold=False,
                 )
@@ -302,7 +325,7 @@ class Safety:
             j = int(np.flatnonzero(~(np.isfinite(q) & np.isfinite(qd)))[0])
             self.trip(
                 FaultCode.SENSOR_NAN,
-                f"{self._names[j]} sensor reports an invalid value",
+                Reason(N_("{joint}: its sensor reports an invalid value"), {"joint": j + 1}),
                 t,
                 j,
                 hold=False,
@@ -317,8 +340,15 @@ class Safety:
             rng = (math.degrees(self.config.lower[j]), math.degrees(self.config.upper[j]))
             self.trip(
                 FaultCode.POSITION_LIMIT,
-                f"{self._names[j]} at {deg:.1f}° is outside its range of motion "
-                f"[{rng[0]:.0f}°, {rng[1]:.0f}°]",
+                Reason(
+                    N_("{joint}: {deg}° is outside its range of motion of {lo}° to {hi}°"),
+                    {
+                        "joint": j + 1,
+                        "deg": round(deg, 1),
+                        "lo": round(rng[0]),
+                        "hi": round(rng[1]),
+                    },
+                ),
                 t,
                 j,
             )
@@ -329,9 +359,18 @@ class Safety:
             ms = self._vwin.shape[0] * self.dt * 1e3
             self.trip(
                 FaultCode.VELOCITY_LIMIT,
-                f"{self._names[j]} moving at {math.degrees(abs(v[j])):.0f}°/s (mean over "
-                f"{ms:.0f} ms) exceeds the limit "
-                f"{math.degrees(self.config.velocity_limit[j]):.0f}°/s",
+                Reason(
+                    N_(
+                        "{joint}: moving at {speed}°/s (mean over {ms} ms) exceeds the limit "
+                        "{limit}°/s"
+                    ),
+                    {
+                        "joint": j + 1,
+                        "speed": round(math.degrees(abs(v[j]))),
+                        "ms": round(ms),
+                        "limit": round(math.degrees(self.config.velocity_limit[j])),
+                    },
+                ),
                 t,
                 j,
             )
@@ -345,8 +384,10 @@ class Safety:
                 j = int(np.flatnonzero(long)[0])
                 self.trip(
                     FaultCode.BAND_VIOLATION,
-                    f"{self._names[j]} tracking error stayed outside its performance band "
-                    f"for {self._band_run[j] * 1e3:.0f} ms",
+                    Reason(
+                        N_("{joint}: the tracking error stayed outside its band for {ms} ms"),
+                        {"joint": j + 1, "ms": round(self._band_run[j] * 1e3)},
+                    ),
                     t,
                     j,
                 )
@@ -383,7 +424,9 @@ class Safety:
         if self.state is SafetyState.NORMAL:
             if not np.isfinite(tau).all():
                 self.trip(
-                    FaultCode.CONTROLLER_OUTPUT, "the controller produced an invalid torque", t
+                    FaultCode.CONTROLLER_OUTPUT,
+                    Reason(N_("the controller produced an invalid torque")),
+                    t,
                 )
             else:
                 return np.clip(tau, -lim, lim)

@@ -3,7 +3,7 @@
 One JSON object per line in ``<data_dir>/runtime/journal.jsonl``::
 
     {"v": 1, "seq": 17, "ts": 1765780000.123, "session": 12, "event": "fault",
-     "state": "faulted", "from": "running", "reason": "J4 moving at 95°/s exceeds …",
+     "state": "faulted", "from": "running", "reason": "Elbow: moving at 95°/s (mean over …",
      "who": null, "user_id": null, "via": null, "session_t": 12.345}
 
 - ``seq`` counts up over the file's whole life (a restarted runtime continues it), and

@@ -75,6 +75,8 @@ def loop_health(old: dict[str, Any] | None, status: dict[str, Any]) -> dict[str,
         "sched": status.get("sched"),  # fifo | other
         "cpu": status.get("cpu"),  # the pinned CPU, or None
         "latched": bool(status.get("latched")),
+        # the last fault's reason (app.reasons), kept like the record's last fault
+        **({"fault_reason": status["fault_reason"]} if status.get("fault_reason") else {}),
         # the assistive level in force (a live change included): a re-launch goes on at it
         **(
             {"assistance": status["assistance"]["level"]}

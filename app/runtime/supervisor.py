@@ -114,14 +114,15 @@ class RuntimeError_(Exception):
 
 def _took_effect(proc: Any, state: str | None = None) -> dict[str, Any]:
     """An action's answer: the state it took effect in (``proc.state`` unless given),
-    with the latch and the fault of the same status. The web side's copy of the status
-    may lag the answer (its status event can follow it), so the answer carries all
-    three (``app.server.routers.sessions._answered``)."""
+    with the latch and the fault (and its reason, ``app.reasons``) of the same status.
+    The web side's copy of the status may lag the answer (its status event can follow
+    it), so the answer carries them all (``app.server.routers.sessions._answered``)."""
     st = proc.status
     return {
         "state": proc.state if state is None else state,
         "latched": bool(st.get("latched")),
         "fault": st.get("fault"),
+        "fault_reason": st.get("fault_reason"),
     }
 
 

@@ -114,6 +114,7 @@ from plant import (
     load_robot,
 )
 
+from ..reasons import N_, Reason
 from ..runner import ControlLoop, FastClock, RealtimeClock
 from ..safety import FaultCode, Safety, SafetyConfig
 from .cpu import pin
@@ -553,7 +554,8 @@ class Worker:
             clock=self.clock,
         )
         self.state = "armed"
-        self.fault: str | None = None
+        self.fault: str | None = None  # in English (the record, logs)
+        self.fault_reason: Reason | None = None  # the same as a template (app.reasons)
         self.latched = False
         self.metrics = MetricsAccumulator(robot.n)
         # who did the movement's work, and the patient's effort (control.participation)
@@ -634,7 +636,7 @@ class Worker:
             self._torque_off()
             self.estop_at = self.session_t
             self.latched = True
-            self.fault = "emergency stop pressed: torque off, latched until re-armed"
+            self._fault(N_("emergency stop pressed: torque off, latched until re-armed"))
             self._set("stopped")
         elif cmd == "protective_stop" and self.state in ("running", "paused"):
             # the runtime lost the dashboard (gone, or silent past its timeout): the
@@ -643,7 +645,7 @@ class Worker:
         elif cmd == "rearm" and self.state in ("stopped", "faulted"):
             self.safety.rearm()
             self.latched = False
-            self.fault = None
+            self.fault = self.fault_reason = None
             self._set("armed")
         elif cmd == "limits":
             # a range of motion narrowed while the session runs: the safety layer checks
@@ -723,6 +725,7 @@ class Worker:
             if not self.safety.ok and self.safety.fault is not None and not self.latched:
                 if self.safety.torque_off:
                     self.fault = self.safety.fault.message
+                    self.fault_reason = self.safety.fault.reason
                     self._set("faulted")
             elif self._hold_until is not None and t >= self._hold_until:
                 self._hold_until = None
@@ -885,6 +888,7 @@ class Worker:
             "type": "status",
             "state": self.state,
             "fault": self.fault,
+            "fault_reason": None if self.fault_reason is None else self.fault_reason.as_dict(),
             "latched": self.latched,
             "progress": round(frac, 4),
             "exercise_index": idx,
@@ -916,6 +920,11 @@ class Worker:
                 "upper_deg": np.degrees(self.safety.config.upper).round(3).tolist(),
             },
         }
+
+    def _fault(self, msgid: str) -> None:
+        """The session's fault: ``msgid`` (an English template without values)."""
+        self.fault_reason = Reason(msgid)
+        self.fault = self.fault_reason.english()
 
     def _send_status(self, force: bool = False) -> None:
         """Publish the status every ``STATUS_EVERY_S`` (or now, if ``force``).

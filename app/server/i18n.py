@@ -28,6 +28,7 @@ from collections.abc import Awaitable, Callable, MutableMapping
 from contextvars import ContextVar
 from typing import Any
 
+from ..reasons import N_
 from . import lang_fr
 from .models import LANGUAGES
 
@@ -101,12 +102,6 @@ def tr(msgid: str, **params: Any) -> str:
     test scan makes sure none is missing)."""
     template = _CATALOGUES.get(current(), {}).get(msgid, msgid)
     return template.format(**params) if params else template
-
-
-def N_(msgid: str) -> str:
-    """``msgid`` unchanged: marks an English template translated later by ``tr(name)``
-    (gettext's ``N_``), so the catalogue's scan finds it."""
-    return msgid
 
 
 def number(value: float, digits: int = 1, *, fixed: bool = False) -> str:

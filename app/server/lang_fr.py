@@ -449,6 +449,31 @@ MESSAGES: dict[str, str] = {
     "Recorded in session {id} ({start}–{end} s), smoothed": (
         "Enregistré pendant la séance {id} ({start}–{end} s), lissé"
     ),
+    # why the safety layer stopped a session (app.reasons: app/safety.py, the worker)
+    "emergency stop pressed by {who}": "arrêt d'urgence actionné par {who}",
+    "emergency stop pressed: torque off, latched until re-armed": (
+        "arrêt d'urgence actionné : couple coupé, verrouillé jusqu'au réarmement"
+    ),
+    "the control loop stalled for {ms} ms": "la boucle de commande s'est arrêtée {ms} ms",
+    "the control loop missed {n} periods within one second": (
+        "la boucle de commande a manqué {n} périodes en une seconde"
+    ),
+    "no fresh sensor data for {n} control periods": (
+        "aucune nouvelle mesure des capteurs pendant {n} périodes de commande"
+    ),
+    "{joint}: its sensor reports an invalid value": (
+        "{joint} : son capteur donne une valeur invalide"
+    ),
+    "{joint}: {deg}° is outside its range of motion of {lo}° to {hi}°": (
+        "{joint} : {deg}° est hors de son amplitude de {lo}° à {hi}°"
+    ),
+    "{joint}: moving at {speed}°/s (mean over {ms} ms) exceeds the limit {limit}°/s": (
+        "{joint} : une vitesse de {speed}°/s (moyenne sur {ms} ms) dépasse la limite de {limit}°/s"
+    ),
+    "{joint}: the tracking error stayed outside its band for {ms} ms": (
+        "{joint} : l'erreur de suivi est restée hors de sa bande pendant {ms} ms"
+    ),
+    "the controller produced an invalid torque": "le contrôleur a produit un couple invalide",
 }
 
 PYDANTIC: dict[str, str] = {  # pydantic's error types, from their ctx (errors.py)

@@ -15,13 +15,14 @@ validation errors: ``{"loc": ["body", field, (index)], "msg": ..., "type": ...}`
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cache
 from typing import Any
 
 from plant import InvalidParameter, PatientProfile, load_robot
 
+from ..reasons import JOINT_WORDS, Reason
 from . import lang_fr
 from .i18n import N_, current, number, tr
 
@@ -34,6 +35,7 @@ __all__ = [
     "InputInvalid",
     "apart",
     "device_limits",
+    "fault_words",
     "joint_word",
     "limit_message",
     "plain_degrees",
@@ -50,15 +52,6 @@ JOINT_NAMES = (  # the device's joints as clinicians name them (as static/js/dom
     "J5 forearm pronation/supination",
     "J6 wrist radial/ulnar deviation",
     "J7 wrist flexion/extension",
-)
-JOINT_WORDS = (  # the same joints in the plain words of messages (as static/js/words.js)
-    "Shoulder abduction",
-    "Shoulder flexion",
-    "Shoulder rotation",
-    "Elbow",
-    "Forearm rotation",
-    "Wrist deviation",
-    "Wrist flexion",
 )
 _PROFILE_FIELDS = ("height_m", "mass_kg", "arm_side", "mas_level")
 _SEGMENT_FIELDS = ("upper_arm_m", "forearm_m")
@@ -214,6 +207,21 @@ def joint_word(joint: int) -> str:
     "Coude"); ``J9`` for one the device lacks."""
     table = lang_fr.JOINT_WORDS if current() == "fr" else JOINT_WORDS
     return table[joint - 1] if 1 <= joint <= len(table) else f"J{joint}"
+
+
+def fault_words(text: str | None, reasons: Iterable[Any]) -> str | None:
+    """A runtime fault's ``text`` (English) in the request's language: written from
+    the first of ``reasons`` (``app.reasons.Reason`` dicts) that is this very fault
+    (its English is ``text``). A reason without values is its own template: such a
+    text is looked up as it is (``tr``: itself when the catalogue lacks it, a free-text
+    reason)."""
+    if text is None or current() == "en":
+        return text
+    for data in reasons:
+        reason = Reason.from_dict(data)
+        if reason is not None and reason.english() == text:
+            return reason.render(tr(reason.msgid), joint=joint_word, number=number)
+    return tr(text) if "{" not in text else text
 
 
 def plain_degrees(value: float, unit: str = "°", digits: int = 1) -> str:

@@ -65,7 +65,7 @@ def test_nan_sensor_turns_torque_off_at_once(ets) -> None:
     loop, plant, _, safety = _loop(ets, [NaNSensor(0.1, 0.05, (3,))])
     loop.run(1.0)
     assert safety.fault is not None and safety.fault.code is FaultCode.SENSOR_NAN
-    assert "J4" in safety.fault.message
+    assert safety.fault.message == "Elbow: its sensor reports an invalid value"
     assert safety.fault.t == pytest.approx(0.1, abs=2e-3)
     assert safety.torque_off and np.all(plant.tau_applied == 0.0)
     assert np.isfinite(loop.last_tau).all()
@@ -94,7 +94,8 @@ def test_leaving_the_range_of_motion_holds_then_turns_torque_off(ets) -> None:
         loop.cycle()
         states.append(safety.state)
     assert safety.fault is not None and safety.fault.code is FaultCode.POSITION_LIMIT
-    assert "J4" in safety.fault.message and "70°" in safety.fault.message
+    assert safety.fault.message.startswith("Elbow: ") and "to 70°" in safety.fault.message
+    assert safety.fault.reason is not None and safety.fault.reason.params["hi"] == 70
     assert SafetyState.HOLDING in states and states[-1] is SafetyState.TORQUE_OFF
     hold_samples = states.count(SafetyState.HOLDING)
     assert hold_samples == pytest.approx(300, abs=2)  # hold_s at 1 kHz
@@ -124,7 +125,9 @@ def test_sustained_band_violation_faults_but_a_brief_one_does_not(ets) -> None:
     loop, _, _, safety = _loop(ets, [long], band=band)
     loop.run(1.5)
     assert safety.fault is not None and safety.fault.code is FaultCode.BAND_VIOLATION
-    assert "J2" in safety.fault.message and "200 ms" in safety.fault.message
+    assert (
+        safety.fault.message.startswith("Shoulder flexion: ") and "200 ms" in safety.fault.message
+    )
 
 
 def test_torque_is_clamped_and_nonfinite_output_trips(ets) -> None:
@@ -228,8 +231,8 @@ def test_a_tightened_limit_is_checked_from_the_next_sample(ets) -> None:
     q[3] = 43.5
     safety.check(0.003, _state(q, 3))
     assert safety.fault is not None and safety.fault.code is FaultCode.POSITION_LIMIT
-    assert safety.fault.joint == 3 and "[" in safety.fault.message
-    assert "43.5°" in safety.fault.message and "40°]" in safety.fault.message
+    assert safety.fault.joint == 3
+    assert safety.fault.message == "Elbow: 43.5° is outside its range of motion of 0° to 40°"
     assert safety.state is SafetyState.HOLDING  # held where it is, then braked
 
 

@@ -90,7 +90,7 @@ def test_a_real_overspeed_trips_within_10_ms(
     k = _feed(safety, sign * v)
     assert k is not None and step_at <= k < step_at + 10  # ≤ 10 ms at 1 kHz (< 20 ms)
     assert safety.fault is not None and safety.fault.code is FaultCode.VELOCITY_LIMIT
-    assert safety.fault.joint == ELBOW and "J4" in safety.fault.message
+    assert safety.fault.joint == ELBOW and safety.fault.message.startswith("Elbow: moving at ")
     assert "exceeds the limit 90°/s" in safety.fault.message
 
 

@@ -127,16 +127,21 @@ def test_the_live_view_stop_rearm_and_patient_screen_in_french(french: Tab, api:
         "Arrêtée : réarmez pour la relancer, ou voir son dossier et son rapport."
     )
     expect(patient.locator("#ps-words")).to_have_text("Le thérapeute a arrêté la séance")
-    # the fault is the control runtime's own sentence (server data, as it is recorded)
-    fault = page.locator("#fault").inner_text()
-    assert english_in(page, data=(*_data(api), fault)) == []
+    # the control runtime's own reason, in French (app.reasons: the stream tells it in
+    # English at once, the REST status words it within the second)
+    estopped = "arrêt d'urgence actionné : couple coupé, verrouillé jusqu'au réarmement"
+    expect(page.locator("#fault")).to_have_text(estopped)
+    for _ in range(20):  # and it stays so: the stream's English never replaces it
+        assert page.locator("#fault").inner_text() == estopped
+        page.wait_for_timeout(100)
+    assert english_in(page, data=_data(api)) == []
 
     page.get_by_role("button", name="Réarmer", exact=True).click()
     dialog = page.get_by_role("dialog")
     expect(dialog.get_by_role("heading")).to_have_text(f"Réarmer la séance {sid} ?")
     expect(dialog).to_contain_text("Rien ne bouge avant que vous appuyiez sur Démarrer.")
     expect(dialog.get_by_role("button", name="Confirmer", exact=True)).to_be_visible()
-    assert english_in(page, data=(*_data(api), fault)) == []
+    assert english_in(page, data=_data(api)) == []
     dialog.get_by_role("button", name="Annuler", exact=True).click()
     expect(dialog).to_be_hidden()
     _state(french, "stopped", "arrêtée")

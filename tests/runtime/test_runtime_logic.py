@@ -592,14 +592,26 @@ def test_a_command_waits_for_a_process_recording_its_end_then_answers_for_that_e
 
 def test_an_actions_answer_carries_the_latch_and_fault_of_its_status() -> None:
     """The web side's copy of the status can lag the answer: the answer itself says
-    where the action took effect, latched or not, and with what fault."""
+    where the action took effect, latched or not, and with what fault (and reason)."""
+    reason = {"msgid": "emergency stop pressed by {who}", "params": {"who": "alice"}}
     proc = SimpleNamespace(
-        state="stopped", status={"latched": True, "fault": "emergency stop (alice)"}
+        state="stopped",
+        status={
+            "latched": True,
+            "fault": "emergency stop pressed by alice",
+            "fault_reason": reason,
+        },
     )
     assert _took_effect(proc) == {
         "state": "stopped",
         "latched": True,
-        "fault": "emergency stop (alice)",
+        "fault": "emergency stop pressed by alice",
+        "fault_reason": reason,
     }
     proc.status = {}
-    assert _took_effect(proc, "running") == {"state": "running", "latched": False, "fault": None}
+    assert _took_effect(proc, "running") == {
+        "state": "running",
+        "latched": False,
+        "fault": None,
+        "fault_reason": None,
+    }

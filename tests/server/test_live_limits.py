@@ -113,11 +113,11 @@ def test_a_narrowed_range_stops_the_arm_at_the_new_limit(client, team) -> None:
     assert _wait(client, alice, sid, ("paused",))["state"] == "paused"
     _act(client, alice, sid, "resume")
     s = _wait(client, alice, sid, ("faulted",), timeout=120.0)
-    assert "J4" in s["fault"] and "outside its range of motion" in s["fault"], s["fault"]
+    assert s["fault"].startswith("Elbow: ") and "outside its range of motion" in s["fault"]
     assert f"{bound:.0f}°" in s["fault"], s["fault"]
     events = _events(client, alice, sid, "fault")  # ingested a moment after the state
     faults = [e for e in events if e["kind"] == "fault"]
-    assert len(faults) == 1 and "J4" in faults[0]["reason"], events
+    assert len(faults) == 1 and "Elbow" in faults[0]["reason"], events
     # the arm stopped at the new limit (plus the margin and the hold), far from the
     # old one: before, it went on to 99.7°
     rows = _rows_after(client, alice, sid, t_edit, want=50)
@@ -135,7 +135,13 @@ def test_a_range_narrowed_below_the_arm_holds_it_where_it_is(client, team) -> No
         lower[J4] = round(x + 10.0)
     _edit_rom(client, alice, pid, lower, upper)
     s = _wait(client, alice, sid, ("faulted",), timeout=60.0)
-    assert "J4" in s["fault"] and "outside its range of motion" in s["fault"], s["fault"]
+    assert s["fault"].startswith("Elbow: ") and "outside its range of motion" in s["fault"]
+    # the same reason in the reader's language: the joint in words, a decimal comma
+    fr = client.get(
+        f"/api/v1/sessions/{sid}", headers={**alice.headers, "Accept-Language": "fr"}
+    ).json()
+    assert fr["fault"].startswith("Coude : ") and "hors de son amplitude" in fr["fault"], fr
+    assert "." not in fr["fault"], fr["fault"]  # "23,9°", not "23.9°"
     # held where it was (never driven into the new range), then braked
     rows = _rows_after(client, alice, sid, t_edit, want=50)
     q4 = [_q4_deg(r) for r in rows if r["q_J4_rad"] not in ("", "nan")]

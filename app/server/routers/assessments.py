@@ -69,6 +69,7 @@ from ..validation import (
     FieldError,
     InputInvalid,
     device_limits,
+    fault_words,
     joint_word,
     validate_patient,
 )
@@ -246,6 +247,8 @@ def _refresh(db: Any, a: Assessment, patient: Patient, rt: Any) -> AssessmentPub
         out.state = known.state
         out.progress = float(status.get("progress", out.progress))
         out.fault = status.get("fault", out.fault)
+    reasons = [status.get("fault_reason"), (row.loop_health or {}).get("fault_reason")]
+    out.fault = fault_words(out.fault, reasons)  # in the reader's language
     if rt is not None:
         out.estop_url = rt.estop_url(row.id)
     live = status.get("assessment") or {}

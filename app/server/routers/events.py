@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict
 
 from .. import events
 from ..security import SessionDep
+from ..validation import fault_words
 from .sessions import OwnedSession
 
 router = APIRouter(prefix="/sessions", tags=["sessions"])
@@ -39,8 +40,13 @@ class SessionEvents(BaseModel):
 
 @router.get("/{session_id}/events", responses={404: {"description": "no such session of yours"}})
 def session_events(row: OwnedSession, db: SessionDep) -> SessionEvents:
-    """The session's events (start, pause, fault with its reason, e-stop, re-arm, …)."""
-    return SessionEvents(
-        session_id=row.id,
-        events=[EventPublic.model_validate(e) for e in events.timeline(db, row.id)],
-    )
+    """The session's events (start, pause, fault with its reason, e-stop, re-arm, …).
+
+    A reason in the reader's language where it can be written from its template: the
+    session's last fault (its reason is kept with the record), and any reason without
+    values (``validation.fault_words``); other reasons in the runtime's English."""
+    reasons = [(row.loop_health or {}).get("fault_reason")]
+    out = [EventPublic.model_validate(e) for e in events.timeline(db, row.id)]
+    for e in out:
+        e.reason = fault_words(e.reason, reasons)
+    return SessionEvents(session_id=row.id, events=out)

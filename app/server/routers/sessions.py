@@ -87,6 +87,7 @@ from ..schemas import (
 )
 from ..security import CurrentUser, SessionDep, SettingsDep, guard_socket, token_user
 from ..settings import Settings
+from ..validation import fault_words
 
 router = APIRouter(prefix="/sessions", tags=["sessions"])
 
@@ -263,6 +264,14 @@ def _public(row: TherapySession, rt: RuntimeManager | None) -> SessionPublic:
             out.assistance = float(st["assistance"]["level"])
         if st.get("loop") is not None:
             out.loop_health = loop_health(out.loop_health, st)
+    # the runtime's reasons in the reader's language (each is used only for its own text)
+    reasons = [
+        (proc.status if proc is not None else {}).get("fault_reason"),
+        (known.status if known is not None else {}).get("fault_reason"),
+        (out.loop_health or {}).get("fault_reason"),
+    ]
+    out.fault = fault_words(out.fault, reasons)
+    out.last_fault = fault_words(out.last_fault, reasons)
     return out
 
 
@@ -742,7 +751,7 @@ def _answered(out: SessionPublic, answer: dict[str, Any], before: str) -> Sessio
         if "latched" in answer:
             out.latched = bool(answer["latched"])
         if "fault" in answer:
-            out.fault = answer["fault"]
+            out.fault = fault_words(answer["fault"], [answer.get("fault_reason")])
     return out
 
 

@@ -331,10 +331,24 @@ export async function render(main, params) {
     loop: session.loop_health,
   };
 
-  function apply(s) {
+  // The stream tells a fault in the runtime's English, at once; the REST answers write
+  // it in the reader's language (the server's catalogue). A fault the REST has worded
+  // keeps its words when the stream repeats the English.
+  let heard = null; // the last fault the stream told
+  let worded = null; // [the stream's fault when the REST answered, the REST's words]
+
+  function apply(s, fromStream = false) {
     if (!s) return;
     if (typeof s.state === "string" && s.state !== "unavailable") view.state = s.state;
-    if ("fault" in s && s.state) view.fault = s.fault;
+    if ("fault" in s && s.state) {
+      if (fromStream) {
+        heard = s.fault;
+        view.fault = worded && worded[0] === s.fault ? worded[1] : s.fault;
+      } else {
+        worded = [heard, s.fault];
+        view.fault = s.fault;
+      }
+    }
     if (typeof s.latched === "boolean") view.latched = s.latched;
     if (typeof s.progress === "number") view.progress = s.progress;
     if (typeof s.exercise_index === "number") view.exerciseIndex = s.exercise_index;
@@ -493,7 +507,7 @@ export async function render(main, params) {
         el.link.textContent = t("live.link.unavailable");
         return;
       }
-      if (msg.state) apply(msg);
+      if (msg.state) apply(msg, true);
       const frames = Array.isArray(msg.frames) ? msg.frames : [];
       if (frames.length) {
         window.exorehab.frames += frames.length;
