@@ -45,6 +45,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
+from ..reasons import N_, Reason
 from .child import pid_alive, read_config
 from .entry import control_process
 from .journal import Journal
@@ -502,20 +503,30 @@ class Supervisor:
             return None
         self._web_lost_reported = True
         if web.closed:
-            why = "the dashboard server disconnected from the control runtime"
+            why = Reason(
+                N_("the dashboard server disconnected from the control runtime: protective stop")
+            )
         elif computing:
-            why = f"the dashboard server did not answer for {silent:.1f} s (busy)"
+            why = Reason(
+                N_("the dashboard server did not answer for {s} s (busy): protective stop"),
+                {"s": round(silent, 1)},
+            )
         else:
-            why = f"the dashboard server did not answer for {silent:.1f} s"
-        self.protective_stop_all(why + ": protective stop")
-        return why
+            why = Reason(
+                N_("the dashboard server did not answer for {s} s: protective stop"),
+                {"s": round(silent, 1)},
+            )
+        self.protective_stop_all(why)
+        return why.english()
 
-    def protective_stop_all(self, reason: str) -> None:
+    def protective_stop_all(self, reason: Reason) -> None:
+        """A protective stop of every moving session, ``reason`` its words (the control
+        process writes it into its fault, template and values: ``app.reasons``)."""
         for proc in list(self.sessions.values()):
             if proc.alive and proc.state in ("running", "paused"):
                 with contextlib.suppress(Exception):
                     proc.pending = {"action": "fault", "who": None, "via": "runtime"}
-                    proc.send("protective_stop", reason=reason)
+                    proc.send("protective_stop", reason=reason.as_dict())
 
     # ---------------------------------------------------------------- callbacks
     def telemetry_path(self, session_id: int) -> Path:
@@ -880,7 +891,12 @@ class Supervisor:
             self.check_web()
             if parent is not None and not pid_alive(parent):
                 self.protective_stop_all(
-                    "the dashboard server ended while the session was moving: protective stop"
+                    Reason(
+                        N_(
+                            "the dashboard server ended while the session was moving: "
+                            "protective stop"
+                        )
+                    )
                 )
                 self._wait_braked(3.0)
                 self.stopping.set()

@@ -641,7 +641,8 @@ class Worker:
         elif cmd == "protective_stop" and self.state in ("running", "paused"):
             # the runtime lost the dashboard (gone, or silent past its timeout): the
             # safety layer's protective stop — hold where the arm is, then torque off
-            self.safety.trip(FaultCode.SUPERVISOR, str(msg.get("reason")), t, hold=True)
+            why = Reason.from_dict(msg.get("reason")) or str(msg.get("reason"))
+            self.safety.trip(FaultCode.SUPERVISOR, why, t, hold=True)
         elif cmd == "rearm" and self.state in ("stopped", "faulted"):
             self.safety.rearm()
             self.latched = False

@@ -474,6 +474,18 @@ MESSAGES: dict[str, str] = {
         "{joint} : l'erreur de suivi est restée hors de sa bande pendant {ms} ms"
     ),
     "the controller produced an invalid torque": "le contrôleur a produit un couple invalide",
+    "the dashboard server disconnected from the control runtime: protective stop": (
+        "le serveur du tableau de bord s'est déconnecté du contrôle : arrêt de protection"
+    ),
+    "the dashboard server did not answer for {s} s (busy): protective stop": (
+        "le serveur du tableau de bord n'a pas répondu pendant {s} s (occupé) : arrêt de protection"
+    ),
+    "the dashboard server did not answer for {s} s: protective stop": (
+        "le serveur du tableau de bord n'a pas répondu pendant {s} s : arrêt de protection"
+    ),
+    "the dashboard server ended while the session was moving: protective stop": (
+        "le serveur du tableau de bord s'est arrêté pendant le mouvement : arrêt de protection"
+    ),
 }
 
 PYDANTIC: dict[str, str] = {  # pydantic's error types, from their ctx (errors.py)

@@ -18,6 +18,7 @@ from typing import Any
 import jwt
 import pytest
 
+from app.reasons import Reason
 from app.runtime import estop, protocol
 from app.runtime.cpu import realtime_capacity
 from app.runtime.journal import Journal, JournalBusy
@@ -102,7 +103,10 @@ def test_a_silent_web_side_gets_one_protective_stop_of_the_moving_sessions(sup) 
     assert why is not None and "did not answer for 2.5 s" in why
     for p in (moving, paused):
         assert [c for c, _ in p.sent] == ["protective_stop"]
-        assert "protective stop" in p.sent[0][1]["reason"]
+        # the reason as a template and its values, for the dashboard's language
+        reason = Reason.from_dict(p.sent[0][1]["reason"])
+        assert reason is not None and reason.english() == why
+        assert why.endswith(": protective stop") and reason.params == {"s": 2.5}
     assert armed.sent == []  # nothing moves there: nothing to stop
     sup.clock.t += 5
     assert sup.check_web() is None and len(moving.sent) == 1  # once, not every tick
@@ -499,7 +503,7 @@ def test_a_silent_web_side_that_still_computes_gets_the_grace_then_a_stop(watche
     assert _tick(watched, 9.9, cpu_per_s=0.8) == []  # silent 9.9 s, but busy: no stop
     assert moving.sent == []
     acted = _tick(watched, 0.3, cpu_per_s=0.8)  # past 5 × 2 s
-    assert len(acted) == 1 and "did not answer for 10.0 s (busy)" in acted[0]
+    assert len(acted) == 1 and "did not answer for 10 s (busy)" in acted[0]
     assert [c for c, _ in moving.sent] == ["protective_stop"]
 
 
@@ -512,8 +516,8 @@ def test_a_silent_web_side_that_uses_no_cpu_is_stopped_after_the_timeout(watched
     acted = _tick(watched, 1.9, cpu_per_s=0.0)
     assert acted == [] and moving.sent == []
     acted = _tick(watched, 0.3, cpu_per_s=0.0)
-    assert len(acted) == 1 and acted[0].endswith("s") and "busy" not in acted[0]
-    assert "did not answer for 2.0" in acted[0] or "did not answer for 2.1" in acted[0]
+    assert len(acted) == 1 and acted[0].endswith(" s: protective stop") and "busy" not in acted[0]
+    assert "did not answer for 2 s" in acted[0] or "did not answer for 2.1 s" in acted[0]
 
 
 def test_a_busy_web_side_that_answers_again_is_watched_afresh(watched) -> None:
